@@ -1,0 +1,304 @@
+"""Numba kernels that build the type histogram H (DESIGN sections 2-3).
+
+Points are first sorted by (x, y, index), so in every enumerated subset i < j < k < l the
+point i is the leftmost, i.e. canonical label 1; the counter-clockwise order of j, k, l
+around i (ties: nearer first, which is rank order along a ray) picks one of six label
+permutations. Every sign is a 3x3 determinant or a pair table lookup; pair terms are
+premultiplied by their digit weights so a code is a sum of lookups.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+
+import numpy as np
+from numba import njit
+
+from .definition import EPS_DET, ORDERED_PAIRS, PAIRS, TRIPLES, digit_weights
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_FLUSH = 2048  # pending increments per point before its row is updated
+
+
+def _case_tables():
+    """For each case (bjk, bjl, bkl): label permutation of (j, k, l) and triple lookups."""
+    perm = np.zeros((8, 3), np.int64)
+    tri = np.zeros((8, 4), np.int64)  # rank triple id: 0 ijk, 1 ijl, 2 ikl, 3 jkl
+    flip = np.zeros((8, 4), np.int64)
+    rank_triples = [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)]
+    for c in range(8):
+        before = {(1, 2): bool(c & 4), (1, 3): bool(c & 2), (2, 3): bool(c & 1)}
+        best = (0, 1, 2)
+        for order in itertools.permutations((0, 1, 2)):
+            ranks = [o + 1 for o in order]
+            ok = all(
+                before[(min(a, b), max(a, b))] == (a < b)
+                for x, a in enumerate(ranks)
+                for b in ranks[x + 1 :]
+            )
+            if ok:
+                best = order
+                break
+        # Intransitive cases only arise within eps of a degeneracy: keep rank order.
+        perm[c] = best
+        labels = [0] + [o + 1 for o in best]
+        for t, (a, b, d) in enumerate(TRIPLES):
+            trip = (labels[a], labels[b], labels[d])
+            tri[c, t] = rank_triples.index(tuple(sorted(trip)))
+            inversions = sum(trip[x] > trip[y] for x in range(3) for y in range(x + 1, 3))
+            flip[c, t] = inversions % 2
+    return perm, tri, flip
+
+
+PERM, TRI, FLIP = _case_tables()
+
+
+def _label_positions():
+    """POS[c] = canonical labels (1..3) of j, k, l in case c."""
+    pos = np.zeros((8, 3), np.int64)
+    for c in range(8):
+        for label, x in enumerate(PERM[c]):
+            pos[c, x] = label + 1
+    return pos
+
+
+POS = _label_positions()
+# OPIDX[a, b] = index of the ordered label pair (a, b) in ORDERED_PAIRS (-1 on the diagonal)
+OPIDX = np.full((4, 4), -1, np.int64)
+for _n, (_a, _b) in enumerate(ORDERED_PAIRS):
+    OPIDX[_a, _b] = _n
+
+
+def pair_tables(psi, ph, q, weights, eps_angle):
+    """Premultiplied pair contributions (12, n, n) int64.
+
+    tables[OPIDX[a, b], x, y] is the code contribution of the pair when point x has
+    canonical label a and point y label b (direction digit plus both side digits).
+    """
+    diff = psi[:, None] - psi[None, :]
+    d_dir = 1 + (diff > eps_angle).astype(np.int64) - (diff < -eps_angle)
+    side = ph @ q.T  # side[x, y] = q_y . p_x
+    d_side = 1 + (side > EPS_DET).astype(np.int64) - (side < -EPS_DET)
+    w_dir, w_side = weights["directions"], weights["sides"]
+    n = len(psi)
+    tables = np.empty((12, n, n), np.int64)
+    for p, (a, b) in enumerate(PAIRS):
+        t = (
+            d_dir * w_dir[p]
+            + d_side * w_side[ORDERED_PAIRS.index((a, b))]
+            + d_side.T * w_side[ORDERED_PAIRS.index((b, a))]
+        )
+        tables[OPIDX[a, b]] = t
+        tables[OPIDX[b, a]] = t.T
+    return tables
+
+
+def triple_table(weights):
+    """Code contribution of the point and line digits, indexed by the rank-order digits.
+
+    Index = (o_ijk 27 + o_ijl 9 + o_ikl 3 + o_jkl) 81 + (same for the lines), where each
+    digit is sign + 1 of the determinant of the rank-ordered triple; the case (label
+    permutation) follows from the first three point digits.
+    """
+    w_pts, w_lines = weights["points"], weights["lines"]
+    table = np.zeros(81 * 81, np.int64)
+    for idx in range(81 * 81):
+        do = [(idx // 81 // 3 ** (3 - r)) % 3 for r in range(4)]
+        dl = [(idx % 81 // 3 ** (3 - r)) % 3 for r in range(4)]
+        c = (do[0] >= 1) * 4 + (do[1] >= 1) * 2 + (do[2] >= 1)
+        total = 0
+        for t in range(4):
+            dp, dq = do[TRI[c, t]], dl[TRI[c, t]]
+            if FLIP[c, t]:
+                dp, dq = 2 - dp, 2 - dq
+            total += dp * int(w_pts[t]) + dq * int(w_lines[t])
+        table[idx] = total
+    return table
+
+
+@functools.lru_cache(maxsize=16)
+def triple_table_cached(parts: tuple[str, ...]) -> np.ndarray:
+    table = triple_table(digit_weights(parts))
+    table.setflags(write=False)
+    return table
+
+
+@njit(cache=True, inline="always")
+def _digit(v, eps):
+    return 1 + (v > eps) - (v < -eps)
+
+
+@njit(cache=True, inline="always")
+def _cross(a, b):
+    return (
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    )
+
+
+@njit(cache=True, inline="always")
+def _dot(a, c):
+    return a[0] * c[0] + a[1] * c[1] + a[2] * c[2]
+
+
+@njit(cache=True, inline="always")
+def _splitmix(x):
+    x = x + np.uint64(0x9E3779B97F4A7C15)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+@njit(cache=True, inline="always")
+def _subset_key(a, b, c, d):
+    # sort four original indices (a small network), pack 16 bits each
+    if a > b:
+        a, b = b, a
+    if c > d:
+        c, d = d, c
+    if a > c:
+        a, c = c, a
+    if b > d:
+        b, d = d, b
+    if b > c:
+        b, c = c, b
+    return np.uint64(a) | (np.uint64(b) << 16) | (np.uint64(c) << 32) | (np.uint64(d) << 48)
+
+
+@njit(cache=True)
+def keep_subset(a, b, c, d, seed_mix, threshold):
+    """Whether the subset of original indices {a, b, c, d} is kept by rho-sampling."""
+    h = _splitmix(_subset_key(a, b, c, d) ^ seed_mix)
+    return (h >> np.uint64(11)) < threshold
+
+
+@njit(cache=True)
+def _rehash(keys, vals, bits):
+    size = 1 << bits
+    new_keys = np.full(size, -1, np.int64)
+    new_vals = np.zeros(size, np.int64)
+    shift = np.uint64(64 - bits)
+    mask = size - 1
+    for s in range(len(keys)):
+        if keys[s] >= 0:
+            h = np.int64((np.uint64(keys[s]) * _GOLDEN) >> shift)
+            while new_keys[h] >= 0:
+                h = (h + 1) & mask
+            new_keys[h] = keys[s]
+            new_vals[h] = vals[s]
+    return new_keys, new_vals
+
+
+@njit(cache=True, nogil=True)
+def build_counts(
+    ph, q, tables, ttable, orig, i_values, adj, use_radius, seed_mix, threshold, sample,
+    capacity,
+):
+    """Histogram of the subsets whose leftmost point is in ``i_values``.
+
+    Returns (codes (m,) int64 in first-seen order, counts (n, m, 4) int32 with rows by
+    original point index ``orig[rank]``, number of subsets kept).
+    """
+    n = ph.shape[0]
+    bits = 12
+    while (1 << bits) < 2 * capacity:
+        bits += 1
+    keys = np.full(1 << bits, -1, np.int64)
+    vals = np.zeros(1 << bits, np.int64)
+    codes = np.empty(capacity, np.int64)
+    counts = np.zeros((n, capacity * 4), np.int32)
+    # Scattered increments are the bottleneck: they are buffered per point and flushed a
+    # row at a time (rows are indexed by the original point index, so no reordering later).
+    buf = np.empty((n, _FLUSH), np.int32)
+    fill = np.zeros(n, np.int64)
+    m = 0
+    kept = 0
+    for i in i_values:
+        pi, qi = ph[i], q[i]
+        for j in range(i + 1, n):
+            if use_radius and not adj[i, j]:
+                continue
+            cij_p = _cross(pi, ph[j])
+            cij_q = _cross(qi, q[j])
+            for k in range(j + 1, n):
+                if use_radius and not (adj[i, k] and adj[j, k]):
+                    continue
+                o_ijk = _digit(_dot(ph[k], cij_p), EPS_DET)
+                l_ijk = _digit(_dot(q[k], cij_q), EPS_DET)
+                base = o_ijk * (27 * 81) + l_ijk * 27
+                cik_p = _cross(pi, ph[k])
+                cjk_p = _cross(ph[j], ph[k])
+                cik_q = _cross(qi, q[k])
+                cjk_q = _cross(q[j], q[k])
+                for l in range(k + 1, n):
+                    if use_radius and not (adj[i, l] and adj[j, l] and adj[k, l]):
+                        continue
+                    if sample and not keep_subset(
+                        orig[i], orig[j], orig[k], orig[l], seed_mix, threshold
+                    ):
+                        continue
+                    pl, ql = ph[l], q[l]
+                    o1 = _digit(_dot(pl, cij_p), EPS_DET)
+                    o2 = _digit(_dot(pl, cik_p), EPS_DET)
+                    o3 = _digit(_dot(pl, cjk_p), EPS_DET)
+                    d1 = _digit(_dot(ql, cij_q), EPS_DET)
+                    d2 = _digit(_dot(ql, cik_q), EPS_DET)
+                    d3 = _digit(_dot(ql, cjk_q), EPS_DET)
+                    c = (o_ijk >= 1) * 4 + (o1 >= 1) * 2 + (o2 >= 1)
+                    pj = POS[c, 0]
+                    pk = POS[c, 1]
+                    pl_ = POS[c, 2]
+                    code = (
+                        ttable[base + (o1 * 9 + o2 * 3 + o3) * 81 + d1 * 9 + d2 * 3 + d3]
+                        + tables[OPIDX[0, pj], i, j]
+                        + tables[OPIDX[0, pk], i, k]
+                        + tables[OPIDX[0, pl_], i, l]
+                        + tables[OPIDX[pj, pk], j, k]
+                        + tables[OPIDX[pj, pl_], j, l]
+                        + tables[OPIDX[pk, pl_], k, l]
+                    )
+                    # open-addressing lookup of the column of this code
+                    mask = (1 << bits) - 1
+                    h = np.int64((np.uint64(code) * _GOLDEN) >> np.uint64(64 - bits))
+                    while keys[h] >= 0 and keys[h] != code:
+                        h = (h + 1) & mask
+                    if keys[h] < 0:
+                        if 4 * m == counts.shape[1]:
+                            grown = np.zeros((n, 8 * m), np.int32)
+                            grown[:, : 4 * m] = counts
+                            counts = grown
+                            more = np.empty(2 * m, np.int64)
+                            more[:m] = codes
+                            codes = more
+                        keys[h] = code
+                        vals[h] = m
+                        codes[m] = code
+                        col = m
+                        m += 1
+                        if 2 * m > (1 << bits):
+                            bits += 1
+                            keys, vals = _rehash(keys, vals, bits)
+                    else:
+                        col = vals[h]
+                    for x, e in ((i, 4 * col), (j, 4 * col + pj), (k, 4 * col + pk),
+                                 (l, 4 * col + pl_)):
+                        f = fill[x]
+                        buf[x, f] = e
+                        if f + 1 == _FLUSH:
+                            _flush_row(counts, buf, x, orig[x], _FLUSH)
+                            fill[x] = 0
+                        else:
+                            fill[x] = f + 1
+                    kept += 1
+    for x in range(n):
+        _flush_row(counts, buf, x, orig[x], fill[x])
+    return codes[:m], np.ascontiguousarray(counts[:, : 4 * m]).reshape(n, m, 4), kept
+
+
+@njit(cache=True, inline="always")
+def _flush_row(counts, buf, x, row_index, count):
+    row = counts[row_index]
+    for e in range(count):
+        row[buf[x, e]] += 1

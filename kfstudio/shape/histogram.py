@@ -1,0 +1,183 @@
+"""The type histogram H of an edge set: rows = points, columns = (type, canonical position)."""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import EdgeSet
+from . import _kernel
+from .definition import EPS_ANGLE, digit_weights, normalise_parts, tangent_lines, wrap_angle
+
+MAX_POINTS = 65535  # subset keys for sampling pack 16 bits per index
+
+
+@dataclass(frozen=True, eq=False)
+class TypeHistogram:
+    """Sparse-by-type histogram of the 4-subsets of one edge set.
+
+    Attributes:
+        edges: the edge set it was built from.
+        codes: (m,) int64, the distinct type codes present (no particular order).
+        counts: (n, m, 4) int32; counts[i, c, r] = subsets of type codes[c] in which point i
+            has canonical position r. ``counts.reshape(n, 4 m)`` is H.
+        rho: sampling probability used (1.0 = every subset).
+        radius: locality radius in px used, or None.
+        seed: sampling seed.
+        parts: type parts in the code.
+        n_subsets: number of subsets counted.
+    """
+
+    edges: EdgeSet
+    codes: np.ndarray
+    counts: np.ndarray
+    rho: float
+    radius: float | None
+    seed: int
+    parts: tuple[str, ...]
+    n_subsets: int
+
+    @property
+    def n_points(self) -> int:
+        return len(self.edges)
+
+    def matrix(self) -> np.ndarray:
+        """H as a dense (n, 4 m) float64 array, columns ordered (type, position)."""
+        return self.counts.reshape(self.n_points, -1).astype(np.float64)
+
+    def row_norms(self) -> np.ndarray:
+        """Euclidean norm of every row of H, (n,) float64."""
+        c = self.counts.reshape(self.n_points, -1).astype(np.float64)
+        return np.sqrt(np.einsum("ik,ik->i", c, c))
+
+    def same_sampling(self, other: TypeHistogram) -> bool:
+        """Whether both were built with the same parts and locality (comparable types)."""
+        return self.parts == other.parts and self.radius == other.radius
+
+
+def _check_edges(edges: EdgeSet) -> None:
+    if not isinstance(edges, EdgeSet):
+        raise TypeError(f"expected an EdgeSet, got {type(edges).__name__}")
+    if len(edges) < 4:
+        raise ValueError(f"a type histogram needs at least 4 points, got {len(edges)}")
+    if len(edges) > MAX_POINTS:
+        raise ValueError(f"at most {MAX_POINTS} points are supported, got {len(edges)}")
+
+
+def _split_work(n: int, workers: int) -> list[np.ndarray]:
+    """Leftmost-point indices per worker, balanced by their C(n-1-i, 3) subsets."""
+    work = np.array([math.comb(n - 1 - i, 3) for i in range(n)], dtype=np.float64)
+    loads = np.zeros(workers)
+    groups: list[list[int]] = [[] for _ in range(workers)]
+    for i in np.argsort(-work, kind="stable"):
+        w = int(np.argmin(loads))
+        groups[w].append(int(i))
+        loads[w] += work[i]
+    return [np.array(sorted(g), dtype=np.int64) for g in groups if g]
+
+
+def _seed_mix(seed: int) -> np.uint64:
+    return np.uint64((int(seed) * 0xD1B54A32D192ED03 + 0x8CB92BA72F3D8DD7) % (1 << 64))
+
+
+def sample_threshold(rho: float) -> np.uint64:
+    """53-bit threshold: a subset is kept when (hash >> 11) < threshold."""
+    return np.uint64(min(int(rho * 2.0**53), 2**53))
+
+
+def type_histogram(
+    edges: EdgeSet,
+    *,
+    rho: float = 1.0,
+    radius: float | None = None,
+    seed: int = 0,
+    parts=None,
+    workers: int | None = None,
+) -> TypeHistogram:
+    """Build H for ``edges``.
+
+    With the defaults every 4-subset is counted exactly once. ``rho`` < 1 keeps each subset
+    with probability rho, decided by a hash of its (original) point indices and ``seed``;
+    ``radius`` keeps only subsets whose pairwise distances are all <= radius (px).
+    """
+    _check_edges(edges)
+    if not 0.0 < rho <= 1.0:
+        raise ValueError(f"rho must be in (0, 1], got {rho}")
+    if radius is not None and not radius > 0:
+        raise ValueError(f"radius must be positive or None, got {radius}")
+    parts = normalise_parts(parts)
+    n = len(edges)
+    order = np.lexsort((np.arange(n), edges.points[:, 1], edges.points[:, 0]))
+    pts = edges.points[order]
+    angles = edges.angles[order]
+    ph = np.column_stack([pts, np.ones(n)])
+    q = np.ascontiguousarray(tangent_lines(pts, angles))
+    weights = digit_weights(parts)
+    tables = _kernel.pair_tables(wrap_angle(angles), ph, q, weights, EPS_ANGLE)
+    ttable = _kernel.triple_table_cached(parts)
+    if radius is not None:
+        d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
+        adj = d2 <= radius * radius
+    else:
+        adj = np.zeros((1, 1), dtype=np.bool_)
+    total = math.comb(n, 4)
+    workers = workers or min(2, os.cpu_count() or 1)
+    # Two workers pay off only for large sets: their merge costs about as much as it saves
+    # below about 30 M subsets (benchmarks/bench_matcher.py).
+    groups = _split_work(n, workers if total * rho > 30_000_000 else 1)
+    expect = max(64, min(int(total * rho) // 16 + 64, 4096))
+
+    def run(i_values):
+        return _kernel.build_counts(
+            ph, q, tables, ttable, order.astype(np.int64),
+            i_values, adj, radius is not None, _seed_mix(seed), sample_threshold(rho),
+            rho < 1.0, expect,
+        )
+
+    if len(groups) == 1:
+        results = [run(groups[0])]
+    else:
+        with ThreadPoolExecutor(len(groups)) as pool:
+            results = list(pool.map(run, groups))
+    codes, counts, kept = _merge(results, n)
+    return TypeHistogram(edges, codes, counts, float(rho), radius, int(seed), parts, kept)
+
+
+def _merge(results, n: int):
+    if len(results) == 1:
+        codes, counts, kept = results[0]
+        return codes, counts, int(kept)
+    all_codes = np.concatenate([r[0] for r in results])
+    codes, inverse = np.unique(all_codes, return_inverse=True)
+    counts = np.zeros((n, len(codes), 4), np.int32)
+    start = 0
+    for part_codes, part_counts, _ in results:
+        idx = inverse[start : start + len(part_codes)]
+        counts[:, idx] += part_counts  # idx is injective within one worker
+        start += len(part_codes)
+    return codes, counts, int(sum(r[2] for r in results))
+
+
+def order_type(points, angles, parts=None) -> int:
+    """Type code of one 4-subset (DESIGN section 2), through the same kernel as H."""
+    edges = EdgeSet(points, angles)
+    if len(edges) != 4:
+        raise ValueError(f"order_type needs exactly 4 points, got {len(edges)}")
+    return int(type_histogram(edges, parts=parts).codes[0])
+
+
+def keep_subset_reference(indices, seed: int, rho: float) -> bool:
+    """Whether rho-sampling keeps the subset with these original indices (pure Python)."""
+    a, b, c, d = sorted(int(i) for i in indices)
+    key = a | (b << 16) | (c << 32) | (d << 48)
+    mask = (1 << 64) - 1
+    x = (key ^ int(_seed_mix(seed))) & mask
+    x = (x + 0x9E3779B97F4A7C15) & mask
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & mask
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & mask
+    x ^= x >> 31
+    return (x >> 11) < int(sample_threshold(rho))

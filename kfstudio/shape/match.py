@@ -1,0 +1,191 @@
+"""One call from two shapes to correspondences and a distance, behind a matcher interface."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from ..model import EdgeSet
+from .correspond import assign, matching_distance
+from .histogram import TypeHistogram, type_histogram
+from .votes import normalise_votes, vote_matrix
+
+MODES = ("exact", "fast")
+# Fast mode [see benchmarks/bench_matcher.py]: subsets are kept only when all their points lie
+# within FAST_RADIUS_FRACTION x the key frame's height of each other (locality, on both sides,
+# so the types stay comparable), and the incoming frame's local subsets are further sampled
+# with FAST_RHO (one-sided sampling keeps a true agreement with probability rho, not rho^2).
+FAST_RADIUS_FRACTION = 0.3
+FAST_RHO = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class Match:
+    """Correspondences between shape A (key frame) and shape B (frame).
+
+    Attributes:
+        pairs: (k, 2) int64, indices (point of A, point of B).
+        distance: residual after the best transform, px^2 (eq. 2 of the paper).
+        scores: (n_a, n_b) float64, the matrix the assignment maximised.
+        transform: (2, 3) float64, the best transform mapping A's points onto B's.
+        own_cost: the matcher's own cost of the assignment (lower is better).
+        votes: (n_a, n_b) raw votes V where the matcher has them, else None.
+    """
+
+    pairs: np.ndarray
+    distance: float
+    scores: np.ndarray
+    transform: np.ndarray
+    own_cost: float
+    votes: np.ndarray | None = field(default=None)
+
+    def __bool__(self) -> bool:
+        return True
+
+    def pair_points(self, a: EdgeSet, b: EdgeSet) -> tuple[np.ndarray, np.ndarray]:
+        """Matched coordinates (k, 2) in A and in B."""
+        return a.points[self.pairs[:, 0]], b.points[self.pairs[:, 1]]
+
+
+@dataclass(frozen=True)
+class NoMatch:
+    """The result when two shapes cannot be matched; falsy, with the reason."""
+
+    reason: str
+    distance: float = float("inf")
+    own_cost: float = float("inf")
+    pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+
+    def __bool__(self) -> bool:
+        return False
+
+
+@runtime_checkable
+class Matcher(Protocol):
+    """What a shape matcher offers: prepare key frames once, then match frames to them."""
+
+    name: str
+
+    def prepare(self, edges: EdgeSet) -> Any:
+        """Precompute whatever the key frame side needs (done once per key frame)."""
+
+    def match(self, prepared: Any, edges: EdgeSet) -> Match | NoMatch:
+        """Match a prepared key frame against a frame's edges."""
+
+
+def too_small(a: EdgeSet, b: EdgeSet, minimum: int = 4) -> NoMatch | None:
+    for name, e in (("key frame", a), ("frame", b)):
+        if len(e) < minimum:
+            return NoMatch(f"the {name} has {len(e)} edge points; at least {minimum} are needed")
+    return None
+
+
+def finish_match(a, b, scores, assignment, distance, own_cost_of, votes=None):
+    """Assignment, residual and own cost from a score matrix (shared by all matchers)."""
+    pairs = assign(scores, assignment)
+    if len(pairs) == 0:
+        return NoMatch("no pair of points has any supporting evidence")
+    d, transform = matching_distance(a.points[pairs[:, 0]], b.points[pairs[:, 1]], distance)
+    return Match(pairs, d, scores, transform, float(own_cost_of(pairs)), votes)
+
+
+def shape_height(edges: EdgeSet) -> float:
+    """Extent of the shape, max(width, height) in px (at least 1)."""
+    if len(edges) == 0:
+        return 1.0
+    return max(float(np.ptp(edges.points, axis=0).max()), 1.0)
+
+
+@dataclass(frozen=True)
+class OrderStructureMatcher:
+    """Combinatorial geometric hashing by order-structure types (Sullivan & Carlsson).
+
+    mode "exact" counts every 4-subset; "fast" uses locality on both sides and one-sided
+    sampling of the frame (see FAST_RADIUS_FRACTION, FAST_RHO). ``normalise`` is applied to V
+    before the assignment: "raw" is the paper's, "cosine" measured best (DESIGN section 7).
+    """
+
+    mode: str = "fast"
+    assignment: str = "optimal"
+    normalise: str = "cosine"
+    distance: str = "translation"
+    parts: tuple[str, ...] | None = None
+    radius: float | None = None  # px; fast mode's default comes from the key frame's height
+    rho: float | None = None  # frame-side sampling; fast mode's default FAST_RHO
+    seed: int = 0
+    name: str = "order"
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"unknown mode {self.mode!r}; choose from {MODES}")
+
+    def _radius_for(self, edges: EdgeSet) -> float | None:
+        if self.radius is not None:
+            return self.radius
+        return FAST_RADIUS_FRACTION * shape_height(edges) if self.mode == "fast" else None
+
+    def prepare(self, edges: EdgeSet) -> TypeHistogram | NoMatch:
+        if len(edges) < 4:
+            return NoMatch(f"the key frame has {len(edges)} edge points; at least 4 are needed")
+        return type_histogram(edges, radius=self._radius_for(edges), parts=self.parts)
+
+    def frame_histogram(self, edges: EdgeSet, radius: float | None) -> TypeHistogram:
+        rho = self.rho if self.rho is not None else (FAST_RHO if self.mode == "fast" else 1.0)
+        return type_histogram(edges, rho=rho, radius=radius, seed=self.seed, parts=self.parts)
+
+    def match(self, prepared, edges: EdgeSet, frame_hist: TypeHistogram | None = None):
+        if isinstance(prepared, NoMatch):
+            return prepared
+        if isinstance(prepared, EdgeSet):
+            prepared = self.prepare(prepared)
+        small = too_small(prepared.edges, edges)
+        if small:
+            return small
+        if frame_hist is None or not frame_hist.same_sampling(prepared):
+            frame_hist = self.frame_histogram(edges, prepared.radius)
+        dtype = np.float64 if self.mode == "exact" else np.float32
+        votes = vote_matrix(prepared, frame_hist, dtype=dtype).astype(np.float64)
+        if not votes.any():
+            return NoMatch("the two shapes share no topological type")
+        cosine = normalise_votes(votes, "cosine", prepared, frame_hist)
+        scores = cosine if self.normalise == "cosine" else normalise_votes(votes, self.normalise)
+        return finish_match(
+            prepared.edges, edges, scores, self.assignment, self.distance,
+            lambda pairs: 1.0 - float(np.mean(cosine[pairs[:, 0], pairs[:, 1]])), votes,
+        )
+
+    def match_many(self, prepared: list, edges: EdgeSet) -> list:
+        """Match one frame against several prepared key frames, sharing the frame's H."""
+        cache: dict = {}
+        out = []
+        for p in prepared:
+            hist = None
+            if isinstance(p, TypeHistogram) and len(edges) >= 4:
+                key = p.radius
+                if key not in cache:
+                    cache[key] = self.frame_histogram(edges, p.radius)
+                hist = cache[key]
+            out.append(self.match(p, edges, hist))
+        return out
+
+
+def match(
+    a: EdgeSet | TypeHistogram,
+    b: EdgeSet,
+    *,
+    mode: str = "fast",
+    assignment: str = "optimal",
+    normalise: str = "cosine",
+    distance: str = "translation",
+    parts=None,
+    radius: float | None = None,
+    rho: float | None = None,
+    seed: int = 0,
+) -> Match | NoMatch:
+    """Match shape ``a`` (an EdgeSet or its precomputed histogram) to the edges ``b``."""
+    matcher = OrderStructureMatcher(
+        mode, assignment, normalise, distance, parts, radius, rho, seed
+    )
+    return matcher.match(a, b)

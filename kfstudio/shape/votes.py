@@ -1,0 +1,52 @@
+"""The voting matrix V = H_A H_B^T and its normalisations (DESIGN section 3)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .histogram import TypeHistogram
+
+NORMALISATIONS = ("raw", "rowcol", "cosine")
+_CHUNK = 4096  # common types per product block: bounds the dense copies to a few MB
+
+
+def vote_matrix(ha: TypeHistogram, hb: TypeHistogram, *, dtype=np.float64) -> np.ndarray:
+    """V (n_a, n_b) = H_A H_B^T over the types both histograms have.
+
+    In float64 every entry is exact (integers below 2^53); float32 is faster and fine for
+    sampled histograms.
+    """
+    if ha.parts != hb.parts:
+        raise ValueError(f"histograms use different type parts: {ha.parts} vs {hb.parts}")
+    _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
+    votes = np.zeros((ha.n_points, hb.n_points), dtype=dtype)
+    for start in range(0, len(ia), _CHUNK):
+        a = ha.counts[:, ia[start : start + _CHUNK]].reshape(ha.n_points, -1).astype(dtype)
+        b = hb.counts[:, ib[start : start + _CHUNK]].reshape(hb.n_points, -1).astype(dtype)
+        votes += a @ b.T
+    return votes
+
+
+def normalise_votes(
+    votes: np.ndarray, how: str, ha: TypeHistogram | None = None, hb: TypeHistogram | None = None
+) -> np.ndarray:
+    """Normalised votes.
+
+    - "raw": V itself (the paper).
+    - "rowcol": V_ij / sqrt(r_i c_j) with r, c the row and column sums of V, which removes
+      the advantage of points that vote a lot everywhere.
+    - "cosine": V_ij / (|H_A,i| |H_B,j|), the cosine similarity of the two rows of H (needs
+      the histograms); 1 means identical type profiles.
+    """
+    if how == "raw":
+        return votes
+    if how == "rowcol":
+        r = votes.sum(axis=1, keepdims=True)
+        c = votes.sum(axis=0, keepdims=True)
+        return votes / np.sqrt(np.maximum(r, 1e-300) * np.maximum(c, 1e-300))
+    if how == "cosine":
+        if ha is None or hb is None:
+            raise ValueError("cosine normalisation needs both histograms")
+        na, nb = ha.row_norms(), hb.row_norms()
+        return votes / np.maximum(np.outer(na, nb), 1e-300)
+    raise ValueError(f"unknown normalisation {how!r}; choose from {NORMALISATIONS}")

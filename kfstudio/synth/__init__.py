@@ -1,0 +1,1 @@
+"""Synthetic shapes and sequences with exact ground truth."""

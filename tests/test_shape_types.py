@@ -1,0 +1,246 @@
+import itertools
+from collections import Counter
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kfstudio.model import EdgeSet
+from kfstudio.shape import PAPER_PARTS, order_type, type_histogram, vote_matrix
+from kfstudio.shape.histogram import keep_subset_reference
+from kfstudio.shape.reference import (
+    histogram_reference,
+    order_type_reference,
+    typed_subsets_reference,
+    vote_matrix_reference,
+)
+
+from .conftest import random_edges
+
+
+def _degenerate_config(rng, kind):
+    if kind == 0:  # integer grid: collinear triples, coincident points, zero sides
+        return rng.integers(0, 4, (4, 2)).astype(float), rng.integers(0, 4, 4) * np.pi / 4
+    if kind == 1:  # three collinear points
+        t = rng.uniform(-2, 2, 3)
+        d = rng.normal(size=2)
+        p = np.vstack([rng.uniform(0, 10, 2) + np.outer(t, d), rng.uniform(0, 10, (1, 2))])
+        return p, rng.uniform(0, np.pi, 4)
+    if kind == 2:  # parallel tangents
+        return rng.uniform(0, 50, (4, 2)), np.full(4, rng.uniform(0, np.pi))
+    # vertical tangents and equal x coordinates
+    p = rng.uniform(0, 50, (4, 2))
+    p[1, 0] = p[0, 0]
+    return p, np.array([np.pi / 2, -np.pi / 2, 3 * np.pi / 2, rng.uniform(0, np.pi)])
+
+
+def test_order_type_matches_reference_on_10000_configurations():
+    rng = np.random.default_rng(2024)
+    mismatches = []
+    for trial in range(10_002):
+        if trial % 3 == 0:
+            pts, ang = _degenerate_config(rng, (trial // 3) % 4)
+        else:
+            pts, ang = rng.uniform(-100, 300, (4, 2)), rng.uniform(-4, 4, 4)
+        if order_type(pts, ang) != order_type_reference(pts, ang):
+            mismatches.append(trial)
+    assert mismatches == []
+
+
+@pytest.mark.parametrize("parts", [PAPER_PARTS, ("points",), ("sides", "lines")])
+def test_selected_parts_match_reference(parts):
+    rng = np.random.default_rng(7)
+    for trial in range(600):
+        pts, ang = _degenerate_config(rng, trial % 4) if trial % 2 else (
+            rng.uniform(0, 100, (4, 2)), rng.uniform(0, np.pi, 4))
+        assert order_type(pts, ang, parts) == order_type_reference(pts, ang, parts)
+
+
+def test_code_packing_and_digit_order():
+    # points first: the most significant digit is det[p1 p2 p3]; a code has 26 base-3 digits
+    code = order_type([[0, 0], [2, 0], [1, 1], [0, 3]], [0.1, 0.5, 1.0, 2.0])
+    digits = [(code // 3 ** (25 - k)) % 3 for k in range(26)]
+    assert code < 3**26
+    assert digits[:3] == [2, 2, 2]  # counter-clockwise labelling makes (123) (124) (134) > 0
+    assert order_type([[0, 0], [2, 0], [1, 1], [0, 3]], [0.1, 0.5, 1.0, 2.0], ("points",)) < 81
+
+
+@pytest.mark.parametrize("n, grid", [(10, False), (11, True), (12, False), (13, True), (14, False)])
+def test_histogram_and_votes_equal_brute_force(n, grid):
+    rng = np.random.default_rng(n)
+    a, b = random_edges(rng, n, grid=grid), random_edges(rng, n - 1, grid=grid)
+    ha, hb = type_histogram(a), type_histogram(b)
+    ref = histogram_reference(a.points, a.angles)
+    col = {int(c): x for x, c in enumerate(ha.codes)}
+    dense = np.zeros_like(ha.counts)
+    for (code, r), cnt in ref.items():
+        for i, v in cnt.items():
+            dense[i, col[code], r] = v
+    np.testing.assert_array_equal(ha.counts, dense)
+    votes = vote_matrix(ha, hb)
+    np.testing.assert_array_equal(votes, vote_matrix_reference(a.points, a.angles, b.points, b.angles))
+
+
+def test_histogram_rows_and_total():
+    rng = np.random.default_rng(1)
+    h = type_histogram(random_edges(rng, 30))
+    rows = h.counts.reshape(30, -1).sum(axis=1)
+    np.testing.assert_array_equal(rows, np.full(30, 29 * 28 * 27 // 6))
+    assert h.counts.sum() == 4 * 27405
+    assert h.n_subsets == 27405
+
+
+def test_two_workers_equal_one():
+    rng = np.random.default_rng(5)
+    e = random_edges(rng, 40)
+    h1 = type_histogram(e, workers=1)
+    from kfstudio.shape import histogram as hist_mod
+
+    groups = hist_mod._split_work(40, 2)
+    assert len(groups) == 2 and sorted(np.concatenate(groups)) == list(range(40))
+    results = [hist_mod._kernel.build_counts(*_kernel_args(e, g)) for g in groups]
+    codes, counts, kept = hist_mod._merge(results, 40)
+    o1, o2 = np.argsort(h1.codes), np.argsort(codes)
+    np.testing.assert_array_equal(h1.codes[o1], codes[o2])
+    np.testing.assert_array_equal(h1.counts[:, o1], counts[:, o2])
+    assert kept == h1.n_subsets
+
+
+def _kernel_args(e, i_values):
+    from kfstudio.shape import _kernel, histogram
+    from kfstudio.shape.definition import EPS_ANGLE, digit_weights, tangent_lines, wrap_angle
+
+    n = len(e)
+    order = np.lexsort((np.arange(n), e.points[:, 1], e.points[:, 0]))
+    pts, ang = e.points[order], e.angles[order]
+    ph = np.column_stack([pts, np.ones(n)])
+    q = np.ascontiguousarray(tangent_lines(pts, ang))
+    w = digit_weights(None)
+    return (ph, q, _kernel.pair_tables(wrap_angle(ang), ph, q, w, EPS_ANGLE),
+            _kernel.triple_table_cached(histogram.normalise_parts(None)), order.astype(np.int64),
+            i_values, np.zeros((1, 1), bool), False, histogram._seed_mix(0),
+            histogram.sample_threshold(1.0), False, 64)
+
+
+def _equal_type_pairs(a, b):
+    ca = Counter(c for c, _ in typed_subsets_reference(a.points, a.angles))
+    cb = Counter(c for c, _ in typed_subsets_reference(b.points, b.angles))
+    return sum(ca[c] * cb[c] for c in ca)
+
+
+coords = st.floats(-1000, 1000, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(6, 11), coords, coords,
+       st.floats(0.01, 100), st.booleans())
+def test_types_and_votes_invariant_to_translation_and_scale(seed, n, dx, dy, scale, grid):
+    rng = np.random.default_rng(seed)
+    a, b = random_edges(rng, n, grid=grid), random_edges(rng, n, grid=grid)
+    if grid:  # keep exact arithmetic: integer offsets and power-of-two scales
+        dx, dy, scale = round(dx), round(dy), 2.0 ** round(np.log2(scale))
+    moved = EdgeSet(a.points * scale + [dx, dy], a.angles)
+    for combo in itertools.combinations(range(n), 4):
+        c = list(combo)
+        assert order_type(a.points[c], a.angles[c]) == order_type(moved.points[c], moved.angles[c])
+    hb = type_histogram(b)
+    np.testing.assert_array_equal(vote_matrix(type_histogram(a), hb),
+                                  vote_matrix(type_histogram(moved), hb))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(5, 12), st.booleans())
+def test_relabelling_b_permutes_columns(seed, n, grid):
+    # Coincident points are told apart by their index, so relabelling changes their types;
+    # the property holds for distinct points (grids of distinct cells still give many zeros).
+    rng = np.random.default_rng(seed)
+    a = random_edges(rng, n, grid=grid)
+    b = random_edges(rng, n)
+    if grid:
+        cells = rng.choice(36, n, replace=False)
+        b = EdgeSet(np.column_stack([cells % 6, cells // 6]).astype(float),
+                    rng.integers(0, 4, n) * np.pi / 4)
+    perm = rng.permutation(n)
+    ha = type_histogram(a)
+    v = vote_matrix(ha, type_histogram(b))
+    v_perm = vote_matrix(ha, type_histogram(b.subset(perm)))
+    np.testing.assert_array_equal(v_perm, v[:, perm])
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(5, 9), st.booleans())
+def test_total_votes_are_four_per_equal_type_pair(seed, n, grid):
+    rng = np.random.default_rng(seed)
+    a, b = random_edges(rng, n, grid=grid), random_edges(rng, n + 1, grid=grid)
+    v = vote_matrix(type_histogram(a), type_histogram(b))
+    assert v.sum() == 4 * _equal_type_pairs(a, b)
+
+
+def test_sampling_is_deterministic_unbiased_and_follows_the_hash():
+    rng = np.random.default_rng(3)
+    e = random_edges(rng, 16)
+    full = type_histogram(e)
+    rho = 0.3
+    kept_ref = sum(keep_subset_reference(c, 11, rho) for c in itertools.combinations(range(16), 4))
+    h = type_histogram(e, rho=rho, seed=11)
+    assert h.n_subsets == kept_ref
+    h2 = type_histogram(e, rho=rho, seed=11)
+    np.testing.assert_array_equal(h.counts, h2.counts)
+    # mean over seeds -> rho H (per entry, relative to the whole H's scale)
+    col = {int(c): x for x, c in enumerate(full.codes)}
+    total = np.zeros(full.counts.shape)
+    seeds = 400
+    for s in range(seeds):
+        hs = type_histogram(e, rho=rho, seed=s)
+        idx = [col[int(c)] for c in hs.codes]
+        total[:, idx] += hs.counts
+    mean = total / seeds
+    expected = rho * full.counts
+    # binomial: sd per entry = sqrt(rho (1 - rho) H / seeds); allow 5 sd on the worst entry
+    sd = np.sqrt(rho * (1 - rho) * np.maximum(full.counts, 1) / seeds)
+    assert np.max(np.abs(mean - expected) / sd) < 5.5
+    assert abs(mean.sum() / expected.sum() - 1) < 0.01
+
+
+def test_radius_keeps_only_local_subsets():
+    rng = np.random.default_rng(4)
+    e = random_edges(rng, 25)
+    radius = 40.0
+    d = np.hypot(*(e.points[:, None] - e.points[None]).transpose(2, 0, 1))
+    local = [c for c in itertools.combinations(range(25), 4)
+             if all(d[i, j] <= radius for i, j in itertools.combinations(c, 2))]
+    h = type_histogram(e, radius=radius)
+    assert h.n_subsets == len(local)
+    expect = Counter()
+    for c in local:
+        for i in c:
+            expect[i] += 1
+    np.testing.assert_array_equal(h.counts.sum(axis=(1, 2)), [expect[i] for i in range(25)])
+
+
+@pytest.mark.parametrize(
+    "points, angles, message",
+    [
+        (np.zeros((3, 2)), np.zeros(3), "at least 4 points"),
+        ([[0, 0], [1, np.nan], [2, 2], [3, 1]], np.zeros(4), "finite"),
+        ([[0, 0], [1, np.inf], [2, 2], [3, 1]], np.zeros(4), "finite"),
+        (np.zeros((5, 2)), np.zeros(4), "same length"),
+        (np.zeros((5, 3)), np.zeros(5), "shape"),
+    ],
+)
+def test_bad_input_names_the_problem(points, angles, message):
+    with pytest.raises(ValueError, match=message):
+        type_histogram(EdgeSet(points, angles))
+
+
+def test_bad_parameters():
+    e = random_edges(np.random.default_rng(0), 8)
+    with pytest.raises(ValueError, match="rho"):
+        type_histogram(e, rho=0)
+    with pytest.raises(ValueError, match="radius"):
+        type_histogram(e, radius=-1)
+    with pytest.raises(ValueError, match="unknown type parts"):
+        type_histogram(e, parts=("colour",))
+    with pytest.raises(ValueError, match="exactly 4"):
+        order_type(np.zeros((5, 2)), np.zeros(5))
