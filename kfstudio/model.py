@@ -81,3 +81,55 @@ class EdgeSet:
         pts = self.points.copy()
         pts[:, 0] = 2.0 * axis_x - pts[:, 0]
         return EdgeSet(pts, np.mod(np.pi - self.angles, np.pi), self.part)
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """Joint names, drawing edges, the kinematic tree and the upper/lower body groups.
+
+    Attributes:
+        joints: joint names, in the order used by every array of joints.
+        edges: (i, j) index pairs of the lines drawn between joints.
+        parents: parent joint index per joint for the chain prior (-1 for a root).
+        upper: indices of the upper-body joints; lower: of the lower-body joints.
+        mirror: index of each joint's left/right counterpart (itself when central).
+    """
+
+    joints: tuple[str, ...]
+    edges: tuple[tuple[int, int], ...]
+    parents: tuple[int, ...]
+    upper: tuple[int, ...]
+    lower: tuple[int, ...]
+    mirror: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        n = len(self.joints)
+        if len(set(self.joints)) != n:
+            raise ValueError(f"joint names must be unique, got {list(self.joints)}")
+        for name, idx in (("edges", [i for e in self.edges for i in e]),
+                          ("upper", self.upper), ("lower", self.lower)):
+            bad = [i for i in idx if not 0 <= i < n]
+            if bad:
+                raise ValueError(f"{name} refer to joints {bad} outside 0..{n - 1}")
+        if len(self.parents) != n or len(self.mirror) != n:
+            raise ValueError(f"parents and mirror need one entry per joint ({n})")
+
+    def index(self, name: str) -> int:
+        try:
+            return self.joints.index(name)
+        except ValueError:
+            raise ValueError(f"unknown joint {name!r}; joints are {list(self.joints)}") from None
+
+    @staticmethod
+    def person() -> Skeleton:
+        """The 14-joint person used throughout kfstudio (Penn Action's 13 joints + neck)."""
+        joints = ("head", "neck", "r_shoulder", "l_shoulder", "r_elbow", "l_elbow",
+                  "r_wrist", "l_wrist", "r_hip", "l_hip", "r_knee", "l_knee",
+                  "r_ankle", "l_ankle")
+        edges = ((0, 1), (1, 2), (1, 3), (2, 4), (4, 6), (3, 5), (5, 7), (2, 8), (3, 9),
+                 (8, 9), (8, 10), (10, 12), (9, 11), (11, 13))
+        # chains: neck -> head, neck -> shoulder -> elbow -> wrist; hips -> knee -> ankle.
+        # The two hips are roots of the lower body (the paper matches halves apart).
+        parents = (1, -1, 1, 1, 2, 3, 4, 5, -1, 8, 8, 9, 10, 11)
+        mirror = (0, 1, 3, 2, 5, 4, 7, 6, 9, 8, 11, 10, 13, 12)
+        return Skeleton(joints, edges, parents, tuple(range(8)), tuple(range(8, 14)), mirror)

@@ -79,7 +79,8 @@ def test_histogram_and_votes_equal_brute_force(n, grid):
             dense[i, col[code], r] = v
     np.testing.assert_array_equal(ha.counts, dense)
     votes = vote_matrix(ha, hb)
-    np.testing.assert_array_equal(votes, vote_matrix_reference(a.points, a.angles, b.points, b.angles))
+    brute = vote_matrix_reference(a.points, a.angles, b.points, b.angles)
+    np.testing.assert_array_equal(votes, brute)
 
 
 def test_histogram_rows_and_total():
@@ -117,9 +118,10 @@ def _kernel_args(e, i_values):
     ph = np.column_stack([pts, np.ones(n)])
     q = np.ascontiguousarray(tangent_lines(pts, ang))
     w = digit_weights(None)
+    nbr, n_nbr, adj = histogram._neighbours(pts, None)
     return (ph, q, _kernel.pair_tables(wrap_angle(ang), ph, q, w, EPS_ANGLE),
             _kernel.triple_table_cached(histogram.normalise_parts(None)), order.astype(np.int64),
-            i_values, np.zeros((1, 1), bool), False, histogram._seed_mix(0),
+            i_values, nbr, n_nbr, adj, False, histogram._seed_mix(0),
             histogram.sample_threshold(1.0), False, 64)
 
 

@@ -193,10 +193,13 @@ def _rehash(keys, vals, bits):
 
 @njit(cache=True, nogil=True)
 def build_counts(
-    ph, q, tables, ttable, orig, i_values, adj, use_radius, seed_mix, threshold, sample,
-    capacity,
+    ph, q, tables, ttable, orig, i_values, nbr, n_nbr, adj, use_radius, seed_mix, threshold,
+    sample, capacity,
 ):
     """Histogram of the subsets whose leftmost point is in ``i_values``.
+
+    ``nbr[x, :n_nbr[x]]`` lists the points of higher rank that may share a subset with x
+    (all of them, or those within the locality radius; then ``adj`` is the full relation).
 
     Returns (codes (m,) int64 in first-seen order, counts (n, m, 4) int32 with rows by
     original point index ``orig[rank]``, number of subsets kept).
@@ -217,13 +220,13 @@ def build_counts(
     kept = 0
     for i in i_values:
         pi, qi = ph[i], q[i]
-        for j in range(i + 1, n):
-            if use_radius and not adj[i, j]:
-                continue
+        for a in range(n_nbr[i]):
+            j = nbr[i, a]
             cij_p = _cross(pi, ph[j])
             cij_q = _cross(qi, q[j])
-            for k in range(j + 1, n):
-                if use_radius and not (adj[i, k] and adj[j, k]):
+            for b in range(n_nbr[j]):
+                k = nbr[j, b]
+                if use_radius and not adj[i, k]:
                     continue
                 o_ijk = _digit(_dot(ph[k], cij_p), EPS_DET)
                 l_ijk = _digit(_dot(q[k], cij_q), EPS_DET)
@@ -232,8 +235,9 @@ def build_counts(
                 cjk_p = _cross(ph[j], ph[k])
                 cik_q = _cross(qi, q[k])
                 cjk_q = _cross(q[j], q[k])
-                for l in range(k + 1, n):
-                    if use_radius and not (adj[i, l] and adj[j, l] and adj[k, l]):
+                for c in range(n_nbr[k]):
+                    l = nbr[k, c]
+                    if use_radius and not (adj[i, l] and adj[j, l]):
                         continue
                     if sample and not keep_subset(
                         orig[i], orig[j], orig[k], orig[l], seed_mix, threshold

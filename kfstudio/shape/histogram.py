@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -40,6 +40,15 @@ class TypeHistogram:
     seed: int
     parts: tuple[str, ...]
     n_subsets: int
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def by_type(self, dtype=np.float64) -> np.ndarray:
+        """H transposed to (m, 4, n) in ``dtype``, cached: gathering the types two shapes
+        share is then a copy of contiguous blocks."""
+        key = np.dtype(dtype).str
+        if key not in self._cache:
+            self._cache[key] = np.ascontiguousarray(self.counts.transpose(1, 2, 0), dtype=dtype)
+        return self._cache[key]
 
     @property
     def n_points(self) -> int:
@@ -51,8 +60,12 @@ class TypeHistogram:
 
     def row_norms(self) -> np.ndarray:
         """Euclidean norm of every row of H, (n,) float64."""
-        c = self.counts.reshape(self.n_points, -1).astype(np.float64)
-        return np.sqrt(np.einsum("ik,ik->i", c, c))
+        if "norms" not in self._cache:
+            # any cached copy will do (float32 holds these integers exactly up to 2^24)
+            cached = [v for k, v in self._cache.items() if k != "norms"]
+            c = cached[0] if cached else self.counts.transpose(1, 2, 0)
+            self._cache["norms"] = np.sqrt(np.einsum("mri,mri->i", c, c, dtype=np.float64))
+        return self._cache["norms"]
 
     def same_sampling(self, other: TypeHistogram) -> bool:
         """Whether both were built with the same parts and locality (comparable types)."""
@@ -119,11 +132,7 @@ def type_histogram(
     weights = digit_weights(parts)
     tables = _kernel.pair_tables(wrap_angle(angles), ph, q, weights, EPS_ANGLE)
     ttable = _kernel.triple_table_cached(parts)
-    if radius is not None:
-        d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
-        adj = d2 <= radius * radius
-    else:
-        adj = np.zeros((1, 1), dtype=np.bool_)
+    nbr, n_nbr, adj = _neighbours(pts, radius)
     total = math.comb(n, 4)
     workers = workers or min(2, os.cpu_count() or 1)
     # Two workers pay off only for large sets: their merge costs about as much as it saves
@@ -134,7 +143,7 @@ def type_histogram(
     def run(i_values):
         return _kernel.build_counts(
             ph, q, tables, ttable, order.astype(np.int64),
-            i_values, adj, radius is not None, _seed_mix(seed), sample_threshold(rho),
+            i_values, nbr, n_nbr, adj, radius is not None, _seed_mix(seed), sample_threshold(rho),
             rho < 1.0, expect,
         )
 
@@ -145,6 +154,23 @@ def type_histogram(
             results = list(pool.map(run, groups))
     codes, counts, kept = _merge(results, n)
     return TypeHistogram(edges, codes, counts, float(rho), radius, int(seed), parts, kept)
+
+
+def _neighbours(pts: np.ndarray, radius: float | None):
+    """Higher-rank neighbours of every point (rank-sorted points), their counts, adjacency."""
+    n = len(pts)
+    if radius is None:
+        nbr = np.arange(n)[:, None] + 1 + np.arange(n)[None, :]  # x+1, ..., n-1 first
+        return nbr, n - 1 - np.arange(n), np.zeros((1, 1), np.bool_)
+    d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
+    adj = d2 <= radius * radius
+    later = adj & (np.arange(n)[None, :] > np.arange(n)[:, None])
+    n_nbr = later.sum(axis=1)
+    nbr = np.zeros((n, max(int(n_nbr.max()), 1)), np.int64)
+    for x in range(n):
+        cols = np.flatnonzero(later[x])
+        nbr[x, : len(cols)] = cols
+    return nbr, n_nbr, adj
 
 
 def _merge(results, n: int):

@@ -17,8 +17,8 @@ MODES = ("exact", "fast")
 # within FAST_RADIUS_FRACTION x the key frame's height of each other (locality, on both sides,
 # so the types stay comparable), and the incoming frame's local subsets are further sampled
 # with FAST_RHO (one-sided sampling keeps a true agreement with probability rho, not rho^2).
-FAST_RADIUS_FRACTION = 0.3
-FAST_RHO = 0.5
+FAST_RADIUS_FRACTION = 0.2
+FAST_RHO = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,10 +126,20 @@ class OrderStructureMatcher:
             return self.radius
         return FAST_RADIUS_FRACTION * shape_height(edges) if self.mode == "fast" else None
 
-    def prepare(self, edges: EdgeSet) -> TypeHistogram | NoMatch:
+    def prepare(self, edges: EdgeSet, radius: float | None = None) -> TypeHistogram | NoMatch:
         if len(edges) < 4:
             return NoMatch(f"the key frame has {len(edges)} edge points; at least 4 are needed")
-        return type_histogram(edges, radius=self._radius_for(edges), parts=self.parts)
+        radius = radius if radius is not None else self._radius_for(edges)
+        return type_histogram(edges, radius=radius, parts=self.parts)
+
+    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
+        """Prepare key frames with one common locality radius (from their median size), so
+        that a frame's histogram is computed once for all of them."""
+        radius = self.radius
+        if radius is None and self.mode == "fast":
+            sizes = [shape_height(e) for e in edge_sets if len(e) >= 4]
+            radius = FAST_RADIUS_FRACTION * float(np.median(sizes)) if sizes else None
+        return [self.prepare(e, radius) for e in edge_sets]
 
     def frame_histogram(self, edges: EdgeSet, radius: float | None) -> TypeHistogram:
         rho = self.rho if self.rho is not None else (FAST_RHO if self.mode == "fast" else 1.0)
@@ -140,8 +150,10 @@ class OrderStructureMatcher:
             return prepared
         if isinstance(prepared, EdgeSet):
             prepared = self.prepare(prepared)
+            if isinstance(prepared, NoMatch):
+                return prepared
         small = too_small(prepared.edges, edges)
-        if small:
+        if small is not None:
             return small
         if frame_hist is None or not frame_hist.same_sampling(prepared):
             frame_hist = self.frame_histogram(edges, prepared.radius)

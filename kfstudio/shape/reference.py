@@ -112,7 +112,10 @@ def vote_matrix_reference(a_points, a_angles, b_points, b_angles, parts=None) ->
 
 
 def greedy_reference(votes: np.ndarray) -> list[tuple[int, int]]:
-    """The paper's greedy pass: largest entry, delete its row and column, repeat (ties: row-major)."""
+    """The paper's greedy pass: largest entry, delete its row and column, repeat.
+
+    Ties go to the first entry in row-major order.
+    """
     v = np.array(votes, dtype=np.float64)
     pairs = []
     while v.size and np.max(v) > 0:

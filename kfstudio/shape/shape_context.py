@@ -67,8 +67,10 @@ class ShapeContextMatcher:
             return prepared
         if isinstance(prepared, EdgeSet):
             prepared = self.prepare(prepared)
+            if isinstance(prepared, NoMatch):
+                return prepared
         small = too_small(prepared.edges, edges)
-        if small:
+        if small is not None:
             return small
         cost = chi2_costs(prepared.descriptors, shape_context_descriptors(edges.points))
         # scores are positive similarities so that every matcher maximises the same way

@@ -19,11 +19,12 @@ def vote_matrix(ha: TypeHistogram, hb: TypeHistogram, *, dtype=np.float64) -> np
     if ha.parts != hb.parts:
         raise ValueError(f"histograms use different type parts: {ha.parts} vs {hb.parts}")
     _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
+    ta, tb = ha.by_type(dtype), hb.by_type(dtype)
     votes = np.zeros((ha.n_points, hb.n_points), dtype=dtype)
     for start in range(0, len(ia), _CHUNK):
-        a = ha.counts[:, ia[start : start + _CHUNK]].reshape(ha.n_points, -1).astype(dtype)
-        b = hb.counts[:, ib[start : start + _CHUNK]].reshape(hb.n_points, -1).astype(dtype)
-        votes += a @ b.T
+        a = ta[ia[start : start + _CHUNK]].reshape(-1, ha.n_points)
+        b = tb[ib[start : start + _CHUNK]].reshape(-1, hb.n_points)
+        votes += a.T @ b
     return votes
 
 

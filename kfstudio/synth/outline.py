@@ -97,7 +97,7 @@ def pose_pair(rng: np.random.Generator, change_deg: float, *, clutter: int = 0,
         lo, hi = pb.min(axis=0) - 20, pb.max(axis=0) + 20
         pb = np.vstack([pb, rng.uniform(lo, hi, (clutter, 2))])
         ab = np.concatenate([ab, rng.uniform(0, np.pi, clutter)])
-    common, xa, xb = np.intersect1d(ia, ib, return_indices=True)
+    _, xa, xb = np.intersect1d(ia, ib, return_indices=True)
     return EdgeSet(pa, aa), EdgeSet(pb, ab), np.column_stack([xa, xb]).astype(np.int64)
 
 

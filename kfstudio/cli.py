@@ -1,0 +1,132 @@
+"""The kfstudio command line: parses arguments, calls io and track, prints progress."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import __version__
+
+EPILOG = """examples:
+  kfstudio synth --out clip --seconds 10 --seed 3     render a sequence with exact joints
+  kfstudio demo                                       open the studio on the shipped sample
+"""
+
+
+class CliError(Exception):
+    """An error to report to the user as one line, with exit status 2."""
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    raise CliError("the studio is not yet available in this version of kfstudio")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kfstudio",
+        description="Recognise and track human actions in video from a few key frames.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"kfstudio {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    demo = sub.add_parser("demo", help="open the studio on the shipped sample")
+    demo.add_argument("--host", default="127.0.0.1")
+    demo.add_argument("--port", type=int, default=8080)
+    demo.set_defaults(func=_cmd_demo)
+    synth = sub.add_parser(
+        "synth", help="render a sequence with exact joints (video.mp4, truth.json, masks.npz)",
+        description="Render a tennis player with exact ground truth; deterministic for a seed.",
+        epilog="example:\n  kfstudio synth --out clip --seconds 12 --seed 7 --strokes F,F,B,F",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    synth.add_argument("--out", required=True, help="output folder")
+    synth.add_argument("--seconds", type=float, default=10.0)
+    synth.add_argument("--seed", type=int, default=0)
+    synth.add_argument("--motion", default="procedural",
+                       help="procedural, or penn:ID for a Penn Action stroke (needs shared data)")
+    synth.add_argument("--size", default="480x360", help="WxH in px")
+    synth.add_argument("--strokes", default=None,
+                       help="procedural strokes in order, F (forehand) and B (backhand), e.g. F,B")
+    synth.add_argument("--pan", type=float, default=30.0, help="camera pan amplitude, px")
+    synth.add_argument("--jitter", type=float, default=0.5, help="camera shake, px")
+    synth.add_argument("--noise", type=float, default=3.0, help="sensor noise, grey levels")
+    synth.set_defaults(func=_cmd_synth)
+    return parser
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise CliError(f"--size must look like 480x360, got {text!r}") from None
+    if w < 64 or h < 64:
+        raise CliError(f"--size must be at least 64x64, got {text!r}")
+    return w, h
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .io.sequence import write_sequence
+    from .synth.motion import SKELETON, procedural_tennis, retarget_penn
+    from .synth.render import RenderOptions, render_sequence
+
+    w, h = _parse_size(args.size)
+    height = 0.55 * h
+    centre = (w / 2, 0.55 * h)
+    rng = np.random.default_rng(args.seed)
+    if args.motion == "procedural":
+        strokes = None
+        if args.strokes:
+            names = {"F": "forehand", "B": "backhand"}
+            try:
+                strokes = [names[s.strip().upper()] for s in args.strokes.split(",")]
+            except KeyError:
+                raise CliError(f"--strokes takes F and B separated by commas, got "
+                               f"{args.strokes!r}") from None
+        motion = procedural_tennis(args.seconds, rng, height=height, centre=centre,
+                                   strokes=strokes)
+        source = {"kind": "synthetic", "motion": "procedural", "seed": args.seed}
+    elif args.motion.startswith("penn:"):
+        from .io.shared import DataMissing, read_penn
+
+        try:
+            penn = read_penn(int(args.motion[5:]))
+        except (ValueError, DataMissing) as exc:
+            raise CliError(f"--motion {args.motion}: {exc}") from None
+        label = "serve_start" if "serve" in penn.action else "forehand_start"
+        motion = retarget_penn(penn.joints, height=height, centre=centre, label=label)
+        source = {"kind": "synthetic", "motion": f"penn:{penn.seq_id}", "action": penn.action,
+                  "seed": args.seed}
+    else:
+        raise CliError(f"--motion must be procedural or penn:ID, got {args.motion!r}")
+    options = RenderOptions(width=w, height=h, pan_px=args.pan, jitter_px=args.jitter,
+                            noise=args.noise, person_height=height)
+    frames = render_sequence(motion, options, args.seed)
+    try:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, total=len(motion.joints), desc="render", unit="frame")
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        pass
+    truth = write_sequence(args.out, frames, fps=25.0, size=(w, h), joint_names=SKELETON.joints,
+                           edges=SKELETON.edges, events=motion.events, source=source)
+    print(f"wrote {truth.n_frames} frames and {len(truth.events)} events to {args.out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except CliError as exc:
+        print(f"kfstudio {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Readers for the real data sets in the shared data folder (when it is present).
+
+The folder is ``../shared/data`` from the repository root, or wherever the environment
+variable ``KFSTUDIO_SHARED_DATA`` points.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..model import Skeleton
+from .truth import Truth
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+class DataMissing(FileNotFoundError):
+    """The shared data (or the part asked for) is not on this machine."""
+
+
+def shared_data_dir() -> Path:
+    env = os.environ.get("KFSTUDIO_SHARED_DATA")
+    path = Path(env) if env else REPO_ROOT.parent / "shared" / "data"
+    if not path.is_dir():
+        raise DataMissing(f"shared data folder {path} is absent (set KFSTUDIO_SHARED_DATA)")
+    return path
+
+
+# -- Penn Action --------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class PennSequence:
+    """One Penn Action label file: joints (T, 13, 2) px, visibility (T, 13) bool."""
+
+    seq_id: int
+    action: str
+    view: str
+    joints: np.ndarray
+    visibility: np.ndarray
+    boxes: np.ndarray
+    size: tuple[int, int]  # width, height of the original video
+
+
+def penn_ids(action: str | None = None) -> list[int]:
+    """Sequence ids present (tennis_forehand 1984-2140, tennis_serve 2141-2326)."""
+    folder = shared_data_dir() / "penn_action_tennis"
+    ids = sorted(int(p.stem) for p in folder.glob("*.mat"))
+    if action == "tennis_forehand":
+        return [i for i in ids if i <= 2140]
+    if action == "tennis_serve":
+        return [i for i in ids if i > 2140]
+    return ids
+
+
+def read_penn(seq_id: int) -> PennSequence:
+    from scipy.io import loadmat
+
+    path = shared_data_dir() / "penn_action_tennis" / f"{int(seq_id):04d}.mat"
+    if not path.exists():
+        raise DataMissing(f"Penn Action sequence {seq_id} is not in {path.parent}")
+    m = loadmat(path, squeeze_me=True)
+    x, y = np.atleast_2d(m["x"]).astype(float), np.atleast_2d(m["y"]).astype(float)
+    dims = np.asarray(m["dimensions"]).astype(int)
+    return PennSequence(int(seq_id), str(m["action"]), str(m["pose"]), np.stack([x, y], axis=-1),
+                        np.atleast_2d(m["visibility"]).astype(bool),
+                        np.atleast_2d(m["bbox"]).astype(float), (int(dims[1]), int(dims[0])))
+
+
+# -- Weizmann -------------------------------------------------------------------------------
+def read_weizmann_masks(name: str, aligned: bool = False) -> np.ndarray:
+    """Masks (T, H, W) bool of one sequence, e.g. ``eli_jack``."""
+    from scipy.io import loadmat
+
+    path = shared_data_dir() / "weizmann" / "mask.mat"
+    if not path.exists():
+        raise DataMissing(f"{path} is absent")
+    data = loadmat(path, squeeze_me=True, struct_as_record=False)
+    group = data["aligned_masks" if aligned else "original_masks"]
+    if not hasattr(group, name):
+        raise DataMissing(f"Weizmann sequence {name!r} is not in {path}")
+    return np.moveaxis(np.asarray(getattr(group, name)) > 0, -1, 0)
+
+
+def weizmann_frames_dir(name: str) -> Path:
+    folder = shared_data_dir() / "weizmann" / "frames" / name
+    if not folder.is_dir():
+        raise DataMissing(f"Weizmann frames for {name!r} are not in {folder.parent}")
+    return folder
+
+
+# -- Pose2Sim -------------------------------------------------------------------------------
+BODY25B = ("Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow",
+           "LWrist", "RWrist", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle", "Neck",
+           "Head", "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel")
+# kfstudio joint -> BODY_25B joint
+POSE2SIM_MAP = {"head": "Head", "neck": "Neck", "r_shoulder": "RShoulder",
+                "l_shoulder": "LShoulder", "r_elbow": "RElbow", "l_elbow": "LElbow",
+                "r_wrist": "RWrist", "l_wrist": "LWrist", "r_hip": "RHip", "l_hip": "LHip",
+                "r_knee": "RKnee", "l_knee": "LKnee", "r_ankle": "RAnkle", "l_ankle": "LAnkle"}
+MIN_CONFIDENCE = 0.3
+
+
+def pose2sim_video(cam: int = 1) -> Path:
+    path = shared_data_dir() / "pose2sim" / "videos" / f"cam{cam:02d}.mp4"
+    if not path.exists():
+        raise DataMissing(f"{path} is absent")
+    return path
+
+
+def read_pose2sim_keypoints(cam: int, fps: float, size: tuple[int, int],
+                            scale: float = 1.0) -> Truth:
+    """OpenPose BODY_25B keypoints of one camera as a Truth marked as an estimator's output.
+
+    Per frame the person with the highest mean confidence is kept (a bystander is visible in
+    cam01 and cam02); joints under MIN_CONFIDENCE get v = 0.
+    """
+    folder = shared_data_dir() / "pose2sim" / "pose_openpose_body25b"
+    cam_dirs = sorted(folder.glob(f"cam{cam}_json")) or sorted(folder.glob(f"cam{cam:02d}*"))
+    if not cam_dirs:
+        raise DataMissing(f"no keypoints for camera {cam} in {folder}")
+    files = sorted(cam_dirs[0].glob("*.json"))
+    skeleton = Skeleton.person()
+    idx = [BODY25B.index(POSE2SIM_MAP[name]) for name in skeleton.joints]
+    joints = np.zeros((len(files), len(idx), 3))
+    for f, path in enumerate(files):
+        people = json.loads(path.read_text())["people"]
+        if not people:
+            continue
+        kps = [np.asarray(p["pose_keypoints_2d"], float).reshape(-1, 3) for p in people]
+        best = max(kps, key=lambda k: k[:, 2].mean())[idx]
+        joints[f, :, :2] = best[:, :2] * scale
+        joints[f, :, 2] = np.where(best[:, 2] >= MIN_CONFIDENCE, 2, 0)
+    boxes = np.zeros((len(files), 4))
+    for f in range(len(files)):
+        seen = joints[f, joints[f, :, 2] > 0, :2]
+        if len(seen):
+            lo, hi = seen.min(axis=0), seen.max(axis=0)
+            pad = 0.15 * (hi - lo).max()
+            boxes[f] = [max(lo[0] - pad, 0), max(lo[1] - pad, 0), min(hi[0] + pad, size[0]),
+                        min(hi[1] + pad, size[1])]
+    source = {"kind": "estimator", "estimator": "OpenPose BODY_25B (from Pose2Sim demo)",
+              "note": "a pose estimator's output: a reference, not ground truth"}
+    return Truth(fps, size[0], size[1], skeleton.joints, skeleton.edges, joints, boxes, (), source)

@@ -1,0 +1,201 @@
+"""Video in and out through OpenCV: mp4/avi/mov files and folders of images.
+
+Frame counts are exact (counted by decoding once when the container's count is not
+trustworthy), fps stays a float, and random access is frame accurate: a seek goes to the
+nearest earlier position OpenCV reports and decodes forward, with a small cache.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .atomic import atomic_path
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+class VideoError(ValueError):
+    """A video that cannot be opened or read; the message says which and why."""
+
+
+def write_video(path, frames: Iterable[np.ndarray], fps: float, size: tuple[int, int]) -> int:
+    """Write BGR frames (H, W, 3) uint8 of ``size`` (W, H) to an mp4 atomically.
+
+    Returns the number of frames written.
+    """
+    count = 0
+    with atomic_path(path, suffix=Path(path).suffix or ".mp4") as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size)
+        if not writer.isOpened():
+            raise VideoError(f"{path}: OpenCV cannot open an mp4 writer here")
+        try:
+            for frame in frames:
+                if frame.shape[:2] != (size[1], size[0]):
+                    raise VideoError(f"frame {count} is {frame.shape[1]}x{frame.shape[0]}, "
+                                     f"expected {size[0]}x{size[1]}")
+                writer.write(np.ascontiguousarray(frame))
+                count += 1
+        finally:
+            writer.release()
+    return count
+
+
+class VideoReader:
+    """Frame-accurate reader of a video file or an image folder.
+
+    Args:
+        path: a video file or a folder of images (sorted by name).
+        grey: return (H, W) grey frames instead of BGR.
+        max_side: downscale frames whose longer side exceeds this many px (None: never).
+        cache: number of decoded frames kept.
+    """
+
+    def __init__(self, path, *, grey: bool = False, max_side: int | None = None, cache: int = 32):
+        self.path = Path(path)
+        self.grey = grey
+        self.max_side = max_side
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._cache_size = cache
+        self._cap = None
+        self._next = 0
+        if self.path.is_dir():
+            self._files = sorted(p for p in self.path.iterdir()
+                                 if p.suffix.lower() in IMAGE_SUFFIXES)
+            if not self._files:
+                raise VideoError(f"{self.path}: the folder holds no images "
+                                 f"({', '.join(IMAGE_SUFFIXES)})")
+            first = self._read_image(0)
+            self.fps, self.n_frames = 25.0, len(self._files)
+            self._native = (first.shape[1], first.shape[0])
+        else:
+            self._files = None
+            self._open()
+
+    # -- opening -------------------------------------------------------------------------
+    def _open(self) -> None:
+        if not self.path.exists():
+            raise VideoError(f"{self.path}: no such file")
+        if self.path.stat().st_size == 0:
+            raise VideoError(f"{self.path}: the file is empty")
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            raise VideoError(f"{self.path}: OpenCV cannot open it (corrupt or unknown format)")
+        ok, frame = cap.read()
+        if not ok or frame is None:
+            cap.release()
+            raise VideoError(f"{self.path}: no frame can be decoded (corrupt or empty video)")
+        self.fps = float(cap.get(cv2.CAP_PROP_FPS)) or 25.0
+        self._native = (frame.shape[1], frame.shape[0])
+        self._cap = cap
+        self._next = 1
+        self.n_frames = self._count_frames()
+        self._seek(0)
+
+    def _count_frames(self) -> int:
+        # container counts are often off by a few frames; decoding once is exact
+        n = 1
+        while self._cap.grab():
+            n += 1
+        return n
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+    def __enter__(self) -> VideoReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of the returned frames."""
+        w, h = self._native
+        s = self._scale()
+        return (round(w * s), round(h * s)) if s != 1 else (w, h)
+
+    def _scale(self) -> float:
+        side = max(self._native)
+        return self.max_side / side if self.max_side and side > self.max_side else 1.0
+
+    # -- reading ---------------------------------------------------------------------------
+    def __getitem__(self, index: int) -> np.ndarray:
+        if not isinstance(index, int | np.integer):
+            raise TypeError(f"frame index must be an integer, got {type(index).__name__}")
+        index = int(index)
+        if index < 0:
+            index += self.n_frames
+        if not 0 <= index < self.n_frames:
+            raise IndexError(f"frame {index} is outside 0..{self.n_frames - 1} of {self.path}")
+        if index in self._cache:
+            self._cache.move_to_end(index)
+            return self._cache[index]
+        frame = self._read_image(index) if self._files is not None else self._read_video(index)
+        frame = self._convert(frame)
+        frame.setflags(write=False)
+        self._cache[index] = frame
+        if len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return frame
+
+    def __iter__(self):
+        for i in range(self.n_frames):
+            yield self[i]
+
+    def _read_image(self, index: int) -> np.ndarray:
+        img = cv2.imread(str(self._files[index]), cv2.IMREAD_COLOR)
+        if img is None:
+            raise VideoError(f"{self._files[index]}: cannot be read as an image")
+        return img
+
+    def _seek(self, index: int) -> None:
+        self._cap.set(cv2.CAP_PROP_POS_FRAMES, index)
+        self._next = int(self._cap.get(cv2.CAP_PROP_POS_FRAMES))
+        if self._next != index:  # the backend landed elsewhere: restart and decode forward
+            self._cap.release()
+            self._cap = cv2.VideoCapture(str(self.path))
+            self._next = 0
+
+    def _read_video(self, index: int) -> np.ndarray:
+        if self._cap is None:
+            raise VideoError(f"{self.path}: the reader is closed")
+        if index < self._next or index > self._next + 64:
+            self._seek(index)
+        while self._next < index:
+            if not self._cap.grab():
+                raise VideoError(f"{self.path}: decoding stopped at frame {self._next}")
+            self._next += 1
+        ok, frame = self._cap.read()
+        if not ok:
+            raise VideoError(f"{self.path}: frame {index} cannot be decoded")
+        self._next += 1
+        return frame
+
+    def _convert(self, frame: np.ndarray) -> np.ndarray:
+        if frame.ndim == 2:
+            frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+        s = self._scale()
+        if s != 1:
+            frame = cv2.resize(frame, self.size, interpolation=cv2.INTER_AREA)
+        if self.grey:
+            frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        return frame
+
+
+def open_video(path, **kwargs) -> VideoReader:
+    """A VideoReader for a file with a video suffix or an image folder."""
+    path = Path(path)
+    if not path.is_dir() and path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise VideoError(f"{path}: not a video ({', '.join(VIDEO_SUFFIXES)}) or image folder")
+    return VideoReader(path, **kwargs)

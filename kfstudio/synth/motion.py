@@ -1,0 +1,212 @@
+"""Joint trajectories: a procedural tennis player, and real Penn Action strokes retargeted.
+
+Poses are built from a few body angles (image convention: 0 deg = +x, 90 deg = down, y down)
+on a front-facing, right-handed figure about ``height`` px tall; the player's right side is
+on the image's left.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import Skeleton
+
+FPS = 25.0
+SKELETON = Skeleton.person()
+J = {name: i for i, name in enumerate(SKELETON.joints)}
+
+# body proportions, times the figure height
+TORSO, NECK_HEAD, SHOULDER, HIP = 0.30, 0.075, 0.11, 0.075
+UPPER_ARM, FOREARM, THIGH, SHIN = 0.16, 0.15, 0.24, 0.24
+
+# angle set of a pose: lean and twist (rad-like units in degrees), limb angles in degrees
+ANGLES = ("lean", "twist", "r_ua", "r_fa", "l_ua", "l_fa", "r_th", "r_sh", "l_th", "l_sh", "drop")
+
+STANDBY = dict(lean=0, twist=0, r_ua=105, r_fa=40, l_ua=75, l_fa=140,
+               r_th=100, r_sh=92, l_th=80, l_sh=88, drop=8)
+# key poses of the strokes; the forehand swings the right arm from the player's right
+# (image left) across the front to a follow-through over the left shoulder
+FOREHAND = (
+    dict(lean=-3, twist=-45, r_ua=160, r_fa=195, l_ua=20, l_fa=5, drop=12),  # backswing
+    dict(lean=2, twist=0, r_ua=100, r_fa=55, l_ua=60, l_fa=100, drop=14),  # contact
+    dict(lean=5, twist=45, r_ua=-50, r_fa=-150, l_ua=110, l_fa=80, drop=10),  # follow-through
+)
+FOREHAND_TIMES = (0.50, 0.20, 0.25, 0.55)  # s: to backswing, contact, follow, back to standby
+BACKHAND = (
+    dict(lean=3, twist=45, r_ua=45, r_fa=15, l_ua=50, l_fa=25, drop=12),  # backswing
+    dict(lean=0, twist=0, r_ua=95, r_fa=150, l_ua=85, l_fa=150, drop=14),  # contact
+    dict(lean=-5, twist=-40, r_ua=220, r_fa=250, l_ua=140, l_fa=200, drop=10),  # follow
+)
+BACKHAND_TIMES = (0.50, 0.20, 0.25, 0.55)
+STROKES = {"forehand": (FOREHAND, FOREHAND_TIMES), "backhand": (BACKHAND, BACKHAND_TIMES)}
+
+
+def pose_from_angles(a: dict, pelvis, height: float) -> np.ndarray:
+    """(14, 2) joint positions from an angle set (see ANGLES) and the pelvis position."""
+    def ray(origin, deg, length):
+        t = np.deg2rad(deg)
+        return origin + length * height * np.array([np.cos(t), np.sin(t)])
+
+    out = np.zeros((len(SKELETON.joints), 2))
+    pelvis = np.asarray(pelvis, dtype=np.float64) + [0.0, a["drop"]]
+    twist = np.deg2rad(a["twist"])
+    neck = ray(pelvis, -90 + a["lean"], TORSO)
+    out[J["neck"]] = neck
+    out[J["head"]] = ray(neck, -90 + 1.5 * a["lean"], NECK_HEAD + 0.04)
+    half = SHOULDER * height * np.cos(twist)
+    out[J["r_shoulder"]] = neck + [-half, 2.0 * np.sin(twist)]
+    out[J["l_shoulder"]] = neck + [half, -2.0 * np.sin(twist)]
+    hip_half = HIP * height * np.cos(0.5 * twist)
+    out[J["r_hip"]] = pelvis + [-hip_half, 0.0]
+    out[J["l_hip"]] = pelvis + [hip_half, 0.0]
+    for side in ("r", "l"):
+        out[J[f"{side}_elbow"]] = ray(out[J[f"{side}_shoulder"]], a[f"{side}_ua"], UPPER_ARM)
+        out[J[f"{side}_wrist"]] = ray(out[J[f"{side}_elbow"]], a[f"{side}_fa"], FOREARM)
+        out[J[f"{side}_knee"]] = ray(out[J[f"{side}_hip"]], a[f"{side}_th"], THIGH)
+        out[J[f"{side}_ankle"]] = ray(out[J[f"{side}_knee"]], a[f"{side}_sh"], SHIN)
+    return out
+
+
+def _ease(u: np.ndarray) -> np.ndarray:
+    return u * u * (3 - 2 * u)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Joint trajectories with what happened when.
+
+    Attributes:
+        joints: (T, 14, 2) float64 px, NaN where a joint is absent.
+        events: (frame, label) of the first frame of every stroke.
+        racket: whether the right hand holds a racket.
+    """
+
+    joints: np.ndarray
+    events: tuple[tuple[int, str], ...]
+    racket: bool = True
+
+
+def procedural_tennis(
+    seconds: float, rng: np.random.Generator, *, height: float = 200.0, centre=(240.0, 160.0),
+    strokes: list[str] | None = None, gap=(0.8, 1.6),
+) -> Motion:
+    """Standby with forehand and backhand strokes, varied speed and amplitude, body sway.
+
+    Args:
+        strokes: the strokes in order; default: random, about three forehands per backhand.
+        gap: range of the standby time before each stroke, s.
+    """
+    n = max(int(round(seconds * FPS)), 1)
+    keys = [(0.0, STANDBY)]
+    events = []
+    t = rng.uniform(*gap)
+    k = 0
+    while True:
+        if strokes is not None and k >= len(strokes):
+            break
+        kind = strokes[k] if strokes is not None else (
+            "forehand" if rng.random() < 0.75 else "backhand")
+        poses, times = STROKES[kind]
+        speed = rng.uniform(0.85, 1.2)
+        amp = rng.uniform(0.85, 1.1)
+        total = sum(times) / speed
+        if t + total > seconds - 0.2:
+            break
+        keys.append((t, STANDBY))
+        events.append((int(np.ceil(t * FPS)), f"{kind}_start"))
+        tt = t
+        for pose, dt in zip(poses, times, strict=False):
+            tt += dt / speed
+            keys.append((tt, {a: STANDBY[a] + amp * (pose.get(a, STANDBY[a]) - STANDBY[a])
+                              for a in ANGLES}))
+        tt += times[-1] / speed
+        keys.append((tt, STANDBY))
+        t = tt + rng.uniform(*gap)
+        k += 1
+    keys.append((max(seconds, keys[-1][0] + 1e-3), STANDBY))
+    times_k = np.array([kt for kt, _ in keys])
+    values = np.array([[p[a] for a in ANGLES] for _, p in keys], dtype=np.float64)
+    frame_t = np.arange(n) / FPS
+    seg = np.clip(np.searchsorted(times_k, frame_t, side="right") - 1, 0, len(keys) - 2)
+    u = _ease(np.clip((frame_t - times_k[seg]) / (times_k[seg + 1] - times_k[seg]), 0, 1))
+    angles = values[seg] + (values[seg + 1] - values[seg]) * u[:, None]
+    phase = rng.uniform(0, 2 * np.pi, 2)
+    sway = np.column_stack([4.0 * np.sin(2 * np.pi * frame_t / 2.3 + phase[0]),
+                            1.5 * np.sin(2 * np.pi * frame_t / 0.9 + phase[1])])
+    joints = np.stack([
+        pose_from_angles(dict(zip(ANGLES, angles[f], strict=True)), np.add(centre, sway[f]),
+                         height)
+        for f in range(n)
+    ])
+    return Motion(joints, tuple(events))
+
+
+PENN_JOINTS = ("head", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist",
+               "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
+PENN_FPS = 30.0
+# our bones as (parent, child, length / height); the shoulders and hips hang off the
+# neck and pelvis with half widths
+_BONES = (("neck", "head", NECK_HEAD + 0.04), ("r_shoulder", "r_elbow", UPPER_ARM),
+          ("r_elbow", "r_wrist", FOREARM), ("l_shoulder", "l_elbow", UPPER_ARM),
+          ("l_elbow", "l_wrist", FOREARM), ("r_hip", "r_knee", THIGH),
+          ("r_knee", "r_ankle", SHIN), ("l_hip", "l_knee", THIGH), ("l_knee", "l_ankle", SHIN))
+
+
+def _fill_gaps(track: np.ndarray) -> np.ndarray:
+    """Linear interpolation over time of NaN entries of a (T, 2) track (edges held)."""
+    ok = np.all(np.isfinite(track), axis=1)
+    if ok.all() or not ok.any():
+        return track
+    t = np.arange(len(track))
+    return np.column_stack([np.interp(t, t[ok], track[ok, c]) for c in (0, 1)])
+
+
+def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0),
+                  fps_in: float = PENN_FPS, hold: float = 0.6, label: str = "forehand_start"):
+    """Penn Action joints (T, 13, 2) onto the renderer's skeleton, resampled to 25 fps.
+
+    Bone directions and foreshortening (length relative to the bone's longest appearance)
+    come from the labels; bone lengths from the renderer's body. Entries that are not finite
+    or are (0, 0) are treated as missing and interpolated over time; a joint missing in
+    every frame stays NaN (absent). ``hold`` s of the first and last pose pad the stroke.
+    """
+    xy = np.array(xy, dtype=np.float64)
+    if xy.ndim != 3 or xy.shape[1:] != (13, 2):
+        raise ValueError(f"Penn Action joints must have shape (T, 13, 2), got {xy.shape}")
+    xy[np.all(xy == 0, axis=2)] = np.nan
+    xy = np.stack([_fill_gaps(xy[:, j]) for j in range(13)], axis=1)
+    t_in = np.arange(len(xy)) / fps_in
+    t_out = np.arange(0.0, t_in[-1] + 1e-9, 1.0 / FPS)
+    xy = np.stack([[np.interp(t_out, t_in, xy[:, j, c]) for c in (0, 1)] for j in range(13)])
+    xy = xy.transpose(2, 0, 1)  # (T', 13, 2)
+    src = {name: xy[:, i] for i, name in enumerate(PENN_JOINTS)}
+    src["neck"] = 0.5 * (src["l_shoulder"] + src["r_shoulder"])
+    src["pelvis"] = 0.5 * (src["l_hip"] + src["r_hip"])
+    torso = np.linalg.norm(src["neck"] - src["pelvis"], axis=1)
+    scale = height * TORSO / max(float(np.nanpercentile(torso, 90)), 1e-6)
+    pelvis = src["pelvis"] * scale
+    pelvis = pelvis - np.nanmean(pelvis, axis=0) + centre
+    out = np.full((len(xy), len(SKELETON.joints), 2), np.nan)
+    out[:, J["neck"]] = pelvis + _bone(src["pelvis"], src["neck"], TORSO * height)
+    for side, hw in (("shoulder", SHOULDER), ("hip", HIP)):
+        base = out[:, J["neck"]] if side == "shoulder" else pelvis
+        half = 0.5 * _bone(src[f"r_{side}"], src[f"l_{side}"], 2 * hw * height)
+        out[:, J[f"r_{side}"]] = base - half
+        out[:, J[f"l_{side}"]] = base + half
+    for parent, child, length in _BONES:
+        out[:, J[child]] = out[:, J[parent]] + _bone(src[parent], src[child], length * height)
+    n_hold = int(round(hold * FPS))
+    out = np.concatenate([np.repeat(out[:1], n_hold, 0), out, np.repeat(out[-1:], n_hold, 0)])
+    return Motion(out, ((n_hold, label),))
+
+
+def _bone(a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
+    """Vectors a -> b rescaled to ``length`` x their foreshortening (T, 2)."""
+    v = b - a
+    norm = np.linalg.norm(v, axis=1)
+    ref = np.nanpercentile(norm, 95) if np.isfinite(norm).any() else np.nan
+    shrink = np.clip(norm / max(ref, 1e-6), 0.3, 1.0)
+    unit = v / np.maximum(norm, 1e-9)[:, None]
+    return unit * (length * shrink)[:, None]

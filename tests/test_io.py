@@ -1,0 +1,82 @@
+import numpy as np
+import pytest
+
+from kfstudio.io import VideoError, open_video, write_video
+from kfstudio.io.atomic import atomic_path
+
+
+def test_missing_empty_and_corrupt_videos_are_named(tmp_path):
+    with pytest.raises(VideoError, match="no such file"):
+        open_video(tmp_path / "none.mp4")
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    with pytest.raises(VideoError, match="empty"):
+        open_video(tmp_path / "empty.mp4")
+    (tmp_path / "bad.mp4").write_bytes(b"\x00garbage" * 100)
+    with pytest.raises(VideoError, match="corrupt"):
+        open_video(tmp_path / "bad.mp4")
+    with pytest.raises(VideoError, match="not a video"):
+        open_video(tmp_path / "notes.txt")
+    (tmp_path / "imgs").mkdir()
+    with pytest.raises(VideoError, match="no images"):
+        open_video(tmp_path / "imgs")
+
+
+def test_image_folder_grey_and_downscale(tmp_path):
+    import cv2
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(5):
+        cv2.imwrite(str(folder / f"{i:03d}.png"), np.full((200, 400, 3), i * 40, np.uint8))
+    with open_video(folder, grey=True, max_side=100) as video:
+        assert len(video) == 5 and video.size == (100, 50)
+        assert video[3].shape == (50, 100) and video[3][0, 0] == 120
+        assert video[-1][0, 0] == 160
+        with pytest.raises(IndexError, match="outside"):
+            video[5]
+
+
+def test_written_video_reads_back_frame_for_frame(tmp_path):
+    rng = np.random.default_rng(0)
+    frames = [np.full((64, 96, 3), 8 * i, np.int16) for i in range(30)]
+    frames = [np.clip(f + rng.integers(0, 5, f.shape), 0, 255).astype(np.uint8) for f in frames]
+    assert write_video(tmp_path / "v.mp4", frames, 29.97, (96, 64)) == 30
+    with open_video(tmp_path / "v.mp4") as video:
+        assert len(video) == 30 and video.fps == pytest.approx(29.97, abs=0.01)
+        means = [float(video[i].mean()) for i in (29, 0, 15)]
+    expected = [frames[i].mean() for i in (29, 0, 15)]
+    assert means == pytest.approx(expected, abs=3)
+
+
+def test_atomic_write_keeps_the_old_file_on_failure(tmp_path):
+    target = tmp_path / "x.txt"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("crash")
+    assert target.read_text() == "old"
+    assert list(tmp_path.iterdir()) == [target]
+
+
+@pytest.mark.shared_data
+def test_weizmann_and_pose2sim_readers(shared_data):
+    from kfstudio.io.shared import (
+        pose2sim_video,
+        read_pose2sim_keypoints,
+        read_weizmann_masks,
+        weizmann_frames_dir,
+    )
+
+    masks = read_weizmann_masks("eli_jack")
+    assert masks.shape == (51, 144, 180) and masks.dtype == bool
+    with open_video(weizmann_frames_dir("eli_jack")) as video:
+        assert len(video) == 51 and video.size == (180, 144)
+    with open_video(pose2sim_video(1), max_side=480) as video:
+        assert len(video) == 100 and video.fps == pytest.approx(60, abs=0.5)
+        size = video.size
+    truth = read_pose2sim_keypoints(1, 60.0, size, scale=size[1] / 1920)
+    assert truth.n_frames == 100 and truth.source["kind"] == "estimator"
+    seen = truth.joints[:, :, 2] > 0
+    assert seen.mean() > 0.8
+    xy = truth.joints[seen][:, :2]
+    assert (xy[:, 0] >= 0).all() and (xy[:, 0] < size[0]).all() and (xy[:, 1] < size[1]).all()

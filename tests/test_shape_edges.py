@@ -1,0 +1,70 @@
+import cv2
+import numpy as np
+import pytest
+
+from kfstudio.shape import edges_from_image, edges_from_mask, edges_from_polyline, region_box
+from kfstudio.synth.outline import REST_ANGLES, joint_positions
+
+
+def _figure_mask(size=(300, 240)):
+    mask = np.zeros(size, np.uint8)
+    pos = joint_positions(REST_ANGLES, origin=(120.0, 150.0))
+    from kfstudio.synth.outline import LIMBS
+
+    for a, b, r in LIMBS:
+        cv2.line(mask, tuple(np.round(pos[a]).astype(int)), tuple(np.round(pos[b]).astype(int)),
+                 1, int(2 * r))
+    return mask
+
+
+def test_mask_contours_give_a_person_sized_edge_set():
+    mask = _figure_mask()
+    e = edges_from_mask(mask)
+    assert 100 <= len(e) <= 220
+    ys, xs = np.nonzero(mask)
+    assert e.points[:, 0].min() >= xs.min() - 1 and e.points[:, 1].max() <= ys.max() + 1
+    assert e.part is not None
+
+
+def test_mask_with_a_hole_has_inner_contour():
+    mask = np.zeros((100, 100), np.uint8)
+    mask[10:90, 10:90] = 1
+    mask[40:60, 40:60] = 0
+    e = edges_from_mask(mask)
+    assert len(np.unique(e.part)) == 2
+
+
+def test_image_edges_follow_the_boundary_and_tangents_are_smooth():
+    img = np.zeros((200, 200), np.uint8)
+    cv2.circle(img, (100, 100), 60, 255, -1)
+    e = edges_from_image(img, step=4)
+    r = np.hypot(*(e.points - 100).T)
+    assert np.all(np.abs(r - 60) < 2.5)
+    # tangent of a circle is perpendicular to the radius
+    radial = np.arctan2(e.points[:, 1] - 100, e.points[:, 0] - 100)
+    err = np.abs(np.mod(e.angles - radial - np.pi / 2 + np.pi / 2, np.pi) - np.pi / 2)
+    assert np.median(err) < np.deg2rad(6)
+    # each edge pixel is taken once even though findContours walks open edges twice
+    assert len(np.unique(np.round(e.points), axis=0)) >= 0.95 * len(e)
+
+
+def test_region_halves():
+    assert region_box((0, 0, 10, 20), "upper") == (0, 0, 10, 10)
+    assert region_box((0, 0, 10, 20), "lower") == (0, 10, 10, 20)
+    with pytest.raises(ValueError, match="unknown region"):
+        region_box((0, 0, 1, 1), "left")
+    img = np.zeros((100, 100), np.uint8)
+    cv2.rectangle(img, (20, 20), (80, 80), 255, -1)
+    upper = edges_from_image(img, (10, 10, 90, 90), region="upper")
+    assert len(upper) and upper.points[:, 1].max() <= 50
+
+
+def test_polyline_resampling():
+    square = [[0, 0], [40, 0], [40, 40], [0, 40]]
+    e = edges_from_polyline(square, step=4)
+    assert len(e) == 40
+    on_top = (e.points[:, 1] == 0) & (e.points[:, 0] < 40)  # the corner starts the next side
+    np.testing.assert_allclose(e.angles[on_top], 0.0)
+    with pytest.raises(ValueError, match="shape"):
+        edges_from_polyline([1, 2, 3])
+    assert len(edges_from_polyline([[1, 1]])) == 0

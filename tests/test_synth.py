@@ -1,0 +1,127 @@
+import json
+
+import numpy as np
+import pytest
+
+from kfstudio.cli import main
+from kfstudio.io import open_video, read_masks, read_truth
+from kfstudio.io.truth import TruthFormatError, truth_to_dict, write_truth
+from kfstudio.synth.motion import SKELETON, procedural_tennis, retarget_penn
+from kfstudio.synth.render import RenderOptions, render_sequence
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    out = tmp_path_factory.mktemp("clip")
+    assert main(["synth", "--out", str(out), "--seconds", "6", "--seed", "3",
+                 "--strokes", "F,B", "--size", "320x240"]) == 0
+    return out
+
+
+def test_video_has_exactly_n_frames_and_truth_round_trips(clip, tmp_path):
+    truth = read_truth(clip / "truth.json")
+    assert truth.n_frames == 150 and truth.fps == 25.0
+    with open_video(clip / "video.mp4") as video:
+        assert len(video) == truth.n_frames
+        assert video.size == (320, 240)
+        frames = list(video)
+    assert len(frames) == truth.n_frames
+    assert [lab for _, lab in truth.events] == ["forehand_start", "backhand_start"]
+    write_truth(tmp_path / "t.json", truth)
+    again = read_truth(tmp_path / "t.json")
+    np.testing.assert_allclose(again.joints, truth.joints)
+    assert truth_to_dict(again) == truth_to_dict(truth)
+
+
+def test_random_access_equals_sequential_decoding(clip):
+    with open_video(clip / "video.mp4", cache=2) as video:
+        frames = [f.copy() for f in video]
+        rng = np.random.default_rng(0)
+        for i in rng.integers(0, len(frames), 25):
+            np.testing.assert_array_equal(video[int(i)], frames[int(i)])
+
+
+def test_visible_joints_lie_on_the_rendered_person(clip):
+    truth = read_truth(clip / "truth.json")
+    masks = read_masks(clip / "masks.npz")
+    assert masks.shape == (150, 240, 320)
+    n_visible = 0
+    for f in range(truth.n_frames):
+        for x, y, v in truth.joints[f]:
+            if v == 2:
+                assert masks[f, int(round(y)), int(round(x))]
+                n_visible += 1
+        x0, y0, x1, y1 = truth.boxes[f]
+        ys, xs = np.nonzero(masks[f])
+        assert (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1) == (x0, y0, x1, y1)
+    assert n_visible > 0.8 * truth.n_frames * len(SKELETON.joints)
+
+
+def test_same_seed_same_output(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        assert main(["synth", "--out", str(out), "--seconds", "1", "--seed", "9",
+                     "--size", "160x120"]) == 0
+    assert (a / "truth.json").read_bytes() == (b / "truth.json").read_bytes()
+    with open_video(a / "video.mp4") as va, open_video(b / "video.mp4") as vb:
+        for fa, fb in zip(va, vb, strict=True):
+            np.testing.assert_array_equal(fa, fb)
+
+
+def test_nan_joints_are_marked_absent_and_wrong_shapes_are_refused():
+    motion = procedural_tennis(0.4, np.random.default_rng(0), height=100, centre=(80, 60))
+    joints = motion.joints.copy()
+    joints[:, SKELETON.index("l_wrist")] = np.nan
+    from dataclasses import replace
+
+    frames = list(render_sequence(replace(motion, joints=joints),
+                                  RenderOptions(160, 120, person_height=100), 0))
+    assert all(fr.joints[SKELETON.index("l_wrist"), 2] == 0 for fr in frames)
+    with pytest.raises(ValueError, match="shape"):
+        list(render_sequence(replace(motion, joints=joints[:, :10]), RenderOptions(), 0))
+    with pytest.raises(ValueError, match=r"\(T, 13, 2\)"):
+        retarget_penn(np.zeros((10, 12, 2)))
+
+
+def test_strokes_follow_the_requested_order_and_timing():
+    rng = np.random.default_rng(1)
+    m = procedural_tennis(20, rng, strokes=["forehand"] * 4 + ["backhand"])
+    labels = [lab for _, lab in m.events]
+    assert labels == ["forehand_start"] * 4 + ["backhand_start"]
+    starts = np.array([f for f, _ in m.events])
+    assert np.all(np.diff(starts) >= 25 * 1.2)  # a stroke lasts about 1.5 s at 25 fps
+
+
+def test_truth_errors_name_the_problem(tmp_path):
+    p = tmp_path / "t.json"
+    p.write_text("{nope")
+    with pytest.raises(TruthFormatError, match="not valid JSON"):
+        read_truth(p)
+    p.write_text(json.dumps({"format": "kfstudio-truth", "format_version": 9}))
+    with pytest.raises(TruthFormatError, match="newer kfstudio"):
+        read_truth(p)
+
+
+def test_bad_cli_arguments_exit_with_a_message(tmp_path, capsys):
+    assert main(["synth", "--out", str(tmp_path), "--size", "big"]) == 2
+    assert "--size" in capsys.readouterr().err
+    assert main(["synth", "--out", str(tmp_path), "--motion", "mocap"]) == 2
+
+
+@pytest.mark.shared_data
+def test_penn_strokes_render(shared_data, tmp_path):
+    from kfstudio.io.shared import penn_ids, read_penn
+
+    ids = penn_ids("tennis_forehand")
+    assert len(ids) == 157 and len(penn_ids("tennis_serve")) == 186
+    penn = read_penn(ids[0])
+    assert penn.joints.shape[1:] == (13, 2) and penn.action == "tennis_forehand"
+    motion = retarget_penn(penn.joints, height=120, centre=(120, 90))
+    assert np.isfinite(motion.joints).all()
+    # retargeted bones have the renderer's lengths (up to foreshortening, never longer)
+    upper = np.linalg.norm(motion.joints[:, SKELETON.index("r_elbow")]
+                           - motion.joints[:, SKELETON.index("r_shoulder")], axis=1)
+    assert upper.max() <= 0.16 * 120 + 1e-6
+    assert main(["synth", "--out", str(tmp_path), "--motion", f"penn:{ids[1]}",
+                 "--size", "240x180"]) == 0
+    assert read_truth(tmp_path / "truth.json").events[0][1] == "forehand_start"
