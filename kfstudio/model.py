@@ -133,3 +133,122 @@ class Skeleton:
         parents = (1, -1, 1, 1, 2, 3, 4, 5, -1, 8, 8, 9, 10, 11)
         mirror = (0, 1, 3, 2, 5, 4, 7, 6, 9, 8, 11, 10, 13, 12)
         return Skeleton(joints, edges, parents, tuple(range(8)), tuple(range(8, 14)), mirror)
+
+
+BODY_HALVES = ("upper", "lower", "whole")
+
+
+@dataclass(frozen=True, eq=False)
+class Keyframe:
+    """One hand-made key frame.
+
+    Attributes:
+        name: unique within its library, e.g. "forehand_start".
+        half: "upper", "lower" or "whole": which part of the body it is matched for.
+        source: the video it was taken from (a name or path, for provenance).
+        frame: frame index in that video.
+        box: (x0, y0, x1, y1) px, the person's region of interest in the frame.
+        edges: the key frame's edge points (frame coordinates).
+        joints: (J, 3) float64, x, y, visible (0 or 1) per skeleton joint.
+        support: per joint, indices into ``edges`` whose correspondences move the joint.
+        crop: (h, w, 3) uint8 BGR image of the box, or None.
+        silhouettes: traced polylines, each (m, 2) float64 px.
+        patches: (J, L, L, 3) uint8 colour patches at the joints, or None.
+        mirrored: whether this is the mirror image of another key frame.
+        step: edge sampling step (px along an edge chain) of the key frame; frames matched
+            to it are sampled with the same step.
+    """
+
+    name: str
+    half: str
+    source: str
+    frame: int
+    box: tuple[float, float, float, float]
+    edges: EdgeSet
+    joints: np.ndarray
+    support: tuple[np.ndarray, ...]
+    crop: np.ndarray | None = None
+    silhouettes: tuple[np.ndarray, ...] = ()
+    patches: np.ndarray | None = None
+    mirrored: bool = False
+    step: int = 4
+
+    def __post_init__(self) -> None:
+        if not self.name or not isinstance(self.name, str):
+            raise ValueError("a key frame needs a non-empty name")
+        if self.half not in BODY_HALVES:
+            raise ValueError(f"key frame {self.name!r}: half must be one of {BODY_HALVES}, "
+                             f"got {self.half!r}")
+        joints = np.asarray(self.joints, dtype=np.float64)
+        if joints.ndim != 2 or joints.shape[1] != 3:
+            raise ValueError(f"key frame {self.name!r}: joints must be (J, 3), got {joints.shape}")
+        object.__setattr__(self, "joints", joints)
+        if len(self.support) != len(joints):
+            raise ValueError(f"key frame {self.name!r}: {len(self.support)} support lists for "
+                             f"{len(joints)} joints")
+        for j, s in enumerate(self.support):
+            if len(s) and (np.min(s) < 0 or np.max(s) >= len(self.edges)):
+                raise ValueError(f"key frame {self.name!r}: support of joint {j} refers to "
+                                 f"edge points outside 0..{len(self.edges) - 1}")
+        x0, y0, x1, y1 = self.box
+        if not (x1 > x0 and y1 > y0):
+            raise ValueError(f"key frame {self.name!r}: box {self.box} is empty")
+
+
+@dataclass(frozen=True, eq=False)
+class Library:
+    """Key frames of one action with their skeleton."""
+
+    skeleton: Skeleton
+    keyframes: tuple[Keyframe, ...]
+
+    def __post_init__(self) -> None:
+        names = [k.name for k in self.keyframes]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"key frame names must be unique; repeated: {dupes}")
+        for k in self.keyframes:
+            if len(k.joints) != len(self.skeleton.joints):
+                raise ValueError(f"key frame {k.name!r} has {len(k.joints)} joints, the "
+                                 f"skeleton {len(self.skeleton.joints)}")
+
+    def names(self, half: str | None = None) -> list[str]:
+        return [k.name for k in self.keyframes if half is None or k.half == half]
+
+    def get(self, name: str) -> Keyframe:
+        for k in self.keyframes:
+            if k.name == name:
+                return k
+        raise KeyError(f"no key frame named {name!r}; the library has {self.names()}")
+
+
+PROVENANCE = ("none", "keyframe", "matched", "user")
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """Per-frame results of tracking one video.
+
+    Attributes:
+        keyframe_names: names of the library's key frames, indexing ``distances``.
+        halves: the body halves tracked, e.g. ("upper", "lower").
+        chosen: (N, H) int32 index of the key frame chosen per frame and half (-1: none).
+        distances: (N, K) float32 matching distance of every key frame (inf: no match).
+        joints: (N, J, 4) float32: x, y, visible, confidence.
+        provenance: (N, J) uint8 index into PROVENANCE.
+    """
+
+    skeleton: Skeleton
+    fps: float
+    video: str
+    keyframe_names: tuple[str, ...]
+    halves: tuple[str, ...]
+    chosen: np.ndarray
+    distances: np.ndarray
+    joints: np.ndarray
+    provenance: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.joints)

@@ -83,6 +83,23 @@ def test_histogram_and_votes_equal_brute_force(n, grid):
     np.testing.assert_array_equal(votes, brute)
 
 
+@pytest.mark.parametrize("rho, radius", [(1.0, None), (0.4, None), (1.0, 45.0), (0.5, 60.0)])
+def test_dense_and_sparse_forms_agree(rho, radius):
+    rng = np.random.default_rng(8)
+    a, b = random_edges(rng, 30), random_edges(rng, 26, grid=True)
+    kw = dict(rho=rho, radius=radius, seed=3)
+    da, sa = (type_histogram(a, representation=r, **kw) for r in ("dense", "sparse"))
+    db, sb = (type_histogram(b, representation=r, **kw) for r in ("dense", "sparse"))
+    assert sa.dense is None and da.sparse is None
+    order_d, order_s = np.argsort(da.codes), np.argsort(sa.codes)
+    np.testing.assert_array_equal(da.codes[order_d], sa.codes[order_s])
+    np.testing.assert_array_equal(da.counts[:, order_d], sa.counts[:, order_s])
+    np.testing.assert_allclose(da.row_norms(), sa.row_norms())
+    expected = vote_matrix(da, db)
+    for ha, hb in ((sa, sb), (da, sb), (sa, db)):
+        np.testing.assert_array_equal(vote_matrix(ha, hb), expected)
+
+
 def test_histogram_rows_and_total():
     rng = np.random.default_rng(1)
     h = type_histogram(random_edges(rng, 30))
@@ -101,11 +118,11 @@ def test_two_workers_equal_one():
     groups = hist_mod._split_work(40, 2)
     assert len(groups) == 2 and sorted(np.concatenate(groups)) == list(range(40))
     results = [hist_mod._kernel.build_counts(*_kernel_args(e, g)) for g in groups]
-    codes, counts, kept = hist_mod._merge(results, 40)
+    codes, counts = hist_mod._merge(results, 40)
     o1, o2 = np.argsort(h1.codes), np.argsort(codes)
     np.testing.assert_array_equal(h1.codes[o1], codes[o2])
     np.testing.assert_array_equal(h1.counts[:, o1], counts[:, o2])
-    assert kept == h1.n_subsets
+    assert sum(r[2] for r in results) == h1.n_subsets
 
 
 def _kernel_args(e, i_values):
@@ -122,7 +139,7 @@ def _kernel_args(e, i_values):
     return (ph, q, _kernel.pair_tables(wrap_angle(ang), ph, q, w, EPS_ANGLE),
             _kernel.triple_table_cached(histogram.normalise_parts(None)), order.astype(np.int64),
             i_values, nbr, n_nbr, adj, False, histogram._seed_mix(0),
-            histogram.sample_threshold(1.0), False, 64)
+            histogram.sample_threshold(1.0), False, 64, False, 0)
 
 
 def _equal_type_pairs(a, b):

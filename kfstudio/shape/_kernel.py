@@ -194,7 +194,7 @@ def _rehash(keys, vals, bits):
 @njit(cache=True, nogil=True)
 def build_counts(
     ph, q, tables, ttable, orig, i_values, nbr, n_nbr, adj, use_radius, seed_mix, threshold,
-    sample, capacity,
+    sample, capacity, listing, list_capacity,
 ):
     """Histogram of the subsets whose leftmost point is in ``i_values``.
 
@@ -202,9 +202,15 @@ def build_counts(
     (all of them, or those within the locality radius; then ``adj`` is the full relation).
 
     Returns (codes (m,) int64 in first-seen order, counts (n, m, 4) int32 with rows by
-    original point index ``orig[rank]``, number of subsets kept).
+    original point index ``orig[rank]``, number of subsets kept, and when ``listing``
+    instead of counting: every kept subset's code (k,) and original point indices in
+    canonical order (k, 4)).
     """
     n = ph.shape[0]
+    sub_codes = np.empty(list_capacity if listing else 0, np.int64)
+    sub_labels = np.empty((list_capacity if listing else 0, 4), np.int32)
+    if listing:
+        capacity = 1
     bits = 12
     while (1 << bits) < 2 * capacity:
         bits += 1
@@ -263,6 +269,21 @@ def build_counts(
                         + tables[OPIDX[pj, pl_], j, l]
                         + tables[OPIDX[pk, pl_], k, l]
                     )
+                    if listing:
+                        if kept == len(sub_codes):
+                            more_c = np.empty(2 * kept + 1024, np.int64)
+                            more_c[:kept] = sub_codes
+                            sub_codes = more_c
+                            more_l = np.empty((2 * kept + 1024, 4), np.int32)
+                            more_l[:kept] = sub_labels
+                            sub_labels = more_l
+                        sub_codes[kept] = code
+                        sub_labels[kept, 0] = orig[i]
+                        sub_labels[kept, pj] = orig[j]
+                        sub_labels[kept, pk] = orig[k]
+                        sub_labels[kept, pl_] = orig[l]
+                        kept += 1
+                        continue
                     # open-addressing lookup of the column of this code
                     mask = (1 << bits) - 1
                     h = np.int64((np.uint64(code) * _GOLDEN) >> np.uint64(64 - bits))
@@ -298,7 +319,8 @@ def build_counts(
                     kept += 1
     for x in range(n):
         _flush_row(counts, buf, x, orig[x], fill[x])
-    return codes[:m], np.ascontiguousarray(counts[:, : 4 * m]).reshape(n, m, 4), kept
+    counts_out = np.ascontiguousarray(counts[:, : 4 * m]).reshape(n, m, 4)
+    return codes[:m], counts_out, kept, sub_codes[:kept], sub_labels[:kept]
 
 
 @njit(cache=True, inline="always")

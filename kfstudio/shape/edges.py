@@ -58,12 +58,66 @@ def _split_unvisited(contour: np.ndarray, visited: np.ndarray) -> list[np.ndarra
     return runs
 
 
+def canny_colour(image: np.ndarray, low: float, high: float) -> np.ndarray:
+    """Canny edges of a grey or colour image; for colour, the gradient at each pixel is the
+    strongest of the three channels' (skin against a blue court barely differs in grey)."""
+    if image.ndim == 2:
+        return cv2.Canny(image, low, high, L2gradient=True)
+    dx = np.stack([cv2.Sobel(image[:, :, c], cv2.CV_16S, 1, 0) for c in range(3)])
+    dy = np.stack([cv2.Sobel(image[:, :, c], cv2.CV_16S, 0, 1) for c in range(3)])
+    mag = dx.astype(np.int32) ** 2 + dy.astype(np.int32) ** 2
+    best = np.argmax(mag, axis=0)[None]
+    gx = np.ascontiguousarray(np.take_along_axis(dx, best, 0)[0])
+    gy = np.ascontiguousarray(np.take_along_axis(dy, best, 0)[0])
+    return cv2.Canny(gx, gy, low, high, L2gradient=True)
+
+
+def edge_chains(image: np.ndarray, box=None, *, region: str = "whole", low: float = 60,
+                high: float = 150, min_chain: int = 8) -> list[np.ndarray]:
+    """Canny edge pixels inside a region of interest, traced into chains (full-image px).
+
+    Each chain is (m, 2) int; every edge pixel belongs to at most one chain.
+    """
+    h, w = image.shape[:2]
+    x0, y0, x1, y1 = region_box(box if box is not None else (0, 0, w, h), region)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return []
+    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    edge_map = canny_colour(crop, low, high)
+    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    visited = np.zeros_like(edge_map, dtype=bool)
+    chains = []
+    for contour in contours:
+        for run in _split_unvisited(contour[:, 0, :], visited):
+            if len(run) >= min_chain:
+                chains.append(run + (x0, y0))
+    return chains
+
+
+def step_for(n_pixels: int, target: int) -> int:
+    """The sampling step that keeps about ``target`` points of ``n_pixels`` edge pixels."""
+    return max(1, int(np.ceil(n_pixels / max(target, 1))))
+
+
+def edges_from_chains(chains: list[np.ndarray], step: int) -> EdgeSet:
+    pts, angs = [], []
+    for chain in chains:
+        p, a = _chain_samples(chain, step, closed=False)
+        pts.append(p)
+        angs.append(a)
+    if not pts:
+        return EdgeSet.empty()
+    return EdgeSet(np.concatenate(pts), np.concatenate(angs))
+
+
 def edges_from_image(
     image: np.ndarray,
     box=None,
     *,
     region: str = "whole",
-    step: int = 4,
+    step: int | str = 4,
+    target: int = 150,
     low: float = 60,
     high: float = 150,
     min_chain: int = 8,
@@ -74,35 +128,21 @@ def edges_from_image(
         image: (H, W) grey or (H, W, 3) BGR uint8.
         box: (x0, y0, x1, y1) px region of interest, or None for the whole image.
         region: "whole", "upper" or "lower" half of the box.
-        step: keep every step-th chain pixel.
+        step: keep every step-th chain pixel; "auto" picks the step that keeps about
+            ``target`` points (a fixed step gives too few points on small frames and too
+            many on large ones).
         low, high: Canny thresholds (L2 gradient).
         min_chain: chains shorter than this many pixels are dropped (speckle).
 
     Returns:
         Edge points in full-image coordinates; empty when the region is empty.
     """
-    if step < 1:
-        raise ValueError(f"step must be >= 1, got {step}")
-    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    h, w = grey.shape
-    x0, y0, x1, y1 = region_box(box if box is not None else (0, 0, w, h), region)
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-    if x1 - x0 < 3 or y1 - y0 < 3:
-        return EdgeSet.empty()
-    crop = np.ascontiguousarray(grey[y0:y1, x0:x1])
-    edge_map = cv2.Canny(crop, low, high, L2gradient=True)
-    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-    visited = np.zeros_like(edge_map, dtype=bool)
-    pts, angs = [], []
-    for contour in contours:
-        for run in _split_unvisited(contour[:, 0, :], visited):
-            if len(run) >= min_chain:
-                p, a = _chain_samples(run, step, closed=False)
-                pts.append(p + (x0, y0))
-                angs.append(a)
-    if not pts:
-        return EdgeSet.empty()
-    return EdgeSet(np.concatenate(pts), np.concatenate(angs))
+    if step != "auto" and (not isinstance(step, int | np.integer) or step < 1):
+        raise ValueError(f"step must be a positive integer or 'auto', got {step!r}")
+    chains = edge_chains(image, box, region=region, low=low, high=high, min_chain=min_chain)
+    if step == "auto":
+        step = step_for(sum(len(c) for c in chains), target)
+    return edges_from_chains(chains, int(step))
 
 
 def edges_from_mask(mask: np.ndarray, *, step: int = 4, min_chain: int = 8) -> EdgeSet:

@@ -8,39 +8,66 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..model import EdgeSet
 from . import _kernel
 from .definition import EPS_ANGLE, digit_weights, normalise_parts, tangent_lines, wrap_angle
 
-MAX_POINTS = 65535  # subset keys for sampling pack 16 bits per index
+MAX_POINTS = 65535
+SPARSE_LIMIT = 4_000_000  # kept subsets up to which the sparse form is built  # subset keys for sampling pack 16 bits per index
 
 
 @dataclass(frozen=True, eq=False)
 class TypeHistogram:
-    """Sparse-by-type histogram of the 4-subsets of one edge set.
+    """Histogram of the 4-subsets of one edge set, dense or sparse (same meaning).
 
     Attributes:
         edges: the edge set it was built from.
         codes: (m,) int64, the distinct type codes present (no particular order).
-        counts: (n, m, 4) int32; counts[i, c, r] = subsets of type codes[c] in which point i
-            has canonical position r. ``counts.reshape(n, 4 m)`` is H.
         rho: sampling probability used (1.0 = every subset).
         radius: locality radius in px used, or None.
         seed: sampling seed.
         parts: type parts in the code.
         n_subsets: number of subsets counted.
+        dense: (n, m, 4) int32 or None; dense[i, c, r] = subsets of type codes[c] in which
+            point i has canonical position r. ``dense.reshape(n, 4 m)`` is H.
+        sparse: H as a scipy.sparse CSR matrix (n, 4 m) of float64, or None.
     """
 
     edges: EdgeSet
     codes: np.ndarray
-    counts: np.ndarray
     rho: float
     radius: float | None
     seed: int
     parts: tuple[str, ...]
     n_subsets: int
+    dense: np.ndarray | None = None
+    sparse: sp.csr_matrix | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.edges)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """H as a dense (n, m, 4) int32 array (built from the sparse form when needed)."""
+        if self.dense is not None:
+            return self.dense
+        if "dense" not in self._cache:
+            dense = self.sparse.toarray().astype(np.int32).reshape(self.n_points, -1, 4)
+            self._cache["dense"] = dense
+        return self._cache["dense"]
+
+    def csr(self) -> sp.csr_matrix:
+        """H as a sparse (n, 4 m) float64 matrix."""
+        if self.sparse is not None:
+            return self.sparse
+        if "csr" not in self._cache:
+            self._cache["csr"] = sp.csr_matrix(
+                self.dense.reshape(self.n_points, -1).astype(np.float64))
+        return self._cache["csr"]
 
     def by_type(self, dtype=np.float64) -> np.ndarray:
         """H transposed to (m, 4, n) in ``dtype``, cached: gathering the types two shapes
@@ -50,10 +77,6 @@ class TypeHistogram:
             self._cache[key] = np.ascontiguousarray(self.counts.transpose(1, 2, 0), dtype=dtype)
         return self._cache[key]
 
-    @property
-    def n_points(self) -> int:
-        return len(self.edges)
-
     def matrix(self) -> np.ndarray:
         """H as a dense (n, 4 m) float64 array, columns ordered (type, position)."""
         return self.counts.reshape(self.n_points, -1).astype(np.float64)
@@ -61,10 +84,14 @@ class TypeHistogram:
     def row_norms(self) -> np.ndarray:
         """Euclidean norm of every row of H, (n,) float64."""
         if "norms" not in self._cache:
-            # any cached copy will do (float32 holds these integers exactly up to 2^24)
-            cached = [v for k, v in self._cache.items() if k != "norms"]
-            c = cached[0] if cached else self.counts.transpose(1, 2, 0)
-            self._cache["norms"] = np.sqrt(np.einsum("mri,mri->i", c, c, dtype=np.float64))
+            if self.dense is None:
+                h = self.sparse
+                norms = np.sqrt(np.asarray(h.multiply(h).sum(axis=1)).ravel())
+            else:
+                c = self._cache.get("<f4", self.dense)
+                axes = "mri,mri->i" if c is not self.dense else "imr,imr->i"
+                norms = np.sqrt(np.einsum(axes, c, c, dtype=np.float64))
+            self._cache["norms"] = norms
         return self._cache["norms"]
 
     def same_sampling(self, other: TypeHistogram) -> bool:
@@ -110,13 +137,18 @@ def type_histogram(
     seed: int = 0,
     parts=None,
     workers: int | None = None,
+    representation: str = "auto",
 ) -> TypeHistogram:
     """Build H for ``edges``.
 
     With the defaults every 4-subset is counted exactly once. ``rho`` < 1 keeps each subset
     with probability rho, decided by a hash of its (original) point indices and ``seed``;
     ``radius`` keeps only subsets whose pairwise distances are all <= radius (px).
+    ``representation`` "dense", "sparse" or "auto" (sparse when few subsets are kept, as
+    with locality or sampling: then most entries of a dense H would be zero).
     """
+    if representation not in ("auto", "dense", "sparse"):
+        raise ValueError(f"representation must be auto, dense or sparse, got {representation!r}")
     _check_edges(edges)
     if not 0.0 < rho <= 1.0:
         raise ValueError(f"rho must be in (0, 1], got {rho}")
@@ -133,18 +165,22 @@ def type_histogram(
     tables = _kernel.pair_tables(wrap_angle(angles), ph, q, weights, EPS_ANGLE)
     ttable = _kernel.triple_table_cached(parts)
     nbr, n_nbr, adj = _neighbours(pts, radius)
-    total = math.comb(n, 4)
+    # upper bound of the subsets enumerated: those whose later points are all neighbours
+    work = sum(math.comb(int(c), 3) for c in n_nbr)
     workers = workers or min(2, os.cpu_count() or 1)
     # Two workers pay off only for large sets: their merge costs about as much as it saves
     # below about 30 M subsets (benchmarks/bench_matcher.py).
-    groups = _split_work(n, workers if total * rho > 30_000_000 else 1)
-    expect = max(64, min(int(total * rho) // 16 + 64, 4096))
+    groups = _split_work(n, workers if work * rho > 30_000_000 else 1)
+    expect = max(64, min(int(work * rho) // 16 + 64, 4096))
+    if representation == "auto":
+        representation = "sparse" if work * rho <= SPARSE_LIMIT else "dense"
+    listing = representation == "sparse"
 
     def run(i_values):
         return _kernel.build_counts(
             ph, q, tables, ttable, order.astype(np.int64),
             i_values, nbr, n_nbr, adj, radius is not None, _seed_mix(seed), sample_threshold(rho),
-            rho < 1.0, expect,
+            rho < 1.0, expect, listing, int(min(work * rho, SPARSE_LIMIT)) + 64,
         )
 
     if len(groups) == 1:
@@ -152,8 +188,24 @@ def type_histogram(
     else:
         with ThreadPoolExecutor(len(groups)) as pool:
             results = list(pool.map(run, groups))
-    codes, counts, kept = _merge(results, n)
-    return TypeHistogram(edges, codes, counts, float(rho), radius, int(seed), parts, kept)
+    kept = int(sum(r[2] for r in results))
+    if listing:
+        codes, sparse = _sparse_from_lists(results, n)
+        return TypeHistogram(edges, codes, float(rho), radius, int(seed), parts, kept,
+                             sparse=sparse)
+    codes, counts = _merge(results, n)
+    return TypeHistogram(edges, codes, float(rho), radius, int(seed), parts, kept, dense=counts)
+
+
+def _sparse_from_lists(results, n: int):
+    sub_codes = np.concatenate([r[3] for r in results])
+    labels = np.concatenate([r[4] for r in results])
+    codes, inverse = np.unique(sub_codes, return_inverse=True)
+    cols = (inverse[:, None] * 4 + np.arange(4)).ravel()
+    data = np.ones(len(cols))
+    h = sp.coo_matrix((data, (labels.ravel(), cols)), shape=(n, 4 * len(codes))).tocsr()
+    h.sum_duplicates()
+    return codes, h
 
 
 def _neighbours(pts: np.ndarray, radius: float | None):
@@ -175,17 +227,16 @@ def _neighbours(pts: np.ndarray, radius: float | None):
 
 def _merge(results, n: int):
     if len(results) == 1:
-        codes, counts, kept = results[0]
-        return codes, counts, int(kept)
+        return results[0][0], results[0][1]
     all_codes = np.concatenate([r[0] for r in results])
     codes, inverse = np.unique(all_codes, return_inverse=True)
     counts = np.zeros((n, len(codes), 4), np.int32)
     start = 0
-    for part_codes, part_counts, _ in results:
+    for part_codes, part_counts, *_ in results:
         idx = inverse[start : start + len(part_codes)]
         counts[:, idx] += part_counts  # idx is injective within one worker
         start += len(part_codes)
-    return codes, counts, int(sum(r[2] for r in results))
+    return codes, counts
 
 
 def order_type(points, angles, parts=None) -> int:

@@ -19,6 +19,11 @@ def vote_matrix(ha: TypeHistogram, hb: TypeHistogram, *, dtype=np.float64) -> np
     if ha.parts != hb.parts:
         raise ValueError(f"histograms use different type parts: {ha.parts} vs {hb.parts}")
     _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
+    if ha.dense is None or hb.dense is None:
+        cols_a = (ia[:, None] * 4 + np.arange(4)).ravel()
+        cols_b = (ib[:, None] * 4 + np.arange(4)).ravel()
+        product = ha.csr()[:, cols_a] @ hb.csr()[:, cols_b].T
+        return np.asarray(product.toarray(), dtype=dtype)
     ta, tb = ha.by_type(dtype), hb.by_type(dtype)
     votes = np.zeros((ha.n_points, hb.n_points), dtype=dtype)
     for start in range(0, len(ia), _CHUNK):

@@ -143,13 +143,13 @@ def court_background(rng: np.random.Generator, width: int, height: int) -> np.nd
     horizon = int(0.28 * height)
     img[:horizon] = (70, 110, 70)  # fence and trees
     for x in range(0, width, int(rng.integers(18, 30))):
-        cv2.line(img, (x, 0), (x, horizon), (40, 60, 40), 2)
+        cv2.line(img, (x, 0), (x, horizon), (60, 96, 60), 2)
     for y in range(6, horizon, 12):
-        cv2.line(img, (0, y), (width, y), (90, 130, 90), 1)
+        cv2.line(img, (0, y), (width, y), (76, 118, 76), 1)
     net = int(0.36 * height)
     cv2.rectangle(img, (0, horizon), (width, net), (50, 50, 50), -1)
     for x in range(0, width, 6):
-        cv2.line(img, (x, horizon), (x, net), (90, 90, 90), 1)
+        cv2.line(img, (x, horizon), (x, net), (62, 62, 62), 1)  # low-contrast mesh
     cv2.line(img, (0, horizon), (width, horizon), (240, 240, 240), 3)
     white = (235, 235, 235)
     vx = width / 2

@@ -1,0 +1,196 @@
+"""The sequence pipeline: localise, extract edges, match every frame to every key frame,
+choose key frames, transfer joints (paper sections 3, 4 and 5.1)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
+from ..shape.edges import edges_from_image
+from ..shape import NoMatch, OrderStructureMatcher, ShapeContextMatcher
+from .choose import choose_lowest, choose_markov
+from .keyframes import EDGE_TARGET, half_joints
+from .transfer import transfer
+
+MATCHERS = ("order", "shape-context")
+HALVES = ("upper", "lower", "whole")
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """Everything that decides the result of a run (and so keys its cache)."""
+
+    matcher: str = "order"
+    mode: str = "fast"
+    markov: bool = True
+    target: int = EDGE_TARGET  # edge points per half region of a frame
+
+    def __post_init__(self) -> None:
+        if self.matcher not in MATCHERS:
+            raise ValueError(f"unknown matcher {self.matcher!r}; choose from {MATCHERS}")
+
+    def make_matcher(self):
+        if self.matcher == "order":
+            return OrderStructureMatcher(mode=self.mode)
+        return ShapeContextMatcher()
+
+
+@dataclass(frozen=True, eq=False)
+class FrameResults:
+    """Every frame against every key frame.
+
+    Attributes:
+        distances: (N, K) matching distance (inf: no match).
+        own_costs: (N, K) the matcher's own cost.
+        joints: (N, K, J, 4) joints transferred from each key frame.
+        n_edges: (N, 2) edge points of the upper and lower region.
+    """
+
+    distances: np.ndarray
+    own_costs: np.ndarray
+    joints: np.ndarray
+    n_edges: np.ndarray
+
+
+class PreparedLibrary:
+    """A library with its key frames prepared once for one matcher."""
+
+    def __init__(self, library: Library, options: PipelineOptions):
+        self.library = library
+        self.options = options
+        self.matcher = options.make_matcher()
+        self.groups: dict[str, list[int]] = {}
+        self.prepared: dict[int, object] = {}
+        self.steps: dict[str, int] = {}
+        for half in HALVES:
+            idx = [i for i, k in enumerate(library.keyframes) if k.half == half]
+            if not idx:
+                continue
+            self.groups[half] = idx
+            edges = [library.keyframes[i].edges for i in idx]
+            prep = (self.matcher.prepare_many(edges) if hasattr(self.matcher, "prepare_many")
+                    else [self.matcher.prepare(e) for e in edges])
+            self.prepared.update(zip(idx, prep, strict=True))
+            self.steps[half] = int(np.median([library.keyframes[i].step for i in idx]))
+
+
+def frame_edges(image: np.ndarray, box, half: str, step: int) -> EdgeSet:
+    region = half if half in ("upper", "lower") else "whole"
+    return edges_from_image(image, box, region=region, step=step)
+
+
+def process_frame(image: np.ndarray, box, prep: PreparedLibrary):
+    """(distances (K,), own costs (K,), joints (K, J, 4), edge counts (2,)) for one frame."""
+    lib = prep.library
+    k_all, n_j = len(lib.keyframes), len(lib.skeleton.joints)
+    dist = np.full(k_all, np.inf)
+    own = np.full(k_all, np.inf)
+    joints = np.zeros((k_all, n_j, 4))
+    counts = np.zeros(2, np.int64)
+    for half, idx in prep.groups.items():
+        edges = frame_edges(image, box, half, prep.steps[half])
+        counts[0 if half != "lower" else 1] = len(edges)
+        prepared = [prep.prepared[i] for i in idx]
+        results = (prep.matcher.match_many(prepared, edges) if hasattr(prep.matcher, "match_many")
+                   else [prep.matcher.match(p, edges) for p in prepared])
+        ids = half_joints(lib.skeleton, half)
+        for i, m in zip(idx, results, strict=True):
+            if isinstance(m, NoMatch):
+                continue
+            dist[i], own[i] = m.distance, m.own_cost
+            joints[i] = transfer(lib.keyframes[i], m.pairs, edges, ids)
+    return dist, own, joints, counts
+
+
+# -- process pool ---------------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _init_worker(video_path: str, library: Library, options: PipelineOptions) -> None:
+    from ..io.video import open_video
+
+    _WORKER["video"] = open_video(video_path)
+    _WORKER["prep"] = PreparedLibrary(library, options)
+
+
+def _run_chunk(frames: Sequence[int], boxes: np.ndarray):
+    video, prep = _WORKER["video"], _WORKER["prep"]
+    return [process_frame(video[int(f)], b, prep) for f, b in zip(frames, boxes, strict=True)]
+
+
+def match_frames(video_path, library: Library, boxes: np.ndarray, options: PipelineOptions, *,
+                 frames: Sequence[int] | None = None, workers: int = 1,
+                 progress: Callable[[int], None] | None = None) -> FrameResults:
+    """Match ``frames`` (default: all) of a video to every key frame, in a process pool."""
+    frames = list(range(len(boxes))) if frames is None else list(frames)
+    chunk = 16
+    chunks = [frames[s : s + chunk] for s in range(0, len(frames), chunk)]
+    out = []
+    if workers <= 1:
+        _init_worker(str(video_path), library, options)
+        for c in chunks:
+            out.extend(_run_chunk(c, boxes[c]))
+            if progress:
+                progress(len(c))
+    else:
+        with ProcessPoolExecutor(workers, initializer=_init_worker,
+                                 initargs=(str(video_path), library, options)) as pool:
+            futures = [pool.submit(_run_chunk, c, boxes[c]) for c in chunks]
+            for c, fut in zip(chunks, futures, strict=True):
+                out.extend(fut.result())
+                if progress:
+                    progress(len(c))
+    return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)))
+
+
+def default_workers() -> int:
+    return max(1, min(4, (os.cpu_count() or 1)))
+
+
+# -- from frame results to a track ------------------------------------------------------------
+def choose_keyframes(results: FrameResults, library: Library, markov: bool) -> dict[str, np.ndarray]:
+    """Chosen key frame (library index, -1 none) per frame for every half in the library."""
+    chosen = {}
+    for half in HALVES:
+        idx = [i for i, k in enumerate(library.keyframes) if k.half == half]
+        if not idx:
+            continue
+        d = results.distances[:, idx]
+        local = choose_markov(d) if markov else choose_lowest(d)
+        no_match = ~np.isfinite(d).any(axis=1)
+        chosen[half] = np.where(no_match | (local < 0), -1, np.asarray(idx)[np.maximum(local, 0)])
+    return chosen
+
+
+def build_track(results: FrameResults, library: Library, *, fps: float, video: str,
+                markov: bool = True, keyframe_frames: dict[int, Keyframe] | None = None) -> Track:
+    """Assemble the track: per half, the chosen key frame's transferred joints.
+
+    ``keyframe_frames`` maps frame indices of this video to the key frames made from them:
+    there the key frame's own joints are used, with provenance "keyframe".
+    """
+    chosen = choose_keyframes(results, library, markov)
+    n = len(results.distances)
+    n_j = len(library.skeleton.joints)
+    joints = np.zeros((n, n_j, 4), np.float32)
+    prov = np.zeros((n, n_j), np.uint8)
+    halves = tuple(chosen)
+    for half, ch in chosen.items():
+        ids = list(half_joints(library.skeleton, half))
+        for t in np.flatnonzero(ch >= 0):
+            joints[t, ids] = results.joints[t, ch[t]][ids]
+            prov[t, ids] = PROVENANCE.index("matched")
+    for t, k in (keyframe_frames or {}).items():
+        if 0 <= t < n:
+            ids = list(half_joints(library.skeleton, k.half))
+            joints[t, ids, :3] = k.joints[ids]
+            joints[t, ids, 3] = 1.0
+            prov[t, ids] = PROVENANCE.index("keyframe")
+    chosen_arr = np.stack([chosen[h] for h in halves], axis=1).astype(np.int32)
+    return Track(library.skeleton, float(fps), str(video), tuple(library.names()), halves,
+                 chosen_arr, results.distances.astype(np.float32), joints, prov)
