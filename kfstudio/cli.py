@@ -8,8 +8,13 @@ import sys
 from . import __version__
 
 EPILOG = """examples:
-  kfstudio synth --out clip --seconds 10 --seed 3     render a sequence with exact joints
-  kfstudio demo                                       open the studio on the shipped sample
+  kfstudio demo                                        open the studio on the shipped sample
+  kfstudio synth --out clip --seconds 10 --seed 3      render a sequence with exact joints
+  kfstudio library info sample_data/forehand/library.kfl
+  kfstudio detect clip/video.mp4 --library LIB --out det.json
+  kfstudio track clip/video.mp4 --library LIB --out clip/track.kft
+  kfstudio export clip/track.kft --format coco --out clip/track.json
+  kfstudio batch videos/ --library LIB --out results/
 """
 
 
@@ -51,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--jitter", type=float, default=0.5, help="camera shake, px")
     synth.add_argument("--noise", type=float, default=3.0, help="sensor noise, grey levels")
     synth.set_defaults(func=_cmd_synth)
+    from .cli_pipeline import add_pipeline_commands
+
+    add_pipeline_commands(sub)
     return parser
 
 
@@ -121,10 +129,17 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    from .io.library import LibraryFormatError
+    from .io.track import TrackFormatError
+    from .io.truth import TruthFormatError
+    from .io.video import VideoError
+
     try:
         return int(args.func(args) or 0)
-    except CliError as exc:
-        print(f"kfstudio {args.command}: error: {exc}", file=sys.stderr)
+    except (CliError, VideoError, LibraryFormatError, TrackFormatError, TruthFormatError,
+            KeyError, FileNotFoundError) as exc:
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"kfstudio {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 

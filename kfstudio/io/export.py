@@ -112,7 +112,7 @@ def track_to_cvat(track: Track, width: int, height: int) -> str:
         skel = ET.SubElement(tr, "skeleton", frame=str(t), keyframe=str(frame_key), outside="0",
                              occluded="0", z_order="0")
         for j, name in enumerate(sk.joints):
-            x, y, vis, conf = track.joints[t, j]
+            x, y, vis, _ = track.joints[t, j]
             absent = prov[j] == 0
             ET.SubElement(skel, "points", label=name, outside=str(int(absent)),
                           occluded=str(int(vis <= 0 and not absent)),

@@ -49,6 +49,8 @@ def write_library(path, library: Library) -> None:
             if k.crop is not None:
                 files["crop"] = f"{base}/crop.png"
                 ok, png = cv2.imencode(".png", k.crop)
+                if not ok:
+                    raise ValueError(f"key frame {k.name!r}: its crop cannot be encoded as PNG")
                 zf.writestr(files["crop"], png.tobytes())
             if k.patches is not None:
                 files["patches"] = f"{base}/patches.npy"

@@ -14,8 +14,8 @@ from ..model import EdgeSet
 from . import _kernel
 from .definition import EPS_ANGLE, digit_weights, normalise_parts, tangent_lines, wrap_angle
 
-MAX_POINTS = 65535
-SPARSE_LIMIT = 4_000_000  # kept subsets up to which the sparse form is built  # subset keys for sampling pack 16 bits per index
+MAX_POINTS = 65535  # subset keys for sampling pack 16 bits per index
+SPARSE_LIMIT = 4_000_000  # kept subsets up to which the sparse form is built
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,7 +12,8 @@ from .motion import SKELETON, Motion
 
 # limbs back to front: (name, joint a, joint b, width / height, colour key)
 LIMBS = (
-    ("r_thigh", "r_hip", "r_knee", 0.075, "shorts"), ("l_thigh", "l_hip", "l_knee", 0.075, "shorts"),
+    ("r_thigh", "r_hip", "r_knee", 0.075, "shorts"),
+    ("l_thigh", "l_hip", "l_knee", 0.075, "shorts"),
     ("r_shin", "r_knee", "r_ankle", 0.055, "skin"), ("l_shin", "l_knee", "l_ankle", 0.055, "skin"),
     ("neck", "neck", "head", 0.045, "skin"),
     ("l_upper", "l_shoulder", "l_elbow", 0.055, "shirt"),
@@ -166,8 +167,8 @@ def court_background(rng: np.random.Generator, width: int, height: int) -> np.nd
         if kind == 0:
             cv2.circle(img, (x, y), int(rng.integers(3, 6)), (60, 230, 220), -1, cv2.LINE_AA)
         elif kind == 1:
-            cv2.rectangle(img, (x, y), (x + int(rng.integers(20, 50)), y + int(rng.integers(8, 20))),
-                          colour, -1)
+            size = (int(rng.integers(20, 50)), int(rng.integers(8, 20)))
+            cv2.rectangle(img, (x, y), (x + size[0], y + size[1]), colour, -1)
         else:
             cv2.ellipse(img, (x, y), (int(rng.integers(10, 25)), int(rng.integers(5, 10))), 0, 0,
                         360, colour, -1, cv2.LINE_AA)
@@ -234,7 +235,7 @@ def _sensor(image, rng, options):
         noisy = image.astype(np.int16) + rng.normal(0, options.noise, image.shape).astype(np.int16)
         image = np.clip(noisy, 0, 255).astype(np.uint8)
     if options.jpeg_quality:
-        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality])
+        _, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality])
         image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     return image
 

@@ -33,7 +33,8 @@ def pad_box(box, pad: float, size: tuple[int, int] | None = None):
 # Region of interest relative to the torso (neck to mid-hip, length s): the box must cover
 # the same body parts in every frame, so it is anchored on the torso rather than on the
 # silhouette's extent (a raised racket would move the halves' split otherwise).
-BOX_SIDE, BOX_TOP, BOX_BOTTOM = 1.3, 1.3, 1.75  # x s: beside the torso, above the neck, below the hips
+# x s: beside the torso, above the neck, below the hips
+BOX_SIDE, BOX_TOP, BOX_BOTTOM = 1.3, 1.3, 1.75
 
 
 def body_box(joints: np.ndarray, skeleton: Skeleton) -> tuple[float, float, float, float]:

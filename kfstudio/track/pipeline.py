@@ -11,10 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
-from ..shape.edges import edges_from_image
 from ..shape import NoMatch, OrderStructureMatcher, ShapeContextMatcher
+from ..shape.edges import edges_from_image
 from .choose import choose_lowest, choose_markov
-from .keyframes import EDGE_TARGET, half_joints
+from .keyframes import half_joints
 from .transfer import transfer
 
 MATCHERS = ("order", "shape-context")
@@ -27,8 +27,6 @@ class PipelineOptions:
 
     matcher: str = "order"
     mode: str = "fast"
-    markov: bool = True
-    target: int = EDGE_TARGET  # edge points per half region of a frame
 
     def __post_init__(self) -> None:
         if self.matcher not in MATCHERS:
@@ -153,7 +151,8 @@ def default_workers() -> int:
 
 
 # -- from frame results to a track ------------------------------------------------------------
-def choose_keyframes(results: FrameResults, library: Library, markov: bool) -> dict[str, np.ndarray]:
+def choose_keyframes(results: FrameResults, library: Library,
+                     markov: bool) -> dict[str, np.ndarray]:
     """Chosen key frame (library index, -1 none) per frame for every half in the library."""
     chosen = {}
     for half in HALVES:
@@ -168,7 +167,7 @@ def choose_keyframes(results: FrameResults, library: Library, markov: bool) -> d
 
 
 def build_track(results: FrameResults, library: Library, *, fps: float, video: str,
-                markov: bool = True, keyframe_frames: dict[int, Keyframe] | None = None) -> Track:
+                markov: bool = False, keyframe_frames: dict[int, Keyframe] | None = None) -> Track:
     """Assemble the track: per half, the chosen key frame's transferred joints.
 
     ``keyframe_frames`` maps frame indices of this video to the key frames made from them:

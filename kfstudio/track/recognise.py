@@ -63,3 +63,52 @@ def score_detections(found, truth, tolerance: int = 3) -> dict:
     f1 = 2 * p * r / (p + r) if p + r else 0.0
     return {"precision": p, "recall": r, "f1": f1, "hits": hits, "found": len(found),
             "truth": len(truth)}
+
+
+SLACK = 0.15  # a stroke may run this much faster or slower than the key frames' one
+
+
+def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK) -> np.ndarray:
+    """How well a stroke that starts at frame t fits all its key frames, (N,).
+
+    ``curves`` (N, K) are the distance curves of a stroke's key frames in order, ``offsets``
+    (K,) their frames relative to the first key frame (from the key frames' source frames).
+    Each curve is divided by its median, the k-th is read at t + offset_k, taking the
+    minimum within +/- slack x offset_k frames (strokes vary in speed), and the K values are
+    averaged. Its minima are stroke starts: a matched filter over the key-frame sequence,
+    much more selective than one key frame's curve (the stroke's first pose is often the
+    player's rest pose, seen all the time).
+    """
+    from scipy.ndimage import minimum_filter1d
+
+    curves = np.asarray(curves, dtype=np.float64)
+    n, k = curves.shape
+    total = np.zeros(n)
+    for c, off in zip(range(k), offsets, strict=True):
+        cur = finite_curve(curves[:, c])
+        med = float(np.median(cur))
+        cur = cur / med if med > 0 else cur
+        off = int(off)
+        width = int(np.ceil(slack * abs(off)))
+        if width:
+            cur = minimum_filter1d(cur, 2 * width + 1, mode="nearest")
+        shifted = np.full(n, cur[-1] if off >= 0 else cur[0])
+        if off >= 0:
+            shifted[: n - off] = cur[off:]
+        else:
+            shifted[-off:] = cur[: n + off]
+        total += shifted
+    return total / max(k, 1)
+
+
+def detect_strokes(curves: np.ndarray, offsets, *, min_separation: int | None = None,
+                   prominence: float = 0.6, slack: float = SLACK) -> tuple[np.ndarray, np.ndarray]:
+    """Stroke starts (frames) and their aligned scores; see ``aligned_score``.
+
+    ``min_separation`` defaults to twice the key frames' span (``stroke_length``).
+    """
+    score = aligned_score(curves, offsets, slack)
+    if min_separation is None:
+        min_separation = stroke_length([0, *list(offsets)])
+    frames = find_minima(score, min_separation=min_separation, prominence=prominence)
+    return frames, score[frames]

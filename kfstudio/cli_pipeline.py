@@ -1,0 +1,220 @@
+"""CLI commands of the batch side: library, detect, track, export, batch."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from .cli import CliError
+
+MATCH_HELP = "matcher: order (order structure, the paper's) or shape-context"
+
+
+def _options(args):
+    from .track.pipeline import PipelineOptions
+
+    return PipelineOptions(matcher=args.matcher, mode=args.mode)
+
+
+def _progress(desc: str, total: int):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="frame")
+
+    def update(_stage: str, done: int, _n: int) -> None:
+        bar.update(done - bar.n)
+
+    return bar, update
+
+
+def _analyse(args, library):
+    from .analysis import analyse
+    from .io.video import open_video
+
+    with open_video(args.video) as v:
+        n = len(v)
+    cache = None if args.no_cache else (args.cache or Path(args.video).parent / ".kfstudio-cache")
+    bar, update = _progress(f"match {Path(args.video).name}", n)
+    try:
+        return analyse(args.video, library, _options(args), workers=args.workers,
+                       cache_dir=cache, progress=update)
+    finally:
+        bar.close()
+
+
+def _add_run_options(p) -> None:
+    p.add_argument("--matcher", default="order", choices=["order", "shape-context"],
+                   help=MATCH_HELP)
+    p.add_argument("--mode", default="fast", choices=["fast", "exact"],
+                   help="order-structure mode (default fast)")
+    p.add_argument("--workers", type=int, default=2, help="processes across frames (default 2)")
+    p.add_argument("--cache", default=None,
+                   help="cache folder (default: .kfstudio-cache beside the video)")
+    p.add_argument("--no-cache", action="store_true", help="recompute everything")
+
+
+def _cmd_library_info(args) -> int:
+    from .io.library import read_library
+
+    lib = read_library(args.library)
+    print(f"{args.library}: {len(lib.keyframes)} key frames, skeleton of "
+          f"{len(lib.skeleton.joints)} joints ({', '.join(lib.skeleton.joints)})")
+    for k in lib.keyframes:
+        seen = int((k.joints[:, 2] > 0).sum())
+        print(f"  {k.name:24s} {k.half:5s} {Path(k.source).name or '-'}:{k.frame:<6d} "
+              f"{len(k.edges):4d} edge points, step {k.step}, {seen} joints"
+              + (" (mirrored)" if k.mirrored else ""))
+    return 0
+
+
+def _cmd_library_make(args) -> int:
+    from .io.library import write_library
+    from .io.truth import read_masks, read_truth
+    from .io.video import open_video
+    from .model import Library, Skeleton
+    from .track.keyframes import make_keyframe
+
+    truth = read_truth(args.truth)
+    masks = read_masks(args.masks) if args.masks else None
+    skeleton = Skeleton.person()
+    if tuple(truth.joint_names) != skeleton.joints:
+        raise CliError(f"{args.truth}: joints {list(truth.joint_names)} are not kfstudio's "
+                       f"{list(skeleton.joints)}")
+    keyframes = []
+    with open_video(args.video) as video:
+        for spec in args.keyframe:
+            try:
+                name, frame, half = spec.split(":")
+                frame = int(frame)
+            except ValueError:
+                raise CliError(f"--keyframe takes NAME:FRAME:HALF, got {spec!r}") from None
+            if not 0 <= frame < len(video):
+                raise CliError(f"--keyframe {spec}: frame outside 0..{len(video) - 1}")
+            keyframes.append(make_keyframe(
+                video[frame], truth.joints[frame], name=name, half=half, skeleton=skeleton,
+                source=Path(args.video).name, frame=frame,
+                mask=None if masks is None else masks[frame]))
+    write_library(args.out, Library(skeleton, tuple(keyframes)))
+    print(f"wrote {len(keyframes)} key frames to {args.out}")
+    return 0
+
+
+def _cmd_detect(args) -> int:
+    from .analysis import detect
+    from .io.atomic import write_text_atomic
+    from .io.library import read_library
+
+    library = read_library(args.library)
+    analysis = _analyse(args, library)
+    out = detect(analysis, library, args.keyframe, score=args.score, single=args.single)
+    write_text_atomic(args.out, json.dumps(out))
+    print(f"{len(out['detections'])} detections of {out['keyframe']} -> {args.out}: "
+          + ", ".join(str(d["frame"]) for d in out["detections"]))
+    return 0
+
+
+def _cmd_track(args) -> int:
+    from .analysis import track
+    from .io.library import read_library
+    from .io.track import write_track
+
+    library = read_library(args.library)
+    analysis = _analyse(args, library)
+    result = track(analysis, library, markov=args.markov)
+    write_track(args.out, result)
+    conf = result.joints[:, :, 3]
+    print(f"tracked {result.n_frames} frames -> {args.out} (mean joint confidence "
+          f"{float(conf.mean()):.2f}; recomputed {len(analysis.recomputed)} key frames)")
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from .io.export import export_track
+    from .io.track import read_track
+
+    track = read_track(args.track)
+    w, h = track.meta.get("width"), track.meta.get("height")
+    if not w or not h:
+        from .io.video import open_video
+
+        with open_video(track.video) as v:
+            w, h = v.size
+    export_track(track, args.format, args.out, w, h)
+    print(f"exported {track.n_frames} frames as {args.format} -> {args.out}")
+    return 0
+
+
+def _cmd_batch(args) -> int:
+    from .batch import run_batch
+
+    done = run_batch(args.folder, args.library, args.out, _options(args), workers=args.workers,
+                     scheduler=args.scheduler)
+    print(f"{len(done)} videos done -> {args.out}")
+    return 0
+
+
+def add_pipeline_commands(sub) -> None:
+    fmt = argparse.RawDescriptionHelpFormatter
+    lib = sub.add_parser("library", help="inspect or make key-frame libraries (.kfl)")
+    lsub = lib.add_subparsers(dest="library_command", metavar="ACTION", required=True)
+    info = lsub.add_parser("info", help="list a library's key frames")
+    info.add_argument("library")
+    info.set_defaults(func=_cmd_library_info)
+    make = lsub.add_parser(
+        "make", help="make a library from a video with known joints (truth.json)",
+        formatter_class=fmt,
+        epilog="example:\n  kfstudio library make sample_data/forehand/video.mp4 --truth "
+               "sample_data/forehand/truth.json \\\n    --masks sample_data/forehand/masks.npz "
+               "--keyframe forehand_start:38:upper --out lib.kfl")
+    make.add_argument("video")
+    make.add_argument("--truth", required=True, help="truth.json with the joints")
+    make.add_argument("--masks", help="masks.npz: keep only edges on the person")
+    make.add_argument("--keyframe", action="append", required=True, metavar="NAME:FRAME:HALF",
+                      help="a key frame (half: upper, lower or whole); repeat, in stroke order")
+    make.add_argument("--out", required=True)
+    make.set_defaults(func=_cmd_library_make)
+
+    det = sub.add_parser(
+        "detect", help="find the action: minima of the key frames' distance curves",
+        formatter_class=fmt,
+        epilog="example:\n  kfstudio detect sample_data/forehand/video.mp4 --library "
+               "sample_data/forehand/library.kfl --out det.json")
+    det.add_argument("video")
+    det.add_argument("--library", required=True)
+    det.add_argument("--keyframe", help="the key frame that starts the stroke (default: first)")
+    det.add_argument("--score", default="own", choices=["own", "residual"],
+                     help="own: the matcher's own cost (default); residual: translation residual")
+    det.add_argument("--single", action="store_true",
+                     help="minima of that key frame's curve alone (the paper's rule)")
+    det.add_argument("--out", required=True)
+    _add_run_options(det)
+    det.set_defaults(func=_cmd_detect)
+
+    trk = sub.add_parser("track", help="track the joints through a video", formatter_class=fmt,
+                         epilog="example:\n  kfstudio track clip.mp4 --library lib.kfl "
+                                "--out clip.kft --workers 2")
+    trk.add_argument("video")
+    trk.add_argument("--library", required=True)
+    trk.add_argument("--out", required=True, help="track file (.kft)")
+    trk.add_argument("--markov", action="store_true",
+                     help="choose key frames by a Markov chain over them (Viterbi) instead of "
+                          "the lowest distance per frame (measured slightly better on the sample)")
+    _add_run_options(trk)
+    trk.set_defaults(func=_cmd_track)
+
+    exp = sub.add_parser("export", help="export a track to COCO keypoints, CVAT XML or CSV")
+    exp.add_argument("track")
+    exp.add_argument("--format", required=True, choices=["coco", "cvat", "csv"])
+    exp.add_argument("--out", required=True)
+    exp.set_defaults(func=_cmd_export)
+
+    bat = sub.add_parser("batch", help="track every video in a folder (skips finished ones)")
+    bat.add_argument("folder")
+    bat.add_argument("--library", required=True)
+    bat.add_argument("--out", required=True)
+    bat.add_argument("--scheduler", default=None,
+                     help="Dask scheduler address (needs the [distributed] extra)")
+    _add_run_options(bat)
+    bat.set_defaults(func=_cmd_batch)
+

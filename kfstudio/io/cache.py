@@ -1,0 +1,71 @@
+"""On-disk cache of per-video results, so a re-run recomputes only what changed.
+
+Layout: ``<cache dir>/<video key>/`` holds ``boxes-<hash>.npy`` (localisation) and
+``kf-<hash>.npz`` (one key frame against every frame: distances, own costs, joints). The
+video key covers the path, size and modification time; a key frame's hash covers its
+content and the matcher's options, so editing one key frame invalidates only its file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..model import Keyframe
+from .atomic import write_bytes_atomic
+
+
+def digest(*parts) -> str:
+    h = hashlib.sha1()
+    for p in parts:
+        if isinstance(p, np.ndarray):
+            h.update(np.ascontiguousarray(p).tobytes())
+            h.update(str(p.shape).encode())
+        else:
+            h.update(repr(p).encode())
+    return h.hexdigest()[:20]
+
+
+def keyframe_digest(k: Keyframe, options) -> str:
+    return digest(k.half, k.step, k.box, k.edges.points, k.edges.angles, k.joints,
+                  *k.support, repr(options))
+
+
+def video_key(path) -> str:
+    p = Path(path).resolve()
+    st = p.stat()
+    return f"{p.stem}-{digest(str(p), st.st_size, st.st_mtime_ns)}"
+
+
+class ResultCache:
+    def __init__(self, root, video_path):
+        self.dir = Path(root) / video_key(video_path)
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def _save(self, name: str, **arrays) -> None:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        write_bytes_atomic(self.dir / name, buf.getvalue())
+
+    def load_boxes(self, key: str) -> np.ndarray | None:
+        p = self.dir / f"boxes-{key}.npz"
+        return np.load(p)["boxes"] if p.exists() else None
+
+    def save_boxes(self, key: str, boxes: np.ndarray) -> None:
+        self._save(f"boxes-{key}.npz", boxes=boxes)
+
+    def load_keyframe(self, key: str, n_frames: int):
+        p = self.dir / f"kf-{key}.npz"
+        if not p.exists():
+            return None
+        with np.load(p) as d:
+            if len(d["distances"]) != n_frames:
+                return None
+            return d["distances"], d["own_costs"], d["joints"], d["n_edges"]
+
+    def save_keyframe(self, key: str, distances, own_costs, joints, n_edges) -> None:
+        self._save(f"kf-{key}.npz", distances=distances, own_costs=own_costs, joints=joints,
+                   n_edges=n_edges)

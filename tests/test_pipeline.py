@@ -1,0 +1,131 @@
+import json
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from kfstudio.analysis import analyse, detect, track
+from kfstudio.cli import main
+from kfstudio.io import read_truth
+from kfstudio.io.library import read_library
+from kfstudio.io.track import read_track
+from kfstudio.track.metrics import pck
+from kfstudio.track.pipeline import PipelineOptions
+from kfstudio.track.recognise import score_detections
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    """Ten seconds with three forehands and a library from the first one."""
+    out = tmp_path_factory.mktemp("pipeline")
+    assert main(["synth", "--out", str(out), "--seconds", "10", "--seed", "5",
+                 "--strokes", "F,B,F,F", "--size", "400x300"]) == 0
+    truth = read_truth(out / "truth.json")
+    start = int(truth.events[0][0])
+    specs = []
+    for half, prefix in (("upper", "forehand"), ("lower", "lower")):
+        for name, off in (("start", 0), ("backswing", 9), ("contact", 15), ("follow", 20)):
+            specs += ["--keyframe", f"{prefix}_{name}:{start + off}:{half}"]
+    assert main(["library", "make", str(out / "video.mp4"), "--truth", str(out / "truth.json"),
+                 "--masks", str(out / "masks.npz"), *specs, "--out", str(out / "lib.kfl")]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def analysed(clip):
+    library = read_library(clip / "lib.kfl")
+    result = analyse(clip / "video.mp4", library, PipelineOptions(), workers=2,
+                     cache_dir=clip / "cache")
+    return library, result
+
+
+def test_tracking_follows_the_truth(clip, analysed):
+    library, result = analysed
+    truth = read_truth(clip / "truth.json")
+    t = track(result, library)
+    assert t.joints.shape == (truth.n_frames, 14, 4)
+    upper = pck(t.joints, truth.joints, truth.boxes, 0.2, library.skeleton.upper)
+    lower = pck(t.joints, truth.joints, truth.boxes, 0.2, library.skeleton.lower)
+    # copying the nearest key frame's joints without transfer is the floor to beat
+    copy = t.joints.copy()
+    for h, ids in ((0, library.skeleton.upper), (1, library.skeleton.lower)):
+        ch = t.chosen[:, h]
+        copy[:, list(ids), :3] = np.stack([library.keyframes[c].joints for c in ch])[:, list(ids)]
+    floor = pck(copy, truth.joints, truth.boxes, 0.2, library.skeleton.upper)
+    assert upper > 0.8 and lower > 0.9
+    assert upper > floor
+    assert set(np.unique(t.provenance)) <= {1, 2}
+    assert (t.provenance[int(library.keyframes[0].frame)] == 1).any()
+
+
+def test_detection_finds_the_forehands(clip, analysed):
+    library, result = analysed
+    truth = read_truth(clip / "truth.json")
+    out = detect(result, library)
+    found = [d["frame"] for d in out["detections"]]
+    score = score_detections(found, truth.event_frames("forehand_start"))
+    assert score["recall"] >= 2 / 3 and score["precision"] >= 0.5
+    assert set(out["curves"]) == set(library.names())
+    assert len(out["curves"]["forehand_start"]) == truth.n_frames
+
+
+def test_cache_recomputes_only_the_edited_key_frame(clip, analysed):
+    from dataclasses import replace
+
+    from kfstudio.model import Library
+
+    library, first = analysed
+    again = analyse(clip / "video.mp4", library, PipelineOptions(), cache_dir=clip / "cache")
+    assert again.recomputed == ()
+    np.testing.assert_array_equal(again.results.distances, first.results.distances)
+    k = library.keyframes[1]
+    joints = k.joints.copy()
+    joints[:, 0] += 1.0
+    edited = Library(library.skeleton, (library.keyframes[0], replace(k, joints=joints),
+                                        *library.keyframes[2:]))
+    third = analyse(clip / "video.mp4", edited, PipelineOptions(), cache_dir=clip / "cache")
+    assert third.recomputed == (k.name,)
+
+
+def test_cli_track_export_and_formats(clip, tmp_path):
+    pytest.importorskip("pycocotools")
+    from pycocotools.coco import COCO
+
+    kft = tmp_path / "t.kft"
+    args = ["--library", str(clip / "lib.kfl"), "--cache", str(clip / "cache")]
+    assert main(["track", str(clip / "video.mp4"), *args, "--out", str(kft)]) == 0
+    t = read_track(kft)
+    assert t.n_frames == 250
+    assert main(["detect", str(clip / "video.mp4"), *args, "--out", str(tmp_path / "d.json")]) == 0
+    det = json.loads((tmp_path / "d.json").read_text())
+    assert {"detections", "curves"} <= set(det)
+    for fmt, name in (("coco", "c.json"), ("cvat", "c.xml"), ("csv", "c.csv")):
+        assert main(["export", str(kft), "--format", fmt, "--out", str(tmp_path / name)]) == 0
+    coco = COCO(str(tmp_path / "c.json"))
+    cat = coco.loadCats(coco.getCatIds())[0]
+    assert len(cat["keypoints"]) == 14 and min(min(e) for e in cat["skeleton"]) == 1
+    img = coco.loadImgs(coco.getImgIds())[10]
+    assert img["frame_index"] == 9 or img["frame_index"] == img["id"] - 1
+    ann = coco.loadAnns(coco.getAnnIds(imgIds=[img["id"]]))[0]
+    assert len(ann["keypoints"]) == 42 and ann["attributes"]["track_id"] == 1
+    assert ann["num_keypoints"] == sum(v > 0 for v in ann["keypoints"][2::3])
+    root = ET.parse(tmp_path / "c.xml").getroot()
+    assert root.find("version").text == "1.1"
+    label = root.find("meta/task/labels/label")
+    assert label.find("type").text == "skeleton" and "data-node-from" in label.find("svg").text
+    skeletons = root.findall("track/skeleton")
+    assert len(skeletons) == 250
+    assert {s.get("keyframe") for s in skeletons} == {"0", "1"}
+    assert len(skeletons[0].findall("points")) == 14
+    rows = (tmp_path / "c.csv").read_text().splitlines()
+    assert rows[0] == "frame,joint,x,y,visible,confidence,source" and len(rows) == 1 + 250 * 14
+
+
+def test_bad_inputs_exit_with_a_message(tmp_path, capsys):
+    assert main(["library", "info", str(tmp_path / "none.kfl")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    (tmp_path / "bad.kfl").write_text("not a zip")
+    assert main(["library", "info", str(tmp_path / "bad.kfl")]) == 2
+    assert "not a kfstudio library" in capsys.readouterr().err
+    assert main(["track", str(tmp_path / "none.mp4"), "--library", str(tmp_path / "bad.kfl"),
+                 "--out", str(tmp_path / "x.kft")]) == 2
