@@ -1,0 +1,48 @@
+import pytest
+
+from kfstudio.batch import run_batch
+from kfstudio.cli import main
+from kfstudio.io import read_truth
+from kfstudio.io.track import read_track
+from kfstudio.track.pipeline import PipelineOptions
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    root = tmp_path_factory.mktemp("batch")
+    videos = root / "videos"
+    for seed in (1, 2):
+        clip = root / f"clip{seed}"
+        assert main(["synth", "--out", str(clip), "--seconds", "3", "--seed", str(seed),
+                     "--strokes", "F", "--size", "240x180"]) == 0
+        videos.mkdir(exist_ok=True)
+        (clip / "video.mp4").rename(videos / f"clip{seed}.mp4")
+    truth = read_truth(root / "clip1" / "truth.json")
+    start = truth.events[0][0]
+    specs = ["--keyframe", f"a:{start}:upper", "--keyframe", f"b:{start + 12}:upper",
+             "--keyframe", f"c:{start}:lower"]
+    assert main(["library", "make", str(videos / "clip1.mp4"), "--truth",
+                 str(root / "clip1" / "truth.json"), *specs, "--out", str(root / "lib.kfl")]) == 0
+    return root
+
+
+def test_batch_tracks_every_video_and_skips_finished_ones(folder, capsys):
+    out = folder / "out"
+    args = ["batch", str(folder / "videos"), "--library", str(folder / "lib.kfl"),
+            "--out", str(out), "--workers", "1"]
+    assert main(args) == 0
+    assert sorted(p.name for p in out.glob("*.kft")) == ["clip1.kft", "clip2.kft"]
+    assert read_track(out / "clip2.kft").n_frames == 75
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "0 videos done" in capsys.readouterr().out
+
+
+def test_batch_on_a_local_dask_cluster(folder):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        done = run_batch(folder / "videos", folder / "lib.kfl", folder / "dask_out",
+                         PipelineOptions(), scheduler=cluster.scheduler_address)
+    assert len(done) == 2
+    assert read_track(folder / "dask_out" / "clip1.kft").n_frames == 75
