@@ -3,6 +3,7 @@ choose key frames, transfer joints (paper sections 3, 4 and 5.1)."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -136,7 +137,10 @@ def match_frames(video_path, library: Library, boxes: np.ndarray, options: Pipel
             if progress:
                 progress(len(c))
     else:
-        with ProcessPoolExecutor(workers, initializer=_init_worker,
+        # spawn, not fork: forking a process that runs threads (the histogram kernel's
+        # pool, a Dask client, the studio's server) can deadlock the children
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(str(video_path), library, options)) as pool:
             futures = [pool.submit(_run_chunk, c, boxes[c]) for c in chunks]
             for c, fut in zip(chunks, futures, strict=True):
