@@ -12,7 +12,13 @@ from .io.cache import ResultCache, digest, keyframe_digest
 from .io.video import open_video
 from .model import Keyframe, Library, Track
 from .track.localise import localise, templates_from_keyframes
-from .track.pipeline import FrameResults, PipelineOptions, build_track, match_frames
+from .track.pipeline import (
+    FrameResults,
+    PipelineOptions,
+    build_track,
+    match_frames,
+    score_table,
+)
 from .track.recognise import detect_strokes, find_minima, stroke_length
 
 
@@ -84,9 +90,11 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
                     tuple(library.keyframes[i].name for i in todo))
 
 
-def track(analysis: Analysis, library: Library, markov: bool = False) -> Track:
+def track(analysis: Analysis, library: Library, markov: bool = False,
+          score: str = "residual") -> Track:
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
-                    markov=markov, keyframe_frames=own_keyframes(library, analysis.video))
+                    markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
+                    score=score)
     t.meta.update({"width": analysis.size[0], "height": analysis.size[1],
                    "boxes": np.round(analysis.boxes, 2).tolist()})
     return t
@@ -108,12 +116,12 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
 
     With ``single`` the paper's rule: minima of that key frame's own curve; otherwise the
     stroke's key frames together (``detect_strokes``). ``score`` "own" uses the matcher's
-    own cost, "residual" the translation residual.
+    own cost, "residual" the translation residual, "combined" both.
     """
     name = keyframe or library.keyframes[0].name
     library.get(name)  # a clear error for an unknown name
     col = library.names().index(name)
-    table = analysis.results.own_costs if score == "own" else analysis.results.distances
+    table = score_table(analysis.results, score)
     idx, offsets = stroke_keyframes(library, name)
     if single or len(idx) < 2:
         frames = find_minima(table[:, col], min_separation=stroke_length(

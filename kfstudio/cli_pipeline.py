@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .cli import CliError
 
-MATCH_HELP = "matcher: order (order structure, the paper's) or shape-context"
+MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
 
 
 def _options(args):
@@ -31,20 +31,23 @@ def _progress(desc: str, total: int):
 def _analyse(args, library):
     from .analysis import analyse
     from .io.video import open_video
+    from .track.keyframes import with_mirrors
 
+    if args.mirror:
+        library = with_mirrors(library)
     with open_video(args.video) as v:
         n = len(v)
     cache = None if args.no_cache else (args.cache or Path(args.video).parent / ".kfstudio-cache")
     bar, update = _progress(f"match {Path(args.video).name}", n)
     try:
-        return analyse(args.video, library, _options(args), workers=args.workers,
-                       cache_dir=cache, progress=update)
+        return library, analyse(args.video, library, _options(args), workers=args.workers,
+                                cache_dir=cache, progress=update)
     finally:
         bar.close()
 
 
 def _add_run_options(p) -> None:
-    p.add_argument("--matcher", default="order", choices=["order", "shape-context"],
+    p.add_argument("--matcher", default="order", choices=["order", "shape-context", "chamfer"],
                    help=MATCH_HELP)
     p.add_argument("--mode", default="fast", choices=["fast", "exact"],
                    help="order-structure mode (default fast)")
@@ -52,6 +55,9 @@ def _add_run_options(p) -> None:
     p.add_argument("--cache", default=None,
                    help="cache folder (default: .kfstudio-cache beside the video)")
     p.add_argument("--no-cache", action="store_true", help="recompute everything")
+    p.add_argument("--mirror", action="store_true",
+                   help="also match every key frame's mirror image (left-handed players, the "
+                        "other walking direction); off by default: it did not help on the sample")
 
 
 def _cmd_library_info(args) -> int:
@@ -106,7 +112,7 @@ def _cmd_detect(args) -> int:
     from .io.library import read_library
 
     library = read_library(args.library)
-    analysis = _analyse(args, library)
+    library, analysis = _analyse(args, library)
     out = detect(analysis, library, args.keyframe, score=args.score, single=args.single)
     write_text_atomic(args.out, json.dumps(out))
     print(f"{len(out['detections'])} detections of {out['keyframe']} -> {args.out}: "
@@ -120,8 +126,8 @@ def _cmd_track(args) -> int:
     from .io.track import write_track
 
     library = read_library(args.library)
-    analysis = _analyse(args, library)
-    result = track(analysis, library, markov=args.markov)
+    library, analysis = _analyse(args, library)
+    result = track(analysis, library, markov=args.markov, score=args.score)
     write_track(args.out, result)
     conf = result.joints[:, :, 3]
     print(f"tracked {result.n_frames} frames -> {args.out} (mean joint confidence "
@@ -183,8 +189,9 @@ def add_pipeline_commands(sub) -> None:
     det.add_argument("video")
     det.add_argument("--library", required=True)
     det.add_argument("--keyframe", help="the key frame that starts the stroke (default: first)")
-    det.add_argument("--score", default="own", choices=["own", "residual"],
-                     help="own: the matcher's own cost (default); residual: translation residual")
+    det.add_argument("--score", default="own", choices=["own", "residual", "combined"],
+                     help="own: the matcher's own cost (default); residual: translation "
+                          "residual; combined: both, normalised")
     det.add_argument("--single", action="store_true",
                      help="minima of that key frame's curve alone (the paper's rule)")
     det.add_argument("--out", required=True)
@@ -197,6 +204,8 @@ def add_pipeline_commands(sub) -> None:
     trk.add_argument("video")
     trk.add_argument("--library", required=True)
     trk.add_argument("--out", required=True, help="track file (.kft)")
+    trk.add_argument("--score", default="residual", choices=["residual", "own", "combined"],
+                     help="score that chooses the key frame (default residual)")
     trk.add_argument("--markov", action="store_true",
                      help="choose key frames by a Markov chain over them (Viterbi) instead of "
                           "the lowest distance per frame (measured slightly better on the sample)")

@@ -1,5 +1,6 @@
 """Shapes: edges -> types -> votes -> correspondence -> distance. Knows no file and no GUI."""
 
+from .chamfer import ChamferMatcher
 from .correspond import greedy_assignment, matching_distance, optimal_assignment
 from .definition import ALL_PARTS, PAPER_PARTS
 from .edges import edges_from_image, edges_from_mask, edges_from_polyline, region_box
@@ -10,6 +11,7 @@ from .votes import normalise_votes, vote_matrix
 
 __all__ = [
     "ALL_PARTS",
+    "ChamferMatcher",
     "PAPER_PARTS",
     "Match",
     "Matcher",

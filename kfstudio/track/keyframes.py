@@ -126,3 +126,36 @@ def make_keyframe(image: np.ndarray, joints: np.ndarray, box=None, *, name: str,
     return Keyframe(name=name, half=half, source=source, frame=frame, box=roi, edges=edges,
                     joints=joints, support=support, crop=image[y0:y1, x0:x1].copy(),
                     silhouettes=silhouettes, patches=colour_patches(image, joints), step=step)
+
+
+def mirror_keyframe(k: Keyframe, skeleton: Skeleton) -> Keyframe:
+    """The mirror image of a key frame about its box's vertical centre line.
+
+    Edge points and joints are reflected, left and right joints swap names (the joint that
+    was the right wrist is now the left wrist), and so do their support points and patches.
+    For left-handed players and people walking the other way.
+    """
+    x0, _, x1, _ = k.box
+    axis = 0.5 * (x0 + x1)
+    swap = list(skeleton.mirror)
+    joints = k.joints[swap].copy()
+    joints[:, 0] = 2 * axis - joints[:, 0]
+    crop = None if k.crop is None else np.ascontiguousarray(k.crop[:, ::-1])
+    patches = None if k.patches is None else np.ascontiguousarray(k.patches[swap][:, :, ::-1])
+    silhouettes = tuple(np.column_stack([2 * axis - s[:, 0], s[:, 1]]) for s in k.silhouettes)
+    return Keyframe(name=f"{k.name}_mirrored", half=k.half, source=k.source, frame=k.frame,
+                    box=k.box, edges=k.edges.mirrored(axis), joints=joints,
+                    support=tuple(k.support[j] for j in swap), crop=crop,
+                    silhouettes=silhouettes, patches=patches, mirrored=not k.mirrored,
+                    step=k.step)
+
+
+def with_mirrors(library, skeleton: Skeleton | None = None):
+    """The library plus a mirrored copy of every key frame that is not a mirror and has none."""
+    from ..model import Library
+
+    sk = skeleton or library.skeleton
+    names = set(library.names())
+    extra = tuple(mirror_keyframe(k, sk) for k in library.keyframes
+                  if not k.mirrored and f"{k.name}_mirrored" not in names)
+    return Library(library.skeleton, library.keyframes + extra)

@@ -12,14 +12,38 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
-from ..shape import NoMatch, OrderStructureMatcher, ShapeContextMatcher
+from ..shape import ChamferMatcher, NoMatch, OrderStructureMatcher, ShapeContextMatcher
 from ..shape.edges import edges_from_image
 from .choose import choose_lowest, choose_markov
 from .keyframes import half_joints
 from .transfer import transfer
 
-MATCHERS = ("order", "shape-context")
+MATCHERS = ("order", "shape-context", "chamfer")
 HALVES = ("upper", "lower", "whole")
+SCORES = ("residual", "own", "combined")
+# combined = w x residual + (1 - w) x own cost, each divided by its median over the frames;
+# w fitted on a rendered training sequence (benchmarks/fit_combined.py)
+COMBINED_WEIGHT = 0.5
+
+
+def score_table(results, score: str, weight: float = COMBINED_WEIGHT) -> np.ndarray:
+    """(N, K) per-frame score of every key frame for ``score`` (lower is better)."""
+    if score == "residual":
+        return results.distances
+    if score == "own":
+        return results.own_costs
+    if score != "combined":
+        raise ValueError(f"unknown score {score!r}; choose from {SCORES}")
+
+    def norm(table):
+        out = np.array(table, dtype=np.float64)
+        for c in range(out.shape[1]):
+            ok = np.isfinite(out[:, c])
+            med = np.median(out[ok, c]) if ok.any() else 1.0
+            out[:, c] /= med if med > 0 else 1.0
+        return out
+
+    return weight * norm(results.distances) + (1 - weight) * norm(results.own_costs)
 
 
 @dataclass(frozen=True)
@@ -28,14 +52,19 @@ class PipelineOptions:
 
     matcher: str = "order"
     mode: str = "fast"
+    score: str = "residual"  # which score chooses key frames: residual, own or combined
 
     def __post_init__(self) -> None:
         if self.matcher not in MATCHERS:
             raise ValueError(f"unknown matcher {self.matcher!r}; choose from {MATCHERS}")
+        if self.score not in SCORES:
+            raise ValueError(f"unknown score {self.score!r}; choose from {SCORES}")
 
     def make_matcher(self):
         if self.matcher == "order":
             return OrderStructureMatcher(mode=self.mode)
+        if self.matcher == "chamfer":
+            return ChamferMatcher()
         return ShapeContextMatcher()
 
 
@@ -155,15 +184,16 @@ def default_workers() -> int:
 
 
 # -- from frame results to a track ------------------------------------------------------------
-def choose_keyframes(results: FrameResults, library: Library,
-                     markov: bool) -> dict[str, np.ndarray]:
+def choose_keyframes(results: FrameResults, library: Library, markov: bool,
+                     score: str = "residual") -> dict[str, np.ndarray]:
     """Chosen key frame (library index, -1 none) per frame for every half in the library."""
     chosen = {}
+    table = score_table(results, score)
     for half in HALVES:
         idx = [i for i, k in enumerate(library.keyframes) if k.half == half]
         if not idx:
             continue
-        d = results.distances[:, idx]
+        d = table[:, idx]
         local = choose_markov(d) if markov else choose_lowest(d)
         no_match = ~np.isfinite(d).any(axis=1)
         chosen[half] = np.where(no_match | (local < 0), -1, np.asarray(idx)[np.maximum(local, 0)])
@@ -171,13 +201,14 @@ def choose_keyframes(results: FrameResults, library: Library,
 
 
 def build_track(results: FrameResults, library: Library, *, fps: float, video: str,
-                markov: bool = False, keyframe_frames: dict[int, Keyframe] | None = None) -> Track:
+                markov: bool = False, keyframe_frames: dict[int, Keyframe] | None = None,
+                score: str = "residual") -> Track:
     """Assemble the track: per half, the chosen key frame's transferred joints.
 
     ``keyframe_frames`` maps frame indices of this video to the key frames made from them:
     there the key frame's own joints are used, with provenance "keyframe".
     """
-    chosen = choose_keyframes(results, library, markov)
+    chosen = choose_keyframes(results, library, markov, score)
     n = len(results.distances)
     n_j = len(library.skeleton.joints)
     joints = np.zeros((n, n_j, 4), np.float32)
