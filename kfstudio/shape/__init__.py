@@ -11,8 +11,8 @@ from .votes import normalise_votes, vote_matrix
 
 __all__ = [
     "ALL_PARTS",
-    "ChamferMatcher",
     "PAPER_PARTS",
+    "ChamferMatcher",
     "Match",
     "Matcher",
     "NoMatch",
