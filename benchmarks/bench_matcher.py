@@ -44,11 +44,10 @@ import resource, numpy as np
 from kfstudio.model import EdgeSet
 from kfstudio.shape import type_histogram, vote_matrix
 r = np.random.default_rng(0)
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 e = EdgeSet(r.random((200, 2)) * 200, r.random(200) * np.pi)
 h = type_histogram(e)
 vote_matrix(h, h)
-print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)  # whole process, imports too
 """
 
 
@@ -145,7 +144,8 @@ def main() -> None:
         print(f"        {n:4d} {total:10,d} {dt:7.3f}  {rate / 1e6:10.1f}  {rate / base:9.1f}x"
               f"  {types:6d}")
     if not args.quick:
-        print(f"peak memory, exact H and V at n = 200: {_python(PEAK, dict(os.environ)):.0f} MB")
+        peak = _python(PEAK, dict(os.environ))
+        print(f"peak memory (whole process) building exact H and V at n = 200: {peak:.0f} MB")
     for mode in ("exact", "fast"):
         ms, n = frame_ms(rng, mode, 1 if mode == "exact" else 5)
         print(f"{mode:5s} mode: {ms:7.1f} ms per frame (n = {n}, 4 key frames, all stages)")

@@ -68,3 +68,14 @@ def test_polyline_resampling():
     with pytest.raises(ValueError, match="shape"):
         edges_from_polyline([1, 2, 3])
     assert len(edges_from_polyline([[1, 1]])) == 0
+
+
+@pytest.mark.parametrize("scale", [1, 3])
+def test_auto_step_keeps_about_the_target_number_of_points(scale):
+    img = np.zeros((120 * scale, 120 * scale), np.uint8)
+    cv2.circle(img, (60 * scale, 60 * scale), 40 * scale, 255, -1)
+    fixed = edges_from_image(img, step=4)
+    auto = edges_from_image(img, step="auto", target=150)
+    assert 100 <= len(auto) <= 160
+    if scale == 1:
+        assert len(fixed) < 70  # a fixed step gives too few points on a small figure

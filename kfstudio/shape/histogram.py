@@ -173,7 +173,10 @@ def type_histogram(
     groups = _split_work(n, workers if work * rho > 30_000_000 else 1)
     expect = max(64, min(int(work * rho) // 16 + 64, 4096))
     if representation == "auto":
-        representation = "sparse" if work * rho <= SPARSE_LIMIT else "dense"
+        # sparse pays off when locality or sampling leaves few subsets per point; an exact
+        # histogram fills its dense rows and is built faster without the listing
+        selective = radius is not None or rho < 1.0
+        representation = "sparse" if selective and work * rho <= SPARSE_LIMIT else "dense"
     listing = representation == "sparse"
 
     def run(i_values):

@@ -22,8 +22,9 @@ MATCHERS = ("order", "shape-context", "chamfer")
 HALVES = ("upper", "lower", "whole")
 SCORES = ("residual", "own", "combined")
 # combined = w x residual + (1 - w) x own cost, each divided by its median over the frames;
-# w fitted on a rendered training sequence (benchmarks/fit_combined.py)
-COMBINED_WEIGHT = 0.5
+# w fitted on a rendered training sequence (seed 7, not the sample) by maximising the mean
+# Spearman correlation with the true pose distance: w = 0.1 (benchmarks/compare_matchers.py)
+COMBINED_WEIGHT = 0.1
 
 
 def score_table(results, score: str, weight: float = COMBINED_WEIGHT) -> np.ndarray:
