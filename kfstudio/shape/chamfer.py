@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from ..model import EdgeSet
 from .correspond import matching_distance
-from .match import Match, NoMatch, too_small
+from .match import Match, NoMatch, begin_match
 
 SEARCH = 0.15  # translation search half-width, x the key frame's size
 GRID = 9  # search positions per axis (then refined once around the best)
@@ -70,15 +70,9 @@ class ChamferMatcher:
         return best[1], best[0]
 
     def match(self, prepared, edges: EdgeSet):
-        if isinstance(prepared, NoMatch):
-            return prepared
-        if isinstance(prepared, EdgeSet):
-            prepared = self.prepare(prepared)
-            if isinstance(prepared, NoMatch):
-                return prepared
-        small = too_small(prepared.edges, edges)
-        if small is not None:
-            return small
+        prepared, stop = begin_match(self, prepared, edges)
+        if stop is not None:
+            return stop
         tree_b = cKDTree(edges.points)
         t, cost = self.best_translation(prepared, edges, tree_b)
         d, nearest = tree_b.query(prepared.edges.points + t)

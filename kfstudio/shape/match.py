@@ -82,6 +82,17 @@ def too_small(a: EdgeSet, b: EdgeSet, minimum: int = 4) -> NoMatch | None:
     return None
 
 
+def begin_match(matcher, prepared, edges: EdgeSet):
+    """(prepared key frame, None), or (None, the NoMatch that ends the match early).
+
+    ``prepared`` may be what ``matcher.prepare`` returned, or a raw EdgeSet."""
+    if isinstance(prepared, EdgeSet):
+        prepared = matcher.prepare(prepared)
+    if isinstance(prepared, NoMatch):
+        return None, prepared
+    return prepared, too_small(prepared.edges, edges)
+
+
 def finish_match(a, b, scores, assignment, distance, own_cost_of, votes=None):
     """Assignment, residual and own cost from a score matrix (shared by all matchers)."""
     pairs = assign(scores, assignment)
@@ -146,15 +157,9 @@ class OrderStructureMatcher:
         return type_histogram(edges, rho=rho, radius=radius, seed=self.seed, parts=self.parts)
 
     def match(self, prepared, edges: EdgeSet, frame_hist: TypeHistogram | None = None):
-        if isinstance(prepared, NoMatch):
-            return prepared
-        if isinstance(prepared, EdgeSet):
-            prepared = self.prepare(prepared)
-            if isinstance(prepared, NoMatch):
-                return prepared
-        small = too_small(prepared.edges, edges)
-        if small is not None:
-            return small
+        prepared, stop = begin_match(self, prepared, edges)
+        if stop is not None:
+            return stop
         if frame_hist is None or not frame_hist.same_sampling(prepared):
             frame_hist = self.frame_histogram(edges, prepared.radius)
         dtype = np.float64 if self.mode == "exact" else np.float32

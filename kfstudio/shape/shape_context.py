@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import EdgeSet
-from .match import NoMatch, finish_match, too_small
+from .match import NoMatch, begin_match, finish_match
 
 N_RADIAL, N_ANGULAR = 5, 12
 R_INNER, R_OUTER = 0.125, 2.0  # radial bin limits, times the mean pairwise distance
@@ -63,15 +63,9 @@ class ShapeContextMatcher:
         return PreparedShapeContext(edges, shape_context_descriptors(edges.points))
 
     def match(self, prepared, edges: EdgeSet):
-        if isinstance(prepared, NoMatch):
-            return prepared
-        if isinstance(prepared, EdgeSet):
-            prepared = self.prepare(prepared)
-            if isinstance(prepared, NoMatch):
-                return prepared
-        small = too_small(prepared.edges, edges)
-        if small is not None:
-            return small
+        prepared, stop = begin_match(self, prepared, edges)
+        if stop is not None:
+            return stop
         cost = chi2_costs(prepared.descriptors, shape_context_descriptors(edges.points))
         # scores are positive similarities so that every matcher maximises the same way
         return finish_match(
