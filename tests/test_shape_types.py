@@ -115,7 +115,7 @@ def test_two_workers_equal_one():
     h1 = type_histogram(e, workers=1)
     from kfstudio.shape import histogram as hist_mod
 
-    groups = hist_mod._split_work(40, 2)
+    groups = hist_mod._split_work(np.arange(39, -1, -1), 2)
     assert len(groups) == 2 and sorted(np.concatenate(groups)) == list(range(40))
     results = [hist_mod._kernel.build_counts(*_kernel_args(e, g)) for g in groups]
     codes, counts = hist_mod._merge(results, 40)

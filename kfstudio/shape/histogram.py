@@ -108,9 +108,9 @@ def _check_edges(edges: EdgeSet) -> None:
         raise ValueError(f"at most {MAX_POINTS} points are supported, got {len(edges)}")
 
 
-def _split_work(n: int, workers: int) -> list[np.ndarray]:
-    """Leftmost-point indices per worker, balanced by their C(n-1-i, 3) subsets."""
-    work = np.array([math.comb(n - 1 - i, 3) for i in range(n)], dtype=np.float64)
+def _split_work(n_nbr: np.ndarray, workers: int) -> list[np.ndarray]:
+    """Leftmost-point indices per worker, balanced by their C(neighbours, 3) subsets."""
+    work = np.array([math.comb(int(c), 3) for c in n_nbr], dtype=np.float64)
     loads = np.zeros(workers)
     groups: list[list[int]] = [[] for _ in range(workers)]
     for i in np.argsort(-work, kind="stable"):
@@ -170,7 +170,7 @@ def type_histogram(
     workers = workers or min(2, os.cpu_count() or 1)
     # Two workers pay off only for large sets: their merge costs about as much as it saves
     # below about 30 M subsets (benchmarks/bench_matcher.py).
-    groups = _split_work(n, workers if work * rho > 30_000_000 else 1)
+    groups = _split_work(n_nbr, workers if work * rho > 30_000_000 else 1)
     expect = max(64, min(int(work * rho) // 16 + 64, 4096))
     if representation == "auto":
         # sparse pays off when locality or sampling leaves few subsets per point; an exact
