@@ -135,3 +135,37 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
                             "distance": float(analysis.results.distances[f, col])}
                            for f in frames],
             "curves": curves}
+
+
+def distance_matrix(video_path, analysis: Analysis, library: Library, frames: range, *,
+                    against: str = "self", half: str = "upper",
+                    options: PipelineOptions | None = None, score: str = "residual") -> np.ndarray:
+    """The paper's distance matrix (figures 4-6) over a frame range.
+
+    ``against="keyframes"``: (F, K) rows of the key frames' curves; ``"self"``: (F, F), every
+    frame of the range matched to every other as if it were a key frame (its edges in the
+    same region and with the key frames' sampling step). Row = reference, column = frame.
+    """
+    frames = list(frames)
+    if against == "keyframes":
+        return score_table(analysis.results, score)[frames]
+    if against != "self":
+        raise ValueError(f"against must be 'self' or 'keyframes', got {against!r}")
+    from .track.pipeline import PreparedLibrary, frame_edges
+
+    prep = PreparedLibrary(library, options or PipelineOptions())
+    if half not in prep.steps:
+        raise ValueError(f"the library has no {half} key frames to take the sampling step from")
+    step = prep.steps[half]
+    with open_video(video_path) as video:
+        edges = [frame_edges(video[t], analysis.boxes[t], half, step) for t in frames]
+    matcher = prep.matcher
+    prepared = (matcher.prepare_many(edges) if hasattr(matcher, "prepare_many")
+                else [matcher.prepare(e) for e in edges])
+    out = np.full((len(frames), len(frames)), np.inf)
+    for j, e in enumerate(edges):
+        results = (matcher.match_many(prepared, e) if hasattr(matcher, "match_many")
+                   else [matcher.match(p, e) for p in prepared])
+        for i, m in enumerate(results):
+            out[i, j] = m.distance if score == "residual" else m.own_cost
+    return out

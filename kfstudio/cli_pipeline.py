@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
+
 from .cli import CliError
 
 MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
@@ -151,6 +153,27 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_matrix(args) -> int:
+    from .analysis import distance_matrix
+    from .io.atomic import atomic_path
+    from .io.library import read_library
+
+    library = read_library(args.library)
+    try:
+        start, stop = (int(v) for v in args.frames.split(":"))
+    except ValueError:
+        raise CliError(f"--frames takes START:STOP, got {args.frames!r}") from None
+    library, analysis = _analyse(args, library)
+    if not 0 <= start < stop <= len(analysis.boxes):
+        raise CliError(f"--frames {args.frames} is outside 0:{len(analysis.boxes)}")
+    m = distance_matrix(args.video, analysis, library, range(start, stop), against=args.against,
+                        half=args.half, options=_options(args), score=args.score)
+    with atomic_path(args.out, suffix=".npy") as tmp:
+        np.save(tmp, m)
+    print(f"distance matrix {m.shape[0]} x {m.shape[1]} ({args.against}) -> {args.out}")
+    return 0
+
+
 def _cmd_batch(args) -> int:
     from .batch import run_batch
 
@@ -217,6 +240,17 @@ def add_pipeline_commands(sub) -> None:
     exp.add_argument("--format", required=True, choices=["coco", "cvat", "csv"])
     exp.add_argument("--out", required=True)
     exp.set_defaults(func=_cmd_export)
+
+    mat = sub.add_parser("matrix", help="distance matrix of a frame range (the paper's fig. 4-6)")
+    mat.add_argument("video")
+    mat.add_argument("--library", required=True)
+    mat.add_argument("--frames", required=True, metavar="START:STOP")
+    mat.add_argument("--against", default="self", choices=["self", "keyframes"])
+    mat.add_argument("--half", default="upper", choices=["upper", "lower", "whole"])
+    mat.add_argument("--score", default="residual", choices=["residual", "own", "combined"])
+    mat.add_argument("--out", required=True, help=".npy file")
+    _add_run_options(mat)
+    mat.set_defaults(func=_cmd_matrix)
 
     bat = sub.add_parser("batch", help="track every video in a folder (skips finished ones)")
     bat.add_argument("folder")

@@ -129,3 +129,21 @@ def test_bad_inputs_exit_with_a_message(tmp_path, capsys):
     assert "not a kfstudio library" in capsys.readouterr().err
     assert main(["track", str(tmp_path / "none.mp4"), "--library", str(tmp_path / "bad.kfl"),
                  "--out", str(tmp_path / "x.kft")]) == 2
+
+
+def test_distance_matrices(clip, analysed, tmp_path):
+    from kfstudio.analysis import distance_matrix
+
+    library, result = analysed
+    own = distance_matrix(clip / "video.mp4", result, library, range(20, 30))
+    assert own.shape == (10, 10)
+    # fast mode samples the frame side, so a frame matches itself well but not exactly
+    assert np.mean(np.diag(own) <= np.median(own, axis=0)) >= 0.8
+    assert np.isfinite(own).all() and (own >= 0).all()
+    keys = distance_matrix(clip / "video.mp4", result, library, range(20, 30),
+                           against="keyframes")
+    np.testing.assert_array_equal(keys, result.results.distances[20:30])
+    out = tmp_path / "m.npy"
+    assert main(["matrix", str(clip / "video.mp4"), "--library", str(clip / "lib.kfl"),
+                 "--cache", str(clip / "cache"), "--frames", "0:6", "--out", str(out)]) == 0
+    assert np.load(out).shape == (6, 6)
