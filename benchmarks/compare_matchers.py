@@ -114,7 +114,7 @@ def weizmann_table(weight: float) -> None:
                 axis = 0.5 * (key.points[:, 0].min() + key.points[:, 0].max())
                 key = key.mirrored(axis)
                 key_mask = key_mask[:, ::-1]
-            prepared = m.prepare_many([key])[0] if hasattr(m, "prepare_many") else m.prepare(key)
+            prepared = m.prepare_many([key])[0]
             masks, frames = data[target]
             res = [m.match(prepared, edges(target, t)) for t in range(len(frames))]
             d = np.array([r.distance for r in res])

@@ -160,12 +160,9 @@ def distance_matrix(video_path, analysis: Analysis, library: Library, frames: ra
     with open_video(video_path) as video:
         edges = [frame_edges(video[t], analysis.boxes[t], half, step) for t in frames]
     matcher = prep.matcher
-    prepared = (matcher.prepare_many(edges) if hasattr(matcher, "prepare_many")
-                else [matcher.prepare(e) for e in edges])
+    prepared = matcher.prepare_many(edges)
     out = np.full((len(frames), len(frames)), np.inf)
     for j, e in enumerate(edges):
-        results = (matcher.match_many(prepared, e) if hasattr(matcher, "match_many")
-                   else [matcher.match(p, e) for p in prepared])
-        for i, m in enumerate(results):
+        for i, m in enumerate(matcher.match_many(prepared, e)):
             out[i, j] = m.distance if score == "residual" else m.own_cost
     return out

@@ -86,5 +86,8 @@ class ChamferMatcher:
         scores[pairs[:, 0], pairs[:, 1]] = 1.0 / (1.0 + d[keep])
         return Match(pairs, residual, scores, transform, cost)
 
+    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
+        return [self.prepare(e) for e in edge_sets]
+
     def match_many(self, prepared: list, edges: EdgeSet) -> list:
         return [self.match(p, edges) for p in prepared]

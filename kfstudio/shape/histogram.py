@@ -88,9 +88,8 @@ class TypeHistogram:
                 h = self.sparse
                 norms = np.sqrt(np.asarray(h.multiply(h).sum(axis=1)).ravel())
             else:
-                c = self._cache.get("<f4", self.dense)
-                axes = "mri,mri->i" if c is not self.dense else "imr,imr->i"
-                norms = np.sqrt(np.einsum(axes, c, c, dtype=np.float64))
+                d = self.dense
+                norms = np.sqrt(np.einsum("imr,imr->i", d, d, dtype=np.float64))
             self._cache["norms"] = norms
         return self._cache["norms"]
 

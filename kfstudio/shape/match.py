@@ -74,6 +74,12 @@ class Matcher(Protocol):
     def match(self, prepared: Any, edges: EdgeSet) -> Match | NoMatch:
         """Match a prepared key frame against a frame's edges."""
 
+    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
+        """Prepare several key frames (they may share settings, e.g. a locality radius)."""
+
+    def match_many(self, prepared: list, edges: EdgeSet) -> list:
+        """Match one frame against several prepared key frames."""
+
 
 def too_small(a: EdgeSet, b: EdgeSet, minimum: int = 4) -> NoMatch | None:
     for name, e in (("key frame", a), ("frame", b)):

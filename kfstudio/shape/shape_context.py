@@ -73,5 +73,8 @@ class ShapeContextMatcher:
             lambda pairs: float(np.mean(cost[pairs[:, 0], pairs[:, 1]])),
         )
 
+    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
+        return [self.prepare(e) for e in edge_sets]
+
     def match_many(self, prepared: list, edges: EdgeSet) -> list:
         return [self.match(p, edges) for p in prepared]

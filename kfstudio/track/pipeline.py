@@ -102,9 +102,7 @@ class PreparedLibrary:
                 continue
             self.groups[half] = idx
             edges = [library.keyframes[i].edges for i in idx]
-            prep = (self.matcher.prepare_many(edges) if hasattr(self.matcher, "prepare_many")
-                    else [self.matcher.prepare(e) for e in edges])
-            self.prepared.update(zip(idx, prep, strict=True))
+            self.prepared.update(zip(idx, self.matcher.prepare_many(edges), strict=True))
             self.steps[half] = int(np.median([library.keyframes[i].step for i in idx]))
 
 
@@ -125,8 +123,7 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary):
         edges = frame_edges(image, box, half, prep.steps[half])
         counts[0 if half != "lower" else 1] = len(edges)
         prepared = [prep.prepared[i] for i in idx]
-        results = (prep.matcher.match_many(prepared, edges) if hasattr(prep.matcher, "match_many")
-                   else [prep.matcher.match(p, edges) for p in prepared])
+        results = prep.matcher.match_many(prepared, edges)
         ids = half_joints(lib.skeleton, half)
         for i, m in zip(idx, results, strict=True):
             if isinstance(m, NoMatch):
