@@ -1,0 +1,139 @@
+"""Backward simulation against the exact answer: Kalman / RTS on linear-Gaussian models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from kfstudio.track.smoother import leaves_first, smooth
+
+
+class GaussianTree:
+    """x_c = x_parent + mu_c + N(0, s^2 I); y_k = x_k + N(0, g^2 I); flat root prior."""
+
+    def __init__(self, parents, mu, s, y, g, spread=2.0):
+        self.parents, self.mu, self.s, self.y, self.g = parents, mu, s, y, g
+        self.spread = spread
+
+    def propose(self, k, n, rng):
+        sd = self.spread * self.g
+        x = self.y[k] + sd * rng.standard_normal((n, 2))
+        pdf = multivariate_normal(self.y[k], sd**2 * np.eye(2))
+        return x, [(1.0, pdf.logpdf)]
+
+    def log_local(self, k, x):
+        return -0.5 * np.sum((x - self.y[k]) ** 2, axis=1) / self.g**2
+
+    def log_link(self, c, xp, xc):
+        d = xc[None, :, :] - xp[:, None, :] - self.mu[c]
+        return -0.5 * np.sum(d**2, axis=2) / self.s[c] ** 2 - np.log(2 * np.pi * self.s[c] ** 2)
+
+    def sample_parent(self, c, xc, rng):
+        return xc - self.mu[c] - self.s[c] * rng.standard_normal(xc.shape)
+
+
+def exact_posterior(parents, mu, s, y, g):
+    """The joint Gaussian posterior's mean and marginal variances (one coordinate).
+
+    Information form: the flat root prior and the links and observations are all
+    quadratic, so the precision matrix is assembled term by term and inverted."""
+    k = len(parents)
+    lam = np.zeros((k, k))
+    eta = np.zeros(k)
+    for i in range(k):
+        lam[i, i] += 1 / g**2
+        eta[i] += y[i] / g**2
+        p = parents[i]
+        if p >= 0:
+            w = 1 / s[i] ** 2
+            lam[i, i] += w
+            lam[p, p] += w
+            lam[i, p] -= w
+            lam[p, i] -= w
+            eta[i] += w * mu[i]
+            eta[p] -= w * mu[i]
+    cov = np.linalg.inv(lam)
+    return cov @ eta, np.diag(cov)
+
+
+def rts_chain(mu, s, y, g):
+    """Kalman filter + Rauch-Tung-Striebel smoother on a chain (one coordinate)."""
+    k = len(y)
+    m_f, p_f = np.zeros(k), np.zeros(k)
+    m_pred, p_pred = 0.0, 1e12  # diffuse start
+    for t in range(k):
+        if t > 0:
+            m_pred, p_pred = m_f[t - 1] + mu[t], p_f[t - 1] + s[t] ** 2
+        gain = p_pred / (p_pred + g**2)
+        m_f[t], p_f[t] = m_pred + gain * (y[t] - m_pred), p_pred * g**2 / (p_pred + g**2)
+    m_s, p_s = m_f.copy(), p_f.copy()
+    for t in range(k - 2, -1, -1):
+        p_next = p_f[t] + s[t + 1] ** 2
+        c = p_f[t] / p_next
+        m_s[t] = m_f[t] + c * (m_s[t + 1] - (m_f[t] + mu[t + 1]))
+        p_s[t] = p_f[t] + c**2 * (p_s[t + 1] - p_next)
+    return m_s, p_s
+
+
+def run(parents, seed, particles=1500, draws=3000):
+    rng = np.random.default_rng(seed)
+    k = len(parents)
+    mu = rng.normal(0, 5, (k, 2))
+    s = rng.uniform(0.5, 2.0, k)
+    g = 1.5
+    truth = np.zeros((k, 2))
+    for i in range(k):
+        if parents[i] >= 0:
+            truth[i] = truth[parents[i]] + mu[i] + s[i] * rng.standard_normal(2)
+    y = truth + g * rng.standard_normal((k, 2))
+    model = GaussianTree(parents, mu, s, y, g)
+    mean, spread = smooth(model, np.asarray(parents), range(k), particles=particles,
+                          draws=draws, share=0.3, rng=np.random.default_rng(seed + 1))
+    return mu, s, y, g, mean, spread
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_backward_simulation_matches_rts_on_a_chain(seed):
+    parents = [-1, 0, 1, 2, 3, 4]
+    mu, s, y, g, mean, spread = run(parents, seed)
+    for c in (0, 1):
+        m_rts, p_rts = rts_chain(mu[:, c], s, y[:, c], g)
+        m_info, p_info = exact_posterior(parents, mu[:, c], s, y[:, c], g)
+        np.testing.assert_allclose(m_rts, m_info, atol=1e-6)
+        np.testing.assert_allclose(p_rts, p_info, rtol=1e-6)
+        got_m = np.array([mean[k][c] for k in range(len(parents))])
+        got_v = np.array([spread[k][c] ** 2 for k in range(len(parents))])
+        # tolerances (Monte Carlo error at 1500 particles is up to 0.15 sd): 0.2 sd on the
+        # means, 30% on the variances
+        assert np.all(np.abs(got_m - m_rts) <= 0.2 * np.sqrt(p_rts)), (got_m, m_rts)
+        assert np.all(np.abs(got_v / p_rts - 1) <= 0.3), (got_v, p_rts)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_backward_simulation_is_exact_on_the_skeleton_tree(seed):
+    # the upper body's shape: a root with a leaf and two chains of three
+    parents = [1, -1, 1, 1, 2, 3, 4, 5]
+    mu, s, y, g, mean, spread = run(parents, seed)
+    for c in (0, 1):
+        m_ex, p_ex = exact_posterior(parents, mu[:, c], s, y[:, c], g)
+        got_m = np.array([mean[k][c] for k in range(len(parents))])
+        got_v = np.array([spread[k][c] ** 2 for k in range(len(parents))])
+        assert np.all(np.abs(got_m - m_ex) <= 0.2 * np.sqrt(p_ex)), (got_m, m_ex)
+        assert np.all(np.abs(got_v / p_ex - 1) <= 0.3), (got_v, p_ex)
+
+
+def test_the_smoother_is_reproducible_for_a_seed():
+    a = run([-1, 0, 1], 5, particles=100, draws=50)[4]
+    b = run([-1, 0, 1], 5, particles=100, draws=50)[4]
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_leaves_come_before_their_parents():
+    parents = np.array([1, -1, 1, 1, 2, 3, 4, 5])
+    order = leaves_first(parents, range(8))
+    assert sorted(order) == list(range(8))
+    for k in range(8):
+        if parents[k] >= 0:
+            assert order.index(k) < order.index(parents[k])
