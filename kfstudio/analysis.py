@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +11,9 @@ import numpy as np
 from .io.cache import ResultCache, digest, keyframe_digest
 from .io.video import open_video
 from .model import Keyframe, Library, Track
+from .track.bodytrack import reference_keyframe, track_quadrangles
+from .track.chain import refine_track_joints
+from .track.config import LocaliseConfig, check_level
 from .track.localise import localise, templates_from_keyframes
 from .track.pipeline import (
     FrameResults,
@@ -28,8 +31,34 @@ class Analysis:
     fps: float
     size: tuple[int, int]
     boxes: np.ndarray
+    quads: np.ndarray | None  # (N, 2, 4, 2) head and body quadrangles (None: not tracked)
     results: FrameResults
     recomputed: tuple[str, ...]  # key frames whose matches were computed (not cached)
+
+
+def library_from_truth(video_path, truth_path, masks_path, specs) -> Library:
+    """Key frames (name, frame, half) of a video whose joints are known (truth.json), with
+    only the person's edges when ``masks_path`` (masks.npz) is given."""
+    from .io.truth import read_masks, read_truth
+    from .model import Skeleton
+    from .track.keyframes import make_keyframe
+
+    truth = read_truth(truth_path)
+    masks = read_masks(masks_path) if masks_path else None
+    skeleton = Skeleton.person()
+    if tuple(truth.joint_names) != skeleton.joints:
+        raise ValueError(f"{truth_path}: joints {list(truth.joint_names)} are not kfstudio's "
+                         f"{list(skeleton.joints)}")
+    keyframes = []
+    with open_video(video_path) as video:
+        for name, frame, half in specs:
+            if not 0 <= frame < len(video):
+                raise ValueError(f"key frame {name}: frame {frame} outside 0..{len(video) - 1}")
+            keyframes.append(make_keyframe(
+                video[frame], truth.joints[frame], name=name, half=half, skeleton=skeleton,
+                source=Path(video_path).name, frame=frame,
+                mask=None if masks is None else masks[frame]))
+    return Library(skeleton, tuple(keyframes))
 
 
 def own_keyframes(library: Library, video_path) -> dict[int, Keyframe]:
@@ -40,28 +69,47 @@ def own_keyframes(library: Library, video_path) -> dict[int, Keyframe]:
 
 
 def analyse(video_path, library: Library, options: PipelineOptions | None = None, *,
-            workers: int = 1, cache_dir=None,
+            workers: int = 1, cache_dir=None, config: LocaliseConfig | None = None,
             progress: Callable[[str, int, int], None] | None = None) -> Analysis:
-    """Localise, then match every frame to every key frame (cached per key frame)."""
+    """Localise, track head and body (when pruning), then match every frame to every key
+    frame (cached per key frame)."""
     options = options or PipelineOptions()
+    config = config or LocaliseConfig()
     with open_video(video_path) as video:
         n, fps, size = len(video), video.fps, video.size
         cache = ResultCache(cache_dir, video_path) if cache_dir else None
         known = {f: k.box for f, k in own_keyframes(library, video_path).items()}
         loc_key = digest("loc", *[keyframe_digest(k, "") for k in library.keyframes],
                          sorted(known.items()))
-        boxes = cache.load_boxes(loc_key) if cache else None
+        boxes = cache.load_array("boxes", loc_key) if cache else None
         if boxes is None:
             templates = templates_from_keyframes(library.keyframes, library.skeleton)
             boxes, _ = localise(iter(video), templates, known)
             if cache:
-                cache.save_boxes(loc_key, boxes)
+                cache.save_array("boxes", loc_key, boxes)
+        quads = None
+        if options.prune:
+            quad_key = digest("quads", loc_key, repr(config))
+            quads = cache.load_array("quads", quad_key) if cache else None
+            if quads is None:
+                quads = track_quadrangles(iter(video), boxes, library.keyframes,
+                                          library.skeleton, config)
+                if cache:
+                    cache.save_array("quads", quad_key, quads)
     k_all, n_j = len(library.keyframes), len(library.skeleton.joints)
     dist = np.full((n, k_all), np.inf)
     own = np.full((n, k_all), np.inf)
     joints = np.zeros((n, k_all, n_j, 4))
     n_edges = np.zeros((n, 2), np.int64)
-    keys = [keyframe_digest(k, options) for k in library.keyframes]
+    # Pruned matches depend on the quadrangles: their key holds what the quadrangle tracker
+    # depends on apart from the boxes (its reference key frame and parameters). Like the
+    # boxes, the localisation is not keyed by every key frame, so that editing one key frame
+    # recomputes only its matches.
+    quad_digest = ""
+    if quads is not None:
+        ref, _ = reference_keyframe(library.keyframes, library.skeleton)
+        quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
+    keys = [digest(keyframe_digest(k, options), quad_digest) for k in library.keyframes]
     todo = []
     for i, key in enumerate(keys):
         hit = cache.load_keyframe(key, n) if cache else None
@@ -78,7 +126,8 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
             if progress:
                 progress("match", done[0], n)
 
-        res = match_frames(video_path, sub, boxes, options, workers=workers, progress=tick)
+        res = match_frames(video_path, sub, boxes, options, workers=workers, quads=quads,
+                           progress=tick)
         for col, i in enumerate(todo):
             dist[:, i], own[:, i], joints[:, i] = (res.distances[:, col], res.own_costs[:, col],
                                                    res.joints[:, col])
@@ -86,17 +135,30 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
                 cache.save_keyframe(keys[i], res.distances[:, col], res.own_costs[:, col],
                                     res.joints[:, col], res.n_edges)
         n_edges = res.n_edges
-    return Analysis(str(video_path), fps, size, boxes, FrameResults(dist, own, joints, n_edges),
+    return Analysis(str(video_path), fps, size, boxes, quads,
+                    FrameResults(dist, own, joints, n_edges),
                     tuple(library.keyframes[i].name for i in todo))
 
 
 def track(analysis: Analysis, library: Library, markov: bool = False,
-          score: str = "residual") -> Track:
+          score: str = "residual", level: str = "full",
+          config: LocaliseConfig | None = None) -> Track:
+    """The track of an analysed video; ``level`` chain or full smooths the transferred
+    joints with the chain prior (full: with colour), reading the video once more."""
+    check_level(level)
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
                     score=score)
-    t.meta.update({"width": analysis.size[0], "height": analysis.size[1],
+    if level in ("chain", "full"):
+        with open_video(analysis.video) as video:
+            smoothed = refine_track_joints(iter(video), t.joints, t.chosen, t.halves,
+                                           t.provenance, library, analysis.boxes,
+                                           config or LocaliseConfig(), colour=level == "full")
+        t = replace(t, joints=smoothed.astype(np.float32), meta=dict(t.meta))
+    t.meta.update({"width": analysis.size[0], "height": analysis.size[1], "localise": level,
                    "boxes": np.round(analysis.boxes, 2).tolist()})
+    if analysis.quads is not None:
+        t.meta["quads"] = np.round(analysis.quads, 2).tolist()
     return t
 
 

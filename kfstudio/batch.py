@@ -14,7 +14,8 @@ def videos_in(folder) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES)
 
 
-def track_one(video: str, library_path: str, out: str, options, workers: int = 1) -> str:
+def track_one(video: str, library_path: str, out: str, options, workers: int = 1,
+              level: str = "full", config=None) -> str:
     """Analyse and track one video, writing ``out`` (a .kft track); returns ``out``."""
     from .analysis import analyse, track
     from .io.library import read_library
@@ -22,13 +23,13 @@ def track_one(video: str, library_path: str, out: str, options, workers: int = 1
 
     library = read_library(library_path)
     analysis = analyse(video, library, options, workers=workers,
-                       cache_dir=Path(out).parent / ".kfstudio-cache")
-    write_track(out, track(analysis, library))
+                       cache_dir=Path(out).parent / ".kfstudio-cache", config=config)
+    write_track(out, track(analysis, library, level=level, config=config))
     return out
 
 
 def run_batch(folder, library_path, out_dir, options, *, workers: int = 2,
-              scheduler: str | None = None) -> list[str]:
+              scheduler: str | None = None, level: str = "full", config=None) -> list[str]:
     """Track the videos of ``folder`` whose track is not yet in ``out_dir``.
 
     Locally the videos run one after another, each with a process pool of ``workers``
@@ -48,9 +49,10 @@ def run_batch(folder, library_path, out_dir, options, *, workers: int = 2,
                                "pip install 'kfstudio[distributed]'") from None
         with Client(scheduler) as client:
             futures = [client.submit(track_one, str(v), str(library_path), str(o), options,
-                                     pure=False) for v, o in todo]
+                                     1, level, config, pure=False) for v, o in todo]
             return [f.result() for f in tqdm(futures, desc="videos", unit="video")]
     done = []
     for v, o in tqdm(todo, desc="videos", unit="video"):
-        done.append(track_one(str(v), str(library_path), str(o), options, workers))
+        done.append(track_one(str(v), str(library_path), str(o), options, workers, level,
+                              config))
     return done

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli import CliError
+from .track.config import LEVEL_HELP, LEVELS
 
 MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
 
@@ -16,7 +17,15 @@ MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or ch
 def _options(args):
     from .track.pipeline import PipelineOptions
 
-    return PipelineOptions(matcher=args.matcher, mode=args.mode)
+    return PipelineOptions(matcher=args.matcher, mode=args.mode,
+                           prune=getattr(args, "localise", "full") != "transfer")
+
+
+def _config(args):
+    from .io.params import read_params
+    from .track.config import LocaliseConfig
+
+    return read_params(args.params) if getattr(args, "params", None) else LocaliseConfig()
 
 
 def _progress(desc: str, total: int):
@@ -43,7 +52,7 @@ def _analyse(args, library):
     bar, update = _progress(f"match {Path(args.video).name}", n)
     try:
         return library, analyse(args.video, library, _options(args), workers=args.workers,
-                                cache_dir=cache, progress=update)
+                                cache_dir=cache, config=_config(args), progress=update)
     finally:
         bar.close()
 
@@ -60,6 +69,13 @@ def _add_run_options(p) -> None:
     p.add_argument("--mirror", action="store_true",
                    help="also match every key frame's mirror image (left-handed players, the "
                         "other walking direction); off by default: it did not help on the sample")
+    p.add_argument("--localise", default="full", choices=list(LEVELS),
+                   help="joint localisation: " + "; ".join(f"{k}: {v}"
+                                                         for k, v in LEVEL_HELP.items())
+                   + " (default full)")
+    p.add_argument("--params", default=None,
+                   help="localisation parameters (JSON from 'kfstudio learn'; default: "
+                        "the hand-set ones)")
 
 
 def _cmd_library_info(args) -> int:
@@ -77,34 +93,22 @@ def _cmd_library_info(args) -> int:
 
 
 def _cmd_library_make(args) -> int:
+    from .analysis import library_from_truth
     from .io.library import write_library
-    from .io.truth import read_masks, read_truth
-    from .io.video import open_video
-    from .model import Library, Skeleton
-    from .track.keyframes import make_keyframe
 
-    truth = read_truth(args.truth)
-    masks = read_masks(args.masks) if args.masks else None
-    skeleton = Skeleton.person()
-    if tuple(truth.joint_names) != skeleton.joints:
-        raise CliError(f"{args.truth}: joints {list(truth.joint_names)} are not kfstudio's "
-                       f"{list(skeleton.joints)}")
-    keyframes = []
-    with open_video(args.video) as video:
-        for spec in args.keyframe:
-            try:
-                name, frame, half = spec.split(":")
-                frame = int(frame)
-            except ValueError:
-                raise CliError(f"--keyframe takes NAME:FRAME:HALF, got {spec!r}") from None
-            if not 0 <= frame < len(video):
-                raise CliError(f"--keyframe {spec}: frame outside 0..{len(video) - 1}")
-            keyframes.append(make_keyframe(
-                video[frame], truth.joints[frame], name=name, half=half, skeleton=skeleton,
-                source=Path(args.video).name, frame=frame,
-                mask=None if masks is None else masks[frame]))
-    write_library(args.out, Library(skeleton, tuple(keyframes)))
-    print(f"wrote {len(keyframes)} key frames to {args.out}")
+    specs = []
+    for spec in args.keyframe:
+        try:
+            name, frame, half = spec.split(":")
+            specs.append((name, int(frame), half))
+        except ValueError:
+            raise CliError(f"--keyframe takes NAME:FRAME:HALF, got {spec!r}") from None
+    try:
+        library = library_from_truth(args.video, args.truth, args.masks, specs)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    write_library(args.out, library)
+    print(f"wrote {len(library.keyframes)} key frames to {args.out}")
     return 0
 
 
@@ -129,7 +133,8 @@ def _cmd_track(args) -> int:
 
     library = read_library(args.library)
     library, analysis = _analyse(args, library)
-    result = track(analysis, library, markov=args.markov, score=args.score)
+    result = track(analysis, library, markov=args.markov, score=args.score,
+                   level=args.localise, config=_config(args))
     write_track(args.out, result)
     conf = result.joints[:, :, 3]
     print(f"tracked {result.n_frames} frames -> {args.out} (mean joint confidence "
@@ -178,7 +183,7 @@ def _cmd_batch(args) -> int:
     from .batch import run_batch
 
     done = run_batch(args.folder, args.library, args.out, _options(args), workers=args.workers,
-                     scheduler=args.scheduler)
+                     scheduler=args.scheduler, level=args.localise, config=_config(args))
     print(f"{len(done)} videos done -> {args.out}")
     return 0
 

@@ -50,12 +50,16 @@ class ResultCache:
         np.savez_compressed(buf, **arrays)
         write_bytes_atomic(self.dir / name, buf.getvalue())
 
-    def load_boxes(self, key: str) -> np.ndarray | None:
-        p = self.dir / f"boxes-{key}.npz"
-        return np.load(p)["boxes"] if p.exists() else None
+    def load_array(self, kind: str, key: str) -> np.ndarray | None:
+        """A per-frame array (boxes, quadrangles) saved under ``kind`` and ``key``."""
+        p = self.dir / f"{kind}-{key}.npz"
+        if not p.exists():
+            return None
+        with np.load(p) as d:
+            return d["array"]
 
-    def save_boxes(self, key: str, boxes: np.ndarray) -> None:
-        self._save(f"boxes-{key}.npz", boxes=boxes)
+    def save_array(self, kind: str, key: str, array: np.ndarray) -> None:
+        self._save(f"{kind}-{key}.npz", array=array)
 
     def load_keyframe(self, key: str, n_frames: int):
         p = self.dir / f"kf-{key}.npz"

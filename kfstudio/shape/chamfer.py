@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from ..model import EdgeSet
 from .correspond import matching_distance
-from .match import Match, NoMatch, begin_match
+from .match import Match, NoMatch, begin_match, per_keyframe, prune
 
 SEARCH = 0.15  # translation search half-width, x the key frame's size
 GRID = 9  # search positions per axis (then refined once around the best)
@@ -69,7 +69,7 @@ class ChamferMatcher:
                         best = (c, t)
         return best[1], best[0]
 
-    def match(self, prepared, edges: EdgeSet):
+    def match(self, prepared, edges: EdgeSet, allowed=None):
         prepared, stop = begin_match(self, prepared, edges)
         if stop is not None:
             return stop
@@ -77,6 +77,9 @@ class ChamferMatcher:
         t, cost = self.best_translation(prepared, edges, tree_b)
         d, nearest = tree_b.query(prepared.edges.points + t)
         keep = d <= MAX_PAIR * prepared.size
+        if allowed is not None:
+            full = prune(np.ones((len(prepared.edges), len(edges))), allowed)
+            keep &= full[np.arange(len(keep)), nearest] > 0
         if not keep.any():
             return NoMatch("no key frame point lies near a frame edge point")
         pairs = np.column_stack([np.flatnonzero(keep), nearest[keep]]).astype(np.int64)
@@ -89,5 +92,6 @@ class ChamferMatcher:
     def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
         return [self.prepare(e) for e in edge_sets]
 
-    def match_many(self, prepared: list, edges: EdgeSet) -> list:
-        return [self.match(p, edges) for p in prepared]
+    def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
+        masks = per_keyframe(allowed, len(prepared))
+        return [self.match(p, edges, m) for p, m in zip(prepared, masks, strict=True)]

@@ -71,14 +71,16 @@ class Matcher(Protocol):
     def prepare(self, edges: EdgeSet) -> Any:
         """Precompute whatever the key frame side needs (done once per key frame)."""
 
-    def match(self, prepared: Any, edges: EdgeSet) -> Match | NoMatch:
-        """Match a prepared key frame against a frame's edges."""
+    def match(self, prepared: Any, edges: EdgeSet, allowed=None) -> Match | NoMatch:
+        """Match a prepared key frame against a frame's edges; ``allowed`` (n_A, n_B) bool,
+        if given, forbids the pairs where it is False (pruning V)."""
 
     def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
         """Prepare several key frames (they may share settings, e.g. a locality radius)."""
 
-    def match_many(self, prepared: list, edges: EdgeSet) -> list:
-        """Match one frame against several prepared key frames."""
+    def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
+        """Match one frame against several prepared key frames (``allowed``: None or one
+        mask or None per key frame)."""
 
 
 def too_small(a: EdgeSet, b: EdgeSet, minimum: int = 4) -> NoMatch | None:
@@ -99,8 +101,28 @@ def begin_match(matcher, prepared, edges: EdgeSet):
     return prepared, too_small(prepared.edges, edges)
 
 
-def finish_match(a, b, scores, assignment, distance, own_cost_of, votes=None):
+def prune(scores: np.ndarray, allowed) -> np.ndarray:
+    """The score matrix with forbidden pairs set to 0 (no evidence: they never pair)."""
+    if allowed is None:
+        return scores
+    allowed = np.asarray(allowed, dtype=bool)
+    if allowed.shape != scores.shape:
+        raise ValueError(f"allowed must have shape {scores.shape}, got {allowed.shape}")
+    return np.where(allowed, scores, 0.0)
+
+
+def per_keyframe(allowed, n: int) -> list:
+    """``allowed`` of match_many as one entry per key frame."""
+    if allowed is None:
+        return [None] * n
+    if len(allowed) != n:
+        raise ValueError(f"allowed needs one entry per key frame ({n}), got {len(allowed)}")
+    return list(allowed)
+
+
+def finish_match(a, b, scores, assignment, distance, own_cost_of, votes=None, allowed=None):
     """Assignment, residual and own cost from a score matrix (shared by all matchers)."""
+    scores = prune(scores, allowed)
     pairs = assign(scores, assignment)
     if len(pairs) == 0:
         return NoMatch("no pair of points has any supporting evidence")
@@ -162,7 +184,8 @@ class OrderStructureMatcher:
         rho = self.rho if self.rho is not None else (FAST_RHO if self.mode == "fast" else 1.0)
         return type_histogram(edges, rho=rho, radius=radius, seed=self.seed, parts=self.parts)
 
-    def match(self, prepared, edges: EdgeSet, frame_hist: TypeHistogram | None = None):
+    def match(self, prepared, edges: EdgeSet, allowed=None,
+              frame_hist: TypeHistogram | None = None):
         prepared, stop = begin_match(self, prepared, edges)
         if stop is not None:
             return stop
@@ -177,20 +200,21 @@ class OrderStructureMatcher:
         return finish_match(
             prepared.edges, edges, scores, self.assignment, self.distance,
             lambda pairs: 1.0 - float(np.mean(cosine[pairs[:, 0], pairs[:, 1]])), votes,
+            allowed,
         )
 
-    def match_many(self, prepared: list, edges: EdgeSet) -> list:
+    def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
         """Match one frame against several prepared key frames, sharing the frame's H."""
         cache: dict = {}
         out = []
-        for p in prepared:
+        for p, mask in zip(prepared, per_keyframe(allowed, len(prepared)), strict=True):
             hist = None
             if isinstance(p, TypeHistogram) and len(edges) >= 4:
                 key = p.radius
                 if key not in cache:
                     cache[key] = self.frame_histogram(edges, p.radius)
                 hist = cache[key]
-            out.append(self.match(p, edges, hist))
+            out.append(self.match(p, edges, mask, hist))
         return out
 
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import EdgeSet
-from .match import NoMatch, begin_match, finish_match
+from .match import NoMatch, begin_match, finish_match, per_keyframe
 
 N_RADIAL, N_ANGULAR = 5, 12
 R_INNER, R_OUTER = 0.125, 2.0  # radial bin limits, times the mean pairwise distance
@@ -62,7 +62,7 @@ class ShapeContextMatcher:
             return NoMatch(f"the key frame has {len(edges)} edge points; at least 4 are needed")
         return PreparedShapeContext(edges, shape_context_descriptors(edges.points))
 
-    def match(self, prepared, edges: EdgeSet):
+    def match(self, prepared, edges: EdgeSet, allowed=None):
         prepared, stop = begin_match(self, prepared, edges)
         if stop is not None:
             return stop
@@ -70,11 +70,12 @@ class ShapeContextMatcher:
         # scores are positive similarities so that every matcher maximises the same way
         return finish_match(
             prepared.edges, edges, 1.0 - cost + 1e-9, self.assignment, self.distance,
-            lambda pairs: float(np.mean(cost[pairs[:, 0], pairs[:, 1]])),
+            lambda pairs: float(np.mean(cost[pairs[:, 0], pairs[:, 1]])), allowed=allowed,
         )
 
     def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
         return [self.prepare(e) for e in edge_sets]
 
-    def match_many(self, prepared: list, edges: EdgeSet) -> list:
-        return [self.match(p, edges) for p in prepared]
+    def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
+        masks = per_keyframe(allowed, len(prepared))
+        return [self.match(p, edges, m) for p, m in zip(prepared, masks, strict=True)]

@@ -14,7 +14,9 @@ import numpy as np
 from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
 from ..shape import ChamferMatcher, NoMatch, OrderStructureMatcher, ShapeContextMatcher
 from ..shape.edges import edges_from_image
+from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
+from .config import LocaliseConfig
 from .keyframes import half_joints
 from .transfer import transfer
 
@@ -54,6 +56,8 @@ class PipelineOptions:
     matcher: str = "order"
     mode: str = "fast"
     score: str = "residual"  # which score chooses key frames: residual, own or combined
+    prune: bool = True  # prune V by the head/body quadrangles (paper 5.2)
+    prune_tolerance: float = LocaliseConfig().prune_tolerance
 
     def __post_init__(self) -> None:
         if self.matcher not in MATCHERS:
@@ -104,6 +108,13 @@ class PreparedLibrary:
             edges = [library.keyframes[i].edges for i in idx]
             self.prepared.update(zip(idx, self.matcher.prepare_many(edges), strict=True))
             self.steps[half] = int(np.median([library.keyframes[i].step for i in idx]))
+        # per key frame of the upper body: the quadrangle side of each of its edge points
+        self.sides: dict[int, np.ndarray] = {}
+        if options.prune:
+            for half in ("upper", "whole"):
+                for i in self.groups.get(half, ()):
+                    self.sides[i] = prunable_sides(library.keyframes[i], library.skeleton,
+                                                   options.prune_tolerance)
 
 
 def frame_edges(image: np.ndarray, box, half: str, step: int) -> EdgeSet:
@@ -111,8 +122,18 @@ def frame_edges(image: np.ndarray, box, half: str, step: int) -> EdgeSet:
     return edges_from_image(image, box, region=region, step=step)
 
 
-def process_frame(image: np.ndarray, box, prep: PreparedLibrary):
-    """(distances (K,), own costs (K,), joints (K, J, 4), edge counts (2,)) for one frame."""
+def _allowed(prep: PreparedLibrary, idx, edges: EdgeSet, box, quads):
+    if quads is None or not prep.sides:
+        return None
+    tol = prep.options.prune_tolerance * (box[3] - box[1])
+    return [allowed_pairs(prep.sides[i], edges.points, quads, tol) if i in prep.sides else None
+            for i in idx]
+
+
+def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
+    """(distances (K,), own costs (K,), joints (K, J, 4), edge counts (2,)) for one frame.
+
+    ``quads`` (2, 4, 2): the frame's head and body quadrangles, used to prune V."""
     lib = prep.library
     k_all, n_j = len(lib.keyframes), len(lib.skeleton.joints)
     dist = np.full(k_all, np.inf)
@@ -123,7 +144,7 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary):
         edges = frame_edges(image, box, half, prep.steps[half])
         counts[0 if half != "lower" else 1] = len(edges)
         prepared = [prep.prepared[i] for i in idx]
-        results = prep.matcher.match_many(prepared, edges)
+        results = prep.matcher.match_many(prepared, edges, _allowed(prep, idx, edges, box, quads))
         ids = half_joints(lib.skeleton, half)
         for i, m in zip(idx, results, strict=True):
             if isinstance(m, NoMatch):
@@ -144,23 +165,29 @@ def _init_worker(video_path: str, library: Library, options: PipelineOptions) ->
     _WORKER["prep"] = PreparedLibrary(library, options)
 
 
-def _run_chunk(frames: Sequence[int], boxes: np.ndarray):
+def _run_chunk(frames: Sequence[int], boxes: np.ndarray, quads):
     video, prep = _WORKER["video"], _WORKER["prep"]
-    return [process_frame(video[int(f)], b, prep) for f, b in zip(frames, boxes, strict=True)]
+    quads = [None] * len(frames) if quads is None else quads
+    return [process_frame(video[int(f)], b, prep, q)
+            for f, b, q in zip(frames, boxes, quads, strict=True)]
 
 
 def match_frames(video_path, library: Library, boxes: np.ndarray, options: PipelineOptions, *,
-                 frames: Sequence[int] | None = None, workers: int = 1,
+                 frames: Sequence[int] | None = None, workers: int = 1, quads=None,
                  progress: Callable[[int], None] | None = None) -> FrameResults:
-    """Match ``frames`` (default: all) of a video to every key frame, in a process pool."""
+    """Match ``frames`` (default: all) of a video to every key frame, in a process pool.
+
+    ``quads`` (N, 2, 4, 2): head/body quadrangles per frame for pruning (None: no pruning).
+    """
     frames = list(range(len(boxes))) if frames is None else list(frames)
+    quads = None if quads is None or not options.prune else np.asarray(quads)
     chunk = 16
     chunks = [frames[s : s + chunk] for s in range(0, len(frames), chunk)]
     out = []
     if workers <= 1:
         _init_worker(str(video_path), library, options)
         for c in chunks:
-            out.extend(_run_chunk(c, boxes[c]))
+            out.extend(_run_chunk(c, boxes[c], None if quads is None else quads[c]))
             if progress:
                 progress(len(c))
     else:
@@ -169,7 +196,8 @@ def match_frames(video_path, library: Library, boxes: np.ndarray, options: Pipel
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(str(video_path), library, options)) as pool:
-            futures = [pool.submit(_run_chunk, c, boxes[c]) for c in chunks]
+            futures = [pool.submit(_run_chunk, c, boxes[c], None if quads is None else quads[c])
+                       for c in chunks]
             for c, fut in zip(chunks, futures, strict=True):
                 out.extend(fut.result())
                 if progress:

@@ -1,0 +1,40 @@
+"""Localisation parameters as JSON (format "kfstudio-params", version 1), e.g. learnt ones."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..track.config import LocaliseConfig
+from .atomic import write_text_atomic
+
+FORMAT, VERSION = "kfstudio-params", 1
+
+
+class ParamsFormatError(ValueError):
+    """A parameter file that is not one, or is broken; the message says what is wrong."""
+
+
+def write_params(path, config: LocaliseConfig, learnt: dict | None = None) -> None:
+    """Write ``config`` (and what it was learnt from, for the record) atomically."""
+    doc = {"format": FORMAT, "format_version": VERSION, "params": config.to_dict(),
+           "learnt": learnt or {}}
+    write_text_atomic(path, json.dumps(doc, indent=1))
+
+
+def read_params(path) -> LocaliseConfig:
+    try:
+        doc = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ParamsFormatError(f"{path}: no such parameter file") from None
+    except json.JSONDecodeError as exc:
+        raise ParamsFormatError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise ParamsFormatError(f"{path}: not a kfstudio parameter file (format {FORMAT!r})")
+    if doc.get("format_version", 0) > VERSION:
+        raise ParamsFormatError(f"{path}: format version {doc['format_version']} was made by a "
+                                f"newer kfstudio (this one reads up to {VERSION})")
+    try:
+        return LocaliseConfig.from_dict(doc.get("params", {}))
+    except (TypeError, ValueError) as exc:
+        raise ParamsFormatError(f"{path}: {exc}") from None

@@ -1,0 +1,111 @@
+"""Every parameter of robust joint localisation (paper section 5), in one place.
+
+Defaults were set by hand on a rendered training sequence (seed 7, not the sample);
+``kfstudio learn`` estimates sigma_k, delta_k, gamma and rho from ground truth and writes
+them to a JSON file that ``kfstudio track --params`` reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+
+LEVELS = ("transfer", "prune", "chain", "full")
+# what each level adds on top of the one before it
+LEVEL_HELP = {
+    "transfer": "joints moved by the robust local translation of their support points only",
+    "prune": "+ head/body particle tracker; V pruned by the tracked quadrangles",
+    "chain": "+ chain prior (Scaled Prismatic Model) with backward-simulation smoothing",
+    "full": "+ colour patches at the joints",
+}
+
+
+def check_level(level: str) -> str:
+    if level not in LEVELS:
+        raise ValueError(f"unknown localisation level {level!r}; choose from {LEVELS}")
+    return level
+
+
+@dataclass(frozen=True)
+class LocaliseConfig:
+    """Particle counts, priors and likelihood parameters (lengths are x the box height of
+    the frame's region of interest unless said otherwise).
+
+    Attributes:
+        seed: seeds every particle filter (per frame: seed + frame index).
+        body_particles: particles of each head/body quadrangle filter.
+        body_walk: random-walk sd of the quadrangles per frame: translation (x box height),
+            log scale, rotation (rad).
+        body_reinit: share of the quadrangle particles drawn around the coarse localisation
+            of the frame, so that a lost tracker recovers.
+        body_temperature: the colour template likelihood is exp(-SSD / temperature), SSD the
+            mean squared RGB difference in [0, 1] units.
+        prune_tolerance: a head/torso key-frame point near a quadrangle side may only match
+            frame points within this distance of the matched quadrangle's side.
+        particles: particles per joint of the chain filter.
+        draws: backward-simulation draws averaged for the estimate.
+        sigma: link length sd, x the key-frame link length (default for every link).
+        delta: link angle sd, radians (default for every link).
+        link_sigma, link_delta: per-joint values (joint name -> value) overriding them;
+            what ``kfstudio learn`` fits.
+        gamma: sd of the transferred estimate about the true joint.
+        rho: share of transferred estimates that are outliers (uniform over the region).
+        rho1: share of a joint's particles propagated through the chain prior.
+        search_share: share drawn where the key frame's intensity profile of the link fits
+            the frame best.
+        colour_lambda: p(z | P) = exp(-lambda z), z the mean squared RGB difference of the
+            L x L patches in [0, 1] units.
+    """
+
+    seed: int = 0
+    body_particles: int = 200
+    body_walk: tuple[float, float, float] = (0.03, 0.02, 0.04)
+    body_reinit: float = 0.3
+    body_temperature: float = 0.01
+    prune_tolerance: float = 0.08
+    particles: int = 150
+    draws: int = 100
+    sigma: float = 0.2
+    delta: float = 0.45
+    link_sigma: dict[str, float] = field(default_factory=dict)
+    link_delta: dict[str, float] = field(default_factory=dict)
+    gamma: float = 0.04
+    rho: float = 0.2
+    rho1: float = 0.3
+    search_share: float = 0.2
+    colour_lambda: float = 20.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0:
+                raise ValueError(f"{f.name} must be >= 0, got {v}")
+        for name in ("rho", "rho1", "search_share", "body_reinit"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+        if self.rho1 + self.search_share >= 1:
+            raise ValueError("rho1 + search_share must leave a share for the normals at the "
+                             f"observations, got {self.rho1} + {self.search_share}")
+        if self.particles < 2 or self.draws < 1 or self.body_particles < 2:
+            raise ValueError("particles, draws and body_particles must be positive")
+
+    def sigma_of(self, joint: str) -> float:
+        return float(self.link_sigma.get(joint, self.sigma))
+
+    def delta_of(self, joint: str) -> float:
+        return float(self.link_delta.get(joint, self.delta))
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["body_walk"] = list(self.body_walk)
+        return out
+
+    @staticmethod
+    def from_dict(data: dict) -> LocaliseConfig:
+        known = {f.name for f in fields(LocaliseConfig)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown localisation parameters {unknown}; known: {sorted(known)}")
+        data = dict(data)
+        if "body_walk" in data:
+            data["body_walk"] = tuple(float(v) for v in data["body_walk"])
+        return replace(LocaliseConfig(), **data)
