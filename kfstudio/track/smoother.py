@@ -17,8 +17,9 @@ free ends:
 On a chain rooted at its first node this is exactly Godsill et al.'s algorithm with the
 chain read from its last node; each draw is one sample of p(x_1:K | y_1:K), and the
 estimate is the mean of many draws. The flat root prior makes the model the same whichever
-joint is called the root. Everything is in log weights with log-sum-exp. The tests check the draws against the
-exact Kalman/Rauch-Tung-Striebel answer on a linear-Gaussian chain and tree.
+joint is called the root. Everything is in log weights with log-sum-exp. The tests check
+the draws against the exact Kalman/Rauch-Tung-Striebel answer on a linear-Gaussian chain
+and tree.
 """
 
 from __future__ import annotations
