@@ -1,6 +1,6 @@
 """Worth of each localisation level (paper section 5), measured on ground truth.
 
-    .venv/bin/python benchmarks/localise_ablation.py [--penn 1990,2010,2060] [--workers 2]
+    .venv/bin/python benchmarks/localise_ablation.py [--penn 2060,2080] [--params P.json]
 
 Sequences: the shipped sample (its library) and rendered strokes of Penn Action players
 (key frames at four phases of each stroke, upper and lower body; needs ../shared/data).
@@ -19,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kfstudio.analysis import analyse, library_from_truth, track
+from kfstudio.analysis import analyse, phase_library, track
 from kfstudio.cli import main as cli_main
 from kfstudio.io import read_truth
 from kfstudio.io.library import read_library
+from kfstudio.io.params import read_params
 from kfstudio.io.shared import DataMissing, penn_ids
 from kfstudio.track.config import LEVELS
 from kfstudio.track.metrics import joint_errors, pck
@@ -34,17 +35,11 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
 def penn_clip(seq_id: int, out: Path):
     """Render a Penn stroke and make its library: key frames at four phases of the stroke."""
     cli_main(["synth", "--out", str(out), "--motion", f"penn:{seq_id}", "--seed", "3"])
-    truth = read_truth(out / "truth.json")
-    start = truth.events[0][0] if truth.events else 15
-    end = truth.n_frames - 1 - start
-    frames = [int(round(start + f * (end - start))) for f in (0, 1 / 3, 2 / 3, 1)]
-    specs = [(f"{half}_{i}", f, half) for half in ("upper", "lower")
-             for i, f in enumerate(frames)]
-    return out / "video.mp4", library_from_truth(out / "video.mp4", out / "truth.json",
-                                                 out / "masks.npz", specs), truth
+    library = phase_library(out / "video.mp4", out / "truth.json", out / "masks.npz")
+    return out / "video.mp4", library, read_truth(out / "truth.json")
 
 
-def evaluate(video, library, truth, workers: int, cache: str) -> dict[str, dict]:
+def evaluate(video, library, truth, workers: int, cache: str, learnt=None) -> dict[str, dict]:
     out = {}
     sk = library.skeleton
     results = {}
@@ -53,13 +48,16 @@ def evaluate(video, library, truth, workers: int, cache: str) -> dict[str, dict]
         results[prune] = analyse(video, library, PipelineOptions(prune=prune), workers=workers,
                                  cache_dir=cache)
         results[prune] = (results[prune], time.perf_counter() - t0)
-    for level in LEVELS:
+    runs = [(level, level, None) for level in LEVELS]
+    if learnt is not None:
+        runs.append(("learnt", "full", learnt))
+    for name, level, config in runs:
         analysis, t_match = results[level != "transfer"]
         t0 = time.perf_counter()
-        t = track(analysis, library, level=level)
+        t = track(analysis, library, level=level, config=config)
         dt = t_match + time.perf_counter() - t0
         err = joint_errors(t.joints, truth.joints)
-        out[level] = {
+        out[name] = {
             "upper": pck(t.joints, truth.joints, truth.boxes, 0.2, sk.upper),
             "lower": pck(t.joints, truth.joints, truth.boxes, 0.2, sk.lower),
             "error": np.nanmean(err, axis=0),
@@ -82,15 +80,17 @@ def report(name: str, figs: dict, joints) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--penn", default="1990,2010,2060,2100",
+    parser.add_argument("--penn", default="2060,2080,2100,2120",
                         help="Penn Action forehand sequence ids to render")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--params", help="also run full with these (learnt) parameters")
     args = parser.parse_args()
+    learnt = read_params(args.params) if args.params else None
     library = read_library(SAMPLE / "library.kfl")
     joints = library.skeleton.joints
     with tempfile.TemporaryDirectory() as tmp:
         figs = evaluate(SAMPLE / "video.mp4", library, read_truth(SAMPLE / "truth.json"),
-                        args.workers, f"{tmp}/cache")
+                        args.workers, f"{tmp}/cache", learnt)
         report("sample_data/forehand (750 frames)", figs, joints)
         try:
             ids = [int(v) for v in args.penn.split(",")]
@@ -103,7 +103,7 @@ def main() -> None:
                 print(f"\nPenn {seq}: not in the shared data, skipped")
                 continue
             video, lib, truth = penn_clip(seq, Path(tmp) / f"penn{seq}")
-            figs = evaluate(video, lib, truth, args.workers, f"{tmp}/cache")
+            figs = evaluate(video, lib, truth, args.workers, f"{tmp}/cache", learnt)
             report(f"Penn Action {seq}, rendered ({truth.n_frames} frames)", figs, joints)
 
 

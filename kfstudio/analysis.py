@@ -61,11 +61,31 @@ def library_from_truth(video_path, truth_path, masks_path, specs) -> Library:
     return Library(skeleton, tuple(keyframes))
 
 
-def own_keyframes(library: Library, video_path) -> dict[int, Keyframe]:
-    """Key frames taken from this video, by frame index (their boxes and joints are known)."""
+def phase_library(video_path, truth_path, masks_path=None, phases=(0, 1 / 3, 2 / 3, 1)):
+    """Upper and lower key frames at phases of the stroke that starts at the first event and
+    ends as long before the last frame as it starts after the first (a rendered stroke)."""
+    from .io.truth import read_truth
+
+    truth = read_truth(truth_path)
+    start = truth.events[0][0] if truth.events else 0
+    end = truth.n_frames - 1 - start
+    if end <= start:
+        start, end = 0, truth.n_frames - 1
+    frames = [int(round(start + f * (end - start))) for f in phases]
+    specs = [(f"{half}_{i}", f, half) for half in ("upper", "lower")
+             for i, f in enumerate(frames)]
+    return library_from_truth(video_path, truth_path, masks_path, specs)
+
+
+def own_keyframes(library: Library, video_path) -> dict[int, tuple[Keyframe, ...]]:
+    """Key frames taken from this video, by frame index (their boxes and joints are known);
+    an upper- and a lower-body key frame may share a frame."""
     name = Path(video_path).name
-    return {k.frame: k for k in library.keyframes
-            if k.source and Path(k.source).name == name and not k.mirrored}
+    out: dict[int, tuple[Keyframe, ...]] = {}
+    for k in library.keyframes:
+        if k.source and Path(k.source).name == name and not k.mirrored:
+            out[k.frame] = out.get(k.frame, ()) + (k,)
+    return out
 
 
 def analyse(video_path, library: Library, options: PipelineOptions | None = None, *,
@@ -78,7 +98,7 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     with open_video(video_path) as video:
         n, fps, size = len(video), video.fps, video.size
         cache = ResultCache(cache_dir, video_path) if cache_dir else None
-        known = {f: k.box for f, k in own_keyframes(library, video_path).items()}
+        known = {f: ks[0].box for f, ks in own_keyframes(library, video_path).items()}
         loc_key = digest("loc", *[keyframe_digest(k, "") for k in library.keyframes],
                          sorted(known.items()))
         boxes = cache.load_array("boxes", loc_key) if cache else None

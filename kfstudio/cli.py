@@ -130,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     from .io.library import LibraryFormatError
+    from .io.params import ParamsFormatError
     from .io.track import TrackFormatError
     from .io.truth import TruthFormatError
     from .io.video import VideoError
@@ -137,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (CliError, VideoError, LibraryFormatError, TrackFormatError, TruthFormatError,
+            ParamsFormatError,
             KeyError, FileNotFoundError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"kfstudio {args.command}: error: {message}", file=sys.stderr)

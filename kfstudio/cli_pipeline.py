@@ -188,6 +188,32 @@ def _cmd_batch(args) -> int:
     return 0
 
 
+def _cmd_learn(args) -> int:
+    from .io.params import write_params
+    from .learning import learn_params
+
+    penn = []
+    if args.penn:
+        from .io.shared import DataMissing, penn_ids
+
+        try:
+            penn = penn_ids("tennis_forehand")[: args.penn]
+        except DataMissing as exc:
+            raise CliError(f"--penn: {exc}") from None
+    try:
+        cfg, learnt = learn_params(args.folders, penn, _config(args), workers=args.workers,
+                                   progress=print)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    write_params(args.out, cfg, learnt)
+    print(f"gamma {cfg.gamma} (x box height), rho {cfg.rho}")
+    for name in cfg.link_sigma:
+        print(f"  {name:11s} sigma {cfg.link_sigma[name]:.3f} (x length)  delta "
+              f"{cfg.link_delta[name]:.3f} rad  ({learnt['links'][name]} links)")
+    print(f"-> {args.out} (use with kfstudio track --params {args.out})")
+    return 0
+
+
 def add_pipeline_commands(sub) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     lib = sub.add_parser("library", help="inspect or make key-frame libraries (.kfl)")
@@ -256,6 +282,20 @@ def add_pipeline_commands(sub) -> None:
     mat.add_argument("--out", required=True, help=".npy file")
     _add_run_options(mat)
     mat.set_defaults(func=_cmd_matrix)
+
+    lrn = sub.add_parser(
+        "learn", formatter_class=fmt,
+        help="learn the chain prior's and observations' parameters from ground truth",
+        epilog="example:\n  kfstudio learn sample_data/forehand --penn 40 --out params.json")
+    lrn.add_argument("folders", nargs="*",
+                     help="ground-truth folders (video.mp4, truth.json, masks.npz and "
+                          "library.kfl, or key frames at four phases of the stroke)")
+    lrn.add_argument("--penn", type=int, default=0,
+                     help="also learn the links from this many Penn Action forehands")
+    lrn.add_argument("--params", default=None, help="start from these parameters")
+    lrn.add_argument("--workers", type=int, default=2)
+    lrn.add_argument("--out", required=True, help="parameter file (.json)")
+    lrn.set_defaults(func=_cmd_learn)
 
     bat = sub.add_parser("batch", help="track every video in a folder (skips finished ones)")
     bat.add_argument("folder")

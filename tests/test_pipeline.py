@@ -147,3 +147,41 @@ def test_distance_matrices(clip, analysed, tmp_path):
     assert main(["matrix", str(clip / "video.mp4"), "--library", str(clip / "lib.kfl"),
                  "--cache", str(clip / "cache"), "--frames", "0:6", "--out", str(out)]) == 0
     assert np.load(out).shape == (6, 6)
+
+
+def test_localisation_levels_and_learnt_parameters(clip, analysed, tmp_path):
+    from kfstudio.io.params import read_params
+
+    library, result = analysed
+    truth = read_truth(clip / "truth.json")
+    sk = library.skeleton
+    assert result.quads is not None and result.quads.shape == (truth.n_frames, 2, 4, 2)
+    plain = analyse(clip / "video.mp4", library, PipelineOptions(prune=False), workers=2,
+                    cache_dir=clip / "cache")
+    assert plain.quads is None
+    figs = {}
+    for level, a in (("transfer", plain), ("prune", result), ("full", result)):
+        t = track(a, library, level=level)
+        assert t.meta["localise"] == level
+        figs[level] = pck(t.joints, truth.joints, truth.boxes, 0.2, sk.upper)
+    assert figs["full"] >= figs["transfer"] - 0.02, figs
+    # key frames' own joints survive every level
+    t = track(result, library, level="full")
+    f = library.keyframes[0].frame
+    np.testing.assert_allclose(t.joints[f, list(sk.upper), :2],
+                               library.keyframes[0].joints[list(sk.upper), :2], atol=1e-4)
+    # learning from the clip itself (key frames at four phases of its first stroke)
+    out = tmp_path / "params.json"
+    folder = tmp_path / "gt"
+    folder.mkdir()
+    for name in ("video.mp4", "truth.json", "masks.npz"):
+        (folder / name).symlink_to(clip / name)
+    assert main(["learn", str(folder), "--out", str(out), "--workers", "1"]) == 0
+    learnt = read_params(out)
+    assert 0 < learnt.gamma < 0.5 and 0 < learnt.rho < 1
+    assert {"r_wrist", "r_elbow", "head"} <= set(learnt.link_sigma)
+    kft = tmp_path / "t.kft"
+    assert main(["track", str(clip / "video.mp4"), "--library", str(clip / "lib.kfl"),
+                 "--cache", str(clip / "cache"), "--params", str(out), "--localise", "chain",
+                 "--out", str(kft)]) == 0
+    assert read_track(kft).meta["localise"] == "chain"

@@ -227,11 +227,13 @@ def choose_keyframes(results: FrameResults, library: Library, markov: bool,
 
 
 def build_track(results: FrameResults, library: Library, *, fps: float, video: str,
-                markov: bool = False, keyframe_frames: dict[int, Keyframe] | None = None,
+                markov: bool = False,
+                keyframe_frames: dict[int, tuple[Keyframe, ...]] | None = None,
                 score: str = "residual") -> Track:
     """Assemble the track: per half, the chosen key frame's transferred joints.
 
-    ``keyframe_frames`` maps frame indices of this video to the key frames made from them:
+    ``keyframe_frames`` maps frame indices of this video to the key frames made from them
+    (an upper and a lower one may share a frame):
     there the key frame's own joints are used, with provenance "keyframe".
     """
     chosen = choose_keyframes(results, library, markov, score)
@@ -245,7 +247,7 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
         for t in np.flatnonzero(ch >= 0):
             joints[t, ids] = results.joints[t, ch[t]][ids]
             prov[t, ids] = PROVENANCE.index("matched")
-    for t, k in (keyframe_frames or {}).items():
+    for t, k in ((t, k) for t, ks in (keyframe_frames or {}).items() for k in ks):
         if 0 <= t < n:
             ids = list(half_joints(library.skeleton, k.half))
             joints[t, ids, :3] = k.joints[ids]
