@@ -90,9 +90,14 @@ def own_keyframes(library: Library, video_path) -> dict[int, tuple[Keyframe, ...
 
 def analyse(video_path, library: Library, options: PipelineOptions | None = None, *,
             workers: int = 1, cache_dir=None, config: LocaliseConfig | None = None,
-            progress: Callable[[str, int, int], None] | None = None) -> Analysis:
+            progress: Callable[[str, int, int], None] | None = None,
+            partial: Callable[[list, np.ndarray, list], None] | None = None) -> Analysis:
     """Localise, track head and body (when pruning), then match every frame to every key
-    frame (cached per key frame)."""
+    frame (cached per key frame).
+
+    ``partial(frames, distances, columns)`` receives the distances (len(frames), len(columns))
+    of the key frames being computed as chunks finish (the studio fills its curves with it);
+    an exception raised by ``progress`` or ``partial`` cancels the run."""
     options = options or PipelineOptions()
     config = config or LocaliseConfig()
     with open_video(video_path) as video:
@@ -146,8 +151,12 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
             if progress:
                 progress("match", done[0], n)
 
+        def chunk(frames, results) -> None:
+            if partial:
+                partial(frames, np.stack([r[0] for r in results]), todo)
+
         res = match_frames(video_path, sub, boxes, options, workers=workers, quads=quads,
-                           progress=tick)
+                           progress=tick, partial=chunk)
         for col, i in enumerate(todo):
             dist[:, i], own[:, i], joints[:, i] = (res.distances[:, col], res.own_costs[:, col],
                                                    res.joints[:, col])

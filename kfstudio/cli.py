@@ -23,7 +23,36 @@ class CliError(Exception):
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    raise CliError("the studio is not yet available in this version of kfstudio")
+    from .studio.serve import SAMPLE, serve_forever
+
+    if not (SAMPLE / "video.mp4").exists():
+        raise CliError(f"the sample is missing: {SAMPLE}/video.mp4")
+    return serve_forever([str(SAMPLE / "video.mp4")], library=str(SAMPLE / "library.kfl"),
+                         project=args.project, host=args.host, port=args.port,
+                         workers=args.workers, level=args.localise)
+
+
+def _cmd_studio(args: argparse.Namespace) -> int:
+    from .studio.serve import serve_forever
+
+    if not args.videos:
+        raise CliError("give at least one video to open (or run kfstudio demo)")
+    return serve_forever(args.videos, library=args.library, project=args.project,
+                         host=args.host, port=args.port, workers=args.workers,
+                         level=args.localise)
+
+
+def _add_server_options(p) -> None:
+    from .track.config import LEVELS
+
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="port (the next free one if busy)")
+    p.add_argument("--project", default=None,
+                   help="project folder for autosave (default: VIDEO.kfstudio beside the video)")
+    p.add_argument("--workers", type=int, default=2, help="matcher processes (default 2)")
+    p.add_argument("--localise", default="full", choices=list(LEVELS),
+                   help="joint localisation level (default full)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,9 +65,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"kfstudio {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     demo = sub.add_parser("demo", help="open the studio on the shipped sample")
-    demo.add_argument("--host", default="127.0.0.1")
-    demo.add_argument("--port", type=int, default=8080)
+    _add_server_options(demo)
     demo.set_defaults(func=_cmd_demo)
+    studio = sub.add_parser(
+        "studio", help="open the studio: annotate key frames, match, review, correct, export",
+        epilog="example:\n  kfstudio studio clip.mp4 --library lib.kfl --port 8080",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    studio.add_argument("videos", nargs="*", metavar="VIDEO")
+    studio.add_argument("--library", default=None, help="key-frame library to start from")
+    _add_server_options(studio)
+    studio.set_defaults(func=_cmd_studio)
     synth = sub.add_parser(
         "synth", help="render a sequence with exact joints (video.mp4, truth.json, masks.npz)",
         description="Render a tennis player with exact ground truth; deterministic for a seed.",

@@ -174,34 +174,44 @@ def _run_chunk(frames: Sequence[int], boxes: np.ndarray, quads):
 
 def match_frames(video_path, library: Library, boxes: np.ndarray, options: PipelineOptions, *,
                  frames: Sequence[int] | None = None, workers: int = 1, quads=None,
-                 progress: Callable[[int], None] | None = None) -> FrameResults:
+                 progress: Callable[[int], None] | None = None,
+                 partial: Callable[[list, list], None] | None = None) -> FrameResults:
     """Match ``frames`` (default: all) of a video to every key frame, in a process pool.
 
     ``quads`` (N, 2, 4, 2): head/body quadrangles per frame for pruning (None: no pruning).
+    ``progress(n)`` is called after each chunk of n frames and ``partial(frames, results)``
+    with its per-frame results; an exception raised by either cancels the run (the pool's
+    pending chunks are dropped).
     """
     frames = list(range(len(boxes))) if frames is None else list(frames)
     quads = None if quads is None or not options.prune else np.asarray(quads)
     chunk = 16
     chunks = [frames[s : s + chunk] for s in range(0, len(frames), chunk)]
     out = []
+    def done(c, res) -> None:
+        out.extend(res)
+        if partial:
+            partial(c, res)
+        if progress:
+            progress(len(c))
+
     if workers <= 1:
         _init_worker(str(video_path), library, options)
         for c in chunks:
-            out.extend(_run_chunk(c, boxes[c], None if quads is None else quads[c]))
-            if progress:
-                progress(len(c))
+            done(c, _run_chunk(c, boxes[c], None if quads is None else quads[c]))
     else:
         # spawn, not fork: forking a process that runs threads (the histogram kernel's
         # pool, a Dask client, the studio's server) can deadlock the children
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(str(video_path), library, options)) as pool:
+        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(str(video_path), library, options))
+        try:
             futures = [pool.submit(_run_chunk, c, boxes[c], None if quads is None else quads[c])
                        for c in chunks]
             for c, fut in zip(chunks, futures, strict=True):
-                out.extend(fut.result())
-                if progress:
-                    progress(len(c))
+                done(c, fut.result())
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
     return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)))
 
 

@@ -1,0 +1,539 @@
+"""The viser studio: thin callbacks that call the Session and redraw the view."""
+
+from __future__ import annotations
+
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import viser
+
+from ..analysis import analyse, detect, track
+from ..io.export import export_track
+from ..io.library import write_library
+from ..io.video import open_video
+from ..model import PROVENANCE
+from ..shape.edges import edges_from_image
+from ..track.config import LEVELS
+from ..track.keyframes import half_joints
+from ..track.pipeline import PipelineOptions, frame_edges
+from .panels import HELP, build_gui
+from .session import Session, as_array
+from .view import (
+    FOV,
+    SCALE,
+    STRIP_GAP,
+    STRIP_HEIGHT,
+    Z_JOINT,
+    View,
+    box_segments,
+    colormap,
+    polyline_segments,
+    skeleton_segments,
+)
+
+PROV_COLOURS = {"none": (128, 128, 128), "keyframe": (40, 220, 40), "matched": (255, 80, 60),
+                "user": (60, 160, 255)}
+CURVE_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
+                 (145, 30, 180), (70, 240, 240), (240, 50, 230)]
+
+
+class Cancelled(Exception):
+    pass
+
+
+class Studio:
+    """One server, one video's Session at a time (``videos`` can be switched)."""
+
+    def __init__(self, server: viser.ViserServer, videos, *, library=None, project=None,
+                 workers: int = 1, level: str = "full"):
+        self.server = server
+        self.videos = [str(v) for v in videos]
+        self.library_path, self.project_root = library, project
+        self.workers, self.level = workers, level
+        self.lock = threading.RLock()
+        self.job: threading.Thread | None = None
+        self.cancel = threading.Event()
+        server.scene.configure_environment_map(None)
+        server.scene.set_up_direction("-y")
+        self.gui = build_gui(self)
+        self.open_video(self.videos[0])
+
+    # -- video and session ---------------------------------------------------------------------
+    def open_video(self, path: str) -> None:
+        with self.lock:
+            if getattr(self, "session", None):
+                self.session.close()
+                self.reader.close()
+            self.reader = open_video(path)
+            project = (Path(self.project_root) / Path(path).stem if self.project_root
+                       else None)
+            self.session = Session(path, project)
+            if self.library_path and not self.session.keyframe_specs():
+                self.session.import_library(Path(self.library_path).read_bytes())
+            self.session.listeners.append(lambda op: self.redraw())
+            w, h = self.reader.size
+            self.view = View(w, h, len(self.reader))
+            self.frame = 0
+            self.analysis = None
+            self.result = None
+            self.detections: list[int] = []
+            self.curves = np.full((len(self.reader), 0), np.nan)
+            self._edges_cache: dict = {}
+            self._build_scene()
+        self.gui.frame.max = len(self.reader) - 1
+        self.gui.frame.value = 0
+        self.refresh_keyframe_list()
+        self.redraw()
+
+    def image_of(self, t: int) -> np.ndarray:
+        return self.reader[int(t)]
+
+    def _build_scene(self) -> None:
+        sc = self.server.scene
+        v = self.view
+        self.image_node = sc.add_image("/frame", self.reader[0][:, :, ::-1], v.w / SCALE,
+                                       v.h / SCALE, format="jpeg", jpeg_quality=85)
+        empty = np.zeros((0, 2, 3), np.float32)
+        self.n_skeleton = sc.add_line_segments("/overlay/skeleton", empty, colors=(0, 255, 0),
+                                               thickness=3.0, thickness_units="screen")
+        self.n_roi = sc.add_line_segments("/overlay/roi", empty, colors=(255, 255, 0),
+                                          thickness=1.5, thickness_units="screen")
+        self.n_quads = sc.add_line_segments("/overlay/quads", empty, colors=(0, 255, 255),
+                                            thickness=1.5, thickness_units="screen")
+        self.n_sil = sc.add_line_segments("/overlay/silhouette", empty, colors=(255, 0, 255),
+                                          thickness=2.0, thickness_units="screen")
+        self.n_field = sc.add_line_segments("/overlay/field", empty, colors=(255, 200, 0),
+                                            thickness=1.0, thickness_units="screen")
+        self.n_edges = sc.add_point_cloud("/overlay/edges", np.zeros((0, 3), np.float32),
+                                          colors=(255, 0, 255), point_size=0.025,
+                                          point_shape="circle", precision="float32")
+        self.n_curves = sc.add_line_segments("/strip/curves", empty, colors=(200, 200, 200),
+                                             thickness=1.5, thickness_units="screen")
+        self.n_marker = sc.add_line_segments("/strip/marker", empty, colors=(255, 255, 255),
+                                             thickness=2.0, thickness_units="screen")
+        self.n_detections = sc.add_line_segments("/strip/detections", empty,
+                                                 colors=(255, 60, 60), thickness=3.0,
+                                                 thickness_units="screen")
+        self.n_strip_bg = sc.add_line_segments("/strip/frame", box_segments(
+            v, (0, v.h + STRIP_GAP * SCALE, v.w, v.h + (STRIP_GAP + STRIP_HEIGHT) * SCALE)),
+            colors=(90, 90, 90), thickness=1.0, thickness_units="screen")
+        self.joint_nodes = []
+        for j in range(len(self.session.skeleton.joints)):
+            node = sc.add_icosphere(f"/joints/j{j}", radius=0.035, color=(255, 80, 60),
+                                    position=(0, 0, Z_JOINT), visible=False)
+            node.on_drag("left")(self._drag_handler(j))
+            self.joint_nodes.append(node)
+        pos, look = v.camera_pose()
+        ic = self.server.initial_camera
+        ic.fov, ic.look_at, ic.up, ic.position = FOV, look, (0, -1, 0), pos
+        for client in self.server.get_clients().values():
+            self.reset_camera(client)
+        sc.on_click()(self._on_click)
+        sc.on_click(modifier="alt")(self._on_alt_click)
+        sc.on_rect_select()(self._on_rect)
+        sc.on_rect_select(modifier="shift")(self._on_shift_rect)
+
+    def reset_camera(self, client) -> None:
+        pos, look = self.view.camera_pose()
+        client.camera.up_direction = (0, -1, 0)
+        client.camera.fov = FOV
+        client.camera.look_at = look
+        client.camera.position = pos
+
+    # -- what is shown for the current frame ---------------------------------------------------
+    def current_keyframe(self) -> dict | None:
+        """The key frame being edited: the one made from the current frame."""
+        return self.session.keyframe_at(self.frame)
+
+    def frame_joints(self, t: int) -> tuple[np.ndarray, list[str]]:
+        """(J, 3) joints shown at frame t and each joint's provenance."""
+        sk = self.session.skeleton
+        spec = self.session.keyframe_at(t)
+        if spec is not None:
+            return as_array(spec["joints"]), ["keyframe"] * len(sk.joints)
+        joints = np.zeros((len(sk.joints), 3))
+        prov = ["none"] * len(sk.joints)
+        if self.result is not None:
+            joints = self.result.joints[t, :, :3].astype(np.float64)
+            prov = [PROVENANCE[p] for p in self.result.provenance[t]]
+        for j, v in self.session.corrections().get(t, {}).items():
+            joints[j], prov[j] = v, "user"
+        return joints, prov
+
+    def redraw(self) -> float:
+        """Update the image and every overlay for the current frame; returns seconds taken."""
+        t0 = time.perf_counter()
+        with self.lock:
+            t, v, sk = self.frame, self.view, self.session.skeleton
+            image = self.reader[t]
+            joints, prov = self.frame_joints(t)
+            spec = self.current_keyframe()
+            with self.server.atomic():
+                self.image_node.image = image[:, :, ::-1]
+                for j, node in enumerate(self.joint_nodes):
+                    seen = joints[j, 2] > 0
+                    node.visible = bool(seen)
+                    if seen:
+                        node.position = tuple(v.to_world(joints[j, :2], Z_JOINT))
+                        node.color = PROV_COLOURS[prov[j]]
+                self.n_skeleton.points = skeleton_segments(v, joints, sk.edges)
+                box = self._box(t, spec)
+                self.n_roi.points = box_segments(v, box) if box is not None else np.zeros(
+                    (0, 2, 3), np.float32)
+                self.n_quads.points = self._quad_segments(t)
+                self.n_sil.points = (polyline_segments(v, spec["silhouette"], spec["closed"])
+                                     if spec else np.zeros((0, 2, 3), np.float32))
+                self.n_edges.points = self._edge_points(t, image, box)
+                self.n_field.points = self._field(t, image)
+                self.n_marker.points = v.marker(t)
+            self.gui.readout.content = self._readout(t, prov)
+        return time.perf_counter() - t0
+
+    def _box(self, t, spec):
+        if spec and spec.get("box"):
+            return spec["box"]
+        if self.analysis is not None:
+            return self.analysis.boxes[t]
+        return None
+
+    def _quad_segments(self, t):
+        if self.analysis is None or self.analysis.quads is None or not self.gui.show_quads.value:
+            return np.zeros((0, 2, 3), np.float32)
+        q = self.analysis.quads[t]
+        if not np.isfinite(q).all():
+            return np.zeros((0, 2, 3), np.float32)
+        return np.concatenate([polyline_segments(self.view, q[r], True) for r in range(2)])
+
+    def _edge_points(self, t, image, box):
+        if not self.gui.show_edges.value or box is None:
+            return np.zeros((0, 3), np.float32)
+        key = (t, tuple(np.round(box, 1)))
+        if key not in self._edges_cache:
+            if len(self._edges_cache) > 64:
+                self._edges_cache.clear()
+            e = edges_from_image(image, box, region="whole", step=4)
+            self._edges_cache[key] = self.view.to_world(e.points).astype(np.float32)
+        return self._edges_cache[key]
+
+    def _field(self, t, image):
+        """Lines from the chosen key frame's points to their matches in this frame."""
+        empty = np.zeros((0, 2, 3), np.float32)
+        if not self.gui.show_field.value or self.result is None or not len(self.result.halves):
+            return empty
+        k = int(self.result.chosen[t, 0])
+        if k < 0:
+            return empty
+        lib = self.library
+        key = lib.keyframes[k]
+        opts = PipelineOptions(prune=False)
+        matcher = opts.make_matcher()
+        edges = frame_edges(image, self.analysis.boxes[t], key.half, key.step)
+        m = matcher.match(matcher.prepare_many([key.edges])[0], edges)
+        if not m:
+            return empty
+        a = key.edges.points[m.pairs[:, 0]]
+        b = edges.points[m.pairs[:, 1]]
+        return self.view.to_world(np.stack([a, b], axis=1)).astype(np.float32)
+
+    def _readout(self, t: int, prov) -> str:
+        lines = [f"**frame {t}** / {len(self.reader) - 1}"]
+        spec = self.session.keyframe_at(t)
+        if spec:
+            lines.append(f"key frame **{spec['name']}** ({spec['half']})")
+        if self.result is not None:
+            for h, half in enumerate(self.result.halves):
+                k = int(self.result.chosen[t, h])
+                if k >= 0:
+                    d = float(self.result.distances[t, k])
+                    lines.append(f"{half}: {self.result.keyframe_names[k]}, distance {d:.2f}")
+            conf = self.result.joints[t, :, 3]
+            lines.append(f"mean confidence {float(conf.mean()):.2f}")
+        if "user" in prov:
+            lines.append(f"{prov.count('user')} joints corrected by you")
+        return "  \n".join(lines)
+
+    def redraw_curves(self) -> None:
+        with self.lock:
+            segs, cols = [], []
+            for c in range(self.curves.shape[1]):
+                s = self.view.curve_segments(self.curves[:, c])
+                segs.append(s)
+                cols.append(np.tile(np.array(CURVE_COLOURS[c % len(CURVE_COLOURS)], np.uint8),
+                                    (len(s), 2, 1)))
+            if segs:
+                self.n_curves.points = np.concatenate(segs)
+                self.n_curves.colors = np.concatenate(cols)
+            det = [self.view.marker(f)[0] for f in self.detections]
+            self.n_detections.points = (np.array(det, np.float32) if det
+                                        else np.zeros((0, 2, 3), np.float32))
+            if np.isfinite(self.curves).any():
+                m = colormap(self.curves.T)
+                self.gui.matrix.image = np.kron(m, np.ones((8, 1, 1), np.uint8))
+
+    # -- navigation ----------------------------------------------------------------------------
+    def go(self, t: int) -> None:
+        t = int(np.clip(t, 0, len(self.reader) - 1))
+        self.frame = t
+        if self.gui.frame.value != t:
+            self.gui.frame.value = t  # its on_update redraws
+        else:
+            self.redraw()
+
+    def step(self, n: int) -> None:
+        self.go(self.frame + n)
+
+    def jump(self, what: str, direction: int = 1) -> None:
+        t = self.frame
+        if what == "keyframe":
+            frames = sorted(k["frame"] for k in self.session.keyframe_specs() if k["frame"] >= 0)
+        elif what == "detection":
+            frames = sorted(self.detections)
+        else:
+            frames = []
+        if what in ("keyframe", "detection"):
+            nxt = [f for f in frames if (f - t) * direction > 0]
+            if nxt:
+                self.go(min(nxt) if direction > 0 else max(nxt))
+            return
+        if self.result is None:
+            return
+        if what == "worst-distance":
+            d = self.result.distances
+            best = np.where(np.isfinite(d), d, -np.inf).min(axis=1, initial=np.inf)
+            best = np.where(np.isfinite(best), best, -np.inf)
+            self.go(int(np.argmax(best)))
+        elif what == "worst-confidence":
+            self.go(int(np.argmin(self.result.joints[:, :, 3].mean(axis=1))))
+
+    # -- editing -------------------------------------------------------------------------------
+    def pixel_of_event(self, origin, direction):
+        hit = self.view.ray_hit(origin, direction)
+        return None if hit is None else (hit, self.view.to_pixel(hit))
+
+    def _on_click(self, ev) -> None:
+        got = self.pixel_of_event(ev.ray_origin, ev.ray_direction)
+        if got is None:
+            return
+        hit, uv = got
+        f = self.view.strip_frame(hit)
+        if f is not None:
+            self.go(f)
+            return
+        if not self.view.in_image(uv):
+            return
+        self.click_pixel(uv)
+
+    def click_pixel(self, uv) -> None:
+        """A plain click on the image at pixel uv, by the current mode."""
+        mode = self.gui.mode.value
+        spec = self.current_keyframe()
+        j = self.session.skeleton.index(self.gui.joint.value)
+        if mode == "silhouette" and spec:
+            self.session.edit("add_vertex", name=spec["name"], x=uv[0], y=uv[1])
+        elif mode == "joints":
+            if spec:
+                self.session.edit("set_joint", name=spec["name"], joint=j, x=uv[0], y=uv[1])
+            else:
+                self.session.edit("correct_joint", frame=self.frame, joint=j, x=uv[0], y=uv[1])
+            self._advance_joint(j)
+
+    def _advance_joint(self, j: int) -> None:
+        names = self.session.skeleton.joints
+        self.gui.joint.value = names[(j + 1) % len(names)]
+
+    def _on_alt_click(self, ev) -> None:
+        got = self.pixel_of_event(ev.ray_origin, ev.ray_direction)
+        spec = self.current_keyframe()
+        if got is None or not spec or not spec["silhouette"]:
+            return
+        pts = np.asarray(spec["silhouette"])
+        i = int(np.argmin(np.hypot(*(pts - np.asarray(got[1])).T)))
+        self.session.edit("delete_vertex", name=spec["name"], index=i)
+
+    def _rect_pixels(self, ev):
+        from viser import transforms
+
+        cam = ev.client.camera
+        out = []
+        for sx, sy in (ev.screen_min, ev.screen_max):
+            tan_v = np.tan(cam.fov / 2)
+            d = transforms.SO3(np.asarray(cam.wxyz)).as_matrix() @ np.array(
+                [(2 * sx - 1) * tan_v * cam.aspect, (2 * sy - 1) * tan_v, 1.0])
+            hit = self.view.ray_hit(cam.position, d)
+            if hit is None:
+                return None
+            out.append(self.view.to_pixel(hit))
+        (x0, y0), (x1, y1) = out
+        return [min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)]
+
+    def _on_rect(self, ev) -> None:
+        spec = self.current_keyframe()
+        if self.gui.mode.value != "erase" or not spec:
+            return
+        box = self._rect_pixels(ev)
+        if box:
+            self.session.edit("erase_edges", name=spec["name"], box=box)
+
+    def _on_shift_rect(self, ev) -> None:
+        spec = self.current_keyframe()
+        box = self._rect_pixels(ev)
+        if spec and box:
+            self.session.edit("set_box", name=spec["name"], box=box)
+
+    def _drag_handler(self, j: int):
+        async def on_drag(ev) -> None:
+            cam = np.asarray(ev.client.camera.position, float)
+            ray = np.asarray(ev.end_position, float) - cam
+            p = cam + (Z_JOINT - cam[2]) / ray[2] * ray
+            x, y = self.view.to_pixel(p)
+            spec = self.current_keyframe()
+            if spec:
+                op, args = "set_joint", {"name": spec["name"], "joint": j, "x": x, "y": y}
+            else:
+                op, args = "correct_joint", {"frame": self.frame, "joint": j, "x": x, "y": y}
+            if ev.phase == "end":
+                self.session.end_drag(op, **args)
+            else:
+                ev.target.position = tuple(p)
+                self.session.drag(op, **args)
+        return on_drag
+
+    def make_keyframe(self, name: str, half: str) -> None:
+        joints, _ = self.frame_joints(self.frame)
+        self.session.edit("add_keyframe", frame=self.frame, name=name or f"key_{self.frame}",
+                          half=half, joints=joints.tolist())
+        self.refresh_keyframe_list()
+
+    def promote(self) -> None:
+        joints, prov = self.frame_joints(self.frame)
+        sk = self.session.skeleton
+        user = [j for j, p in enumerate(prov) if p == "user"]
+        half = "lower" if user and all(j in sk.lower for j in user) else "upper"
+        self.session.edit("promote", frame=self.frame, name=f"promoted_{self.frame}", half=half,
+                          joints=joints.tolist())
+        self.refresh_keyframe_list()
+        self.run_matcher()
+
+    def refresh_keyframe_list(self) -> None:
+        names = [k["name"] for k in self.session.keyframe_specs()] or ["(none)"]
+        self.gui.keyframes.options = names
+
+    # -- running the matcher in the background -------------------------------------------------
+    @property
+    def library(self):
+        return self.session.library(self.image_of)
+
+    def run_matcher(self, client=None) -> threading.Thread | None:
+        if self.job is not None and self.job.is_alive():
+            return None
+        self.cancel.clear()
+        self.job = threading.Thread(target=self._match_job, args=(client,), daemon=True)
+        self.job.start()
+        return self.job
+
+    def _match_job(self, client) -> None:
+        gui = self.gui
+        note = client.add_notification("Matching", "preparing key frames", loading=True,
+                                       with_close_button=False) if client else None
+        gui.run.disabled = True
+        gui.cancel.disabled = False
+        try:
+            library = self.library
+            if not library.keyframes:
+                raise ValueError("make or upload a key frame first")
+            n = len(self.reader)
+            self.curves = np.full((n, len(library.keyframes)), np.nan)
+
+            def progress(stage, done, total) -> None:
+                if self.cancel.is_set():
+                    raise Cancelled
+                gui.progress.value = 100.0 * done / max(total, 1)
+                if note:
+                    note.body = f"{done} of {total} frames"
+
+            def partial(frames, dist, columns) -> None:
+                with self.lock:
+                    for c_local, c in enumerate(columns):
+                        self.curves[frames, c] = dist[:, c_local]
+                self.redraw_curves()
+
+            options = PipelineOptions(prune=self.level != "transfer")
+            analysis = analyse(self.session.video, library, options, workers=self.workers,
+                               cache_dir=self.session.project / "cache", progress=progress,
+                               partial=partial)
+            if note:
+                note.body = "locating joints"
+            result = track(analysis, library, level=self.level)
+            try:
+                det = detect(analysis, library)["detections"]
+                detections = [d["frame"] for d in det]
+            except ValueError:
+                detections = []
+            with self.lock:
+                self.analysis, self.result, self.detections = analysis, result, detections
+                self.curves = np.where(np.isfinite(analysis.results.distances),
+                                       analysis.results.distances, np.nan)
+            self.redraw_curves()
+            self.redraw()
+            if note:
+                note.title, note.body = "Matching done", f"{len(detections)} detections"
+        except Cancelled:
+            if note:
+                note.title, note.body = "Matching cancelled", "results so far are kept"
+        except Exception as exc:  # shown to the user, never lost silently
+            if note:
+                note.title, note.body, note.color = "Matching failed", str(exc), "red"
+            raise
+        finally:
+            gui.run.disabled = False
+            gui.cancel.disabled = True
+            gui.progress.value = 100.0
+            if note:
+                note.loading = False
+                note.with_close_button = True
+                note.auto_close_seconds = 4.0
+
+    # -- export --------------------------------------------------------------------------------
+    def library_bytes(self) -> bytes:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "library.kfl"
+            write_library(path, self.library)
+            return path.read_bytes()
+
+    def track_with_corrections(self):
+        if self.result is None:
+            raise ValueError("run the matcher first: there is no track to export")
+        t = self.result
+        joints, prov = t.joints.copy(), t.provenance.copy()
+        for f, c in self.session.corrections().items():
+            for j, v in c.items():
+                joints[f, j, :3], joints[f, j, 3] = v, 1.0
+                prov[f, j] = PROVENANCE.index("user")
+        from dataclasses import replace
+
+        return replace(t, joints=joints, provenance=prov)
+
+    def track_bytes(self, fmt: str) -> bytes:
+        w, h = self.reader.size
+        suffix = {"coco": ".json", "cvat": ".xml", "csv": ".csv"}[fmt]
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / f"track{suffix}"
+            export_track(self.track_with_corrections(), fmt, path, w, h)
+            return path.read_bytes()
+
+    def close(self) -> None:
+        self.cancel.set()
+        if self.job is not None:
+            self.job.join(timeout=30)
+        self.session.close()
+        self.reader.close()
+
+
+def half_of(skeleton, joint: int) -> str:
+    return "lower" if joint in half_joints(skeleton, "lower") else "upper"
+
+
+__all__ = ["HELP", "LEVELS", "Studio"]

@@ -1,0 +1,189 @@
+"""The studio's GUI panels: widgets wired to Studio methods in a line or two each."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+HELP = """
+**Mouse** — click: place the selected joint (on a key frame) or correct it (on a tracked
+frame); drag a joint to move it; in *silhouette* mode click adds a vertex, alt-click deletes
+the nearest; in *erase* mode drag a box to erase background edges; shift-drag sets the
+region of interest; click the curve strip to jump to a frame. Wheel zooms, right-drag pans.
+
+**Keys** — J / L: previous / next frame; page up / page down: 10 frames; K: play / pause;
+B / N: previous / next key frame; F / G: previous / next detection; V: worst frame by
+distance; C: worst frame by confidence; ctrl+Z / ctrl+shift+Z: undo / redo.
+
+Joint colours: green key frame, red matched, blue corrected by you, grey none.
+"""
+
+
+def build_gui(studio) -> SimpleNamespace:
+    gui = studio.server.gui
+    g = SimpleNamespace()
+    tabs = gui.add_tab_group()
+    with tabs.add_tab("Sequence"):
+        if len(studio.videos) > 1:
+            g.video = gui.add_dropdown("Video", studio.videos, initial_value=studio.videos[0])
+            g.video.on_update(lambda _: studio.open_video(g.video.value))
+        g.frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
+        g.frame.on_update(lambda _: studio.go(int(g.frame.value)))
+        row = gui.add_button_group("Step", ["-10", "-1", "+1", "+10"])
+        row.on_click(lambda ev: studio.step(int(ev.target.value)))
+        g.play = gui.add_checkbox("Play", False)
+        g.play.on_update(lambda _: _play(studio, g))
+        jumps = gui.add_button_group("Key frame", ["prev", "next"])
+        jumps.on_click(lambda ev: studio.jump("keyframe", 1 if ev.target.value == "next" else -1))
+        dets = gui.add_button_group("Detection", ["prev", "next"])
+        dets.on_click(lambda ev: studio.jump("detection", 1 if ev.target.value == "next" else -1))
+        worst = gui.add_button_group("Worst", ["distance", "confidence"])
+        worst.on_click(lambda ev: studio.jump(f"worst-{ev.target.value}"))
+        g.readout = gui.add_markdown("")
+        g.run = gui.add_button("Run matcher")
+        g.run.on_click(lambda ev: studio.run_matcher(ev.client))
+        g.cancel = gui.add_button("Cancel", disabled=True)
+        g.cancel.on_click(lambda _: studio.cancel.set())
+        g.progress = gui.add_progress_bar(0.0)
+        g.show_edges = gui.add_checkbox("Edge points", True)
+        g.show_field = gui.add_checkbox("Correspondence field", False)
+        g.show_quads = gui.add_checkbox("Head/body quadrangles", True)
+        for box in (g.show_edges, g.show_field, g.show_quads):
+            box.on_update(lambda _: studio.redraw())
+        gui.add_markdown("Distance matrix (rows: key frames, columns: frames)")
+        import numpy as np
+
+        g.matrix = gui.add_image(np.zeros((8, 64, 3), np.uint8), format="png")
+    with tabs.add_tab("Key frames"):
+        g.keyframes = gui.add_dropdown("Key frame", ["(none)"])
+        g.keyframes.on_update(lambda _: _goto_keyframe(studio, g))
+        g.name = gui.add_text("Name", "forehand_start")
+        g.half = gui.add_dropdown("Body half", ["upper", "lower", "whole"])
+        g.make = gui.add_button("Make key frame from this frame")
+        g.make.on_click(lambda _: studio.make_keyframe(g.name.value, g.half.value))
+        rename = gui.add_button("Rename / set half")
+        rename.on_click(lambda _: _rename(studio, g))
+        delete = gui.add_button("Delete key frame")
+        delete.on_click(lambda _: _delete(studio))
+        g.mode = gui.add_dropdown("Mode", ["joints", "silhouette", "erase"])
+        g.joint = gui.add_dropdown("Joint", list(studio_joints()))
+        toggle = gui.add_button("Toggle joint visibility")
+        toggle.on_click(lambda _: _toggle(studio, g))
+        close = gui.add_button("Close silhouette")
+        close.on_click(lambda _: _close(studio))
+        promote = gui.add_button("Promote frame to key frame")
+        promote.on_click(lambda _: studio.promote())
+        g.undo = gui.add_button("Undo")
+        g.undo.on_click(lambda _: studio.session.undo())
+        g.redo = gui.add_button("Redo")
+        g.redo.on_click(lambda _: studio.session.redo())
+    with tabs.add_tab("Files"):
+        lib = gui.add_button("Download library (.kfl)")
+        lib.on_click(lambda ev: _download(ev, "library.kfl", studio.library_bytes))
+        for fmt, name in (("coco", "track_coco.json"), ("cvat", "track_cvat.xml"),
+                          ("csv", "track.csv")):
+            b = gui.add_button(f"Download track ({fmt.upper()})")
+            b.on_click(lambda ev, f=fmt, n=name: _download(ev, n, lambda: studio.track_bytes(f)))
+        up = gui.add_upload_button("Upload library", mime_type="*/*")
+        up.on_upload(lambda ev: _upload(studio, ev))
+    with tabs.add_tab("Help"):
+        gui.add_markdown(HELP)
+    _hotkeys(studio, gui, g)
+    return g
+
+
+def studio_joints():
+    from ..model import Skeleton
+
+    return Skeleton.person().joints
+
+
+def _hotkeys(studio, gui, g) -> None:
+    keys = [("Previous frame", "J", None, lambda: studio.step(-1)),
+            ("Next frame", "L", None, lambda: studio.step(1)),
+            ("Back 10 frames", "pageup", None, lambda: studio.step(-10)),
+            ("Forward 10 frames", "pagedown", None, lambda: studio.step(10)),
+            ("Play / pause", "K", None, lambda: setattr(g.play, "value", not g.play.value)),
+            ("Previous key frame", "B", None, lambda: studio.jump("keyframe", -1)),
+            ("Next key frame", "N", None, lambda: studio.jump("keyframe", 1)),
+            ("Previous detection", "F", None, lambda: studio.jump("detection", -1)),
+            ("Next detection", "G", None, lambda: studio.jump("detection", 1)),
+            ("Worst frame by distance", "V", None, lambda: studio.jump("worst-distance")),
+            ("Worst frame by confidence", "C", None, lambda: studio.jump("worst-confidence")),
+            ("Undo", "Z", "cmd/ctrl", lambda: studio.session.undo()),
+            ("Redo", "Z", "cmd/ctrl+shift", lambda: studio.session.redo())]
+    for label, key, mod, fn in keys:
+        cmd = gui.add_command(label, hotkey=key, modifier=mod)
+        cmd.on_trigger(lambda _, f=fn: f())
+
+
+def _play(studio, g) -> None:
+    import threading
+    import time
+
+    def loop() -> None:
+        while g.play.value and studio.frame < len(studio.reader) - 1:
+            studio.step(1)
+            time.sleep(1 / 25)
+        g.play.value = False
+
+    if g.play.value:
+        threading.Thread(target=loop, daemon=True).start()
+
+
+def _goto_keyframe(studio, g) -> None:
+    name = g.keyframes.value
+    for k in studio.session.keyframe_specs():
+        if k["name"] == name:
+            g.name.value, g.half.value = k["name"], k["half"] or "upper"
+            if k["frame"] >= 0:
+                studio.go(k["frame"])
+
+
+def _rename(studio, g) -> None:
+    spec = studio.current_keyframe()
+    if spec:
+        if g.name.value != spec["name"]:
+            studio.session.edit("rename_keyframe", name=spec["name"], new_name=g.name.value)
+        studio.session.edit("set_half", name=g.name.value, half=g.half.value)
+        studio.refresh_keyframe_list()
+
+
+def _delete(studio) -> None:
+    spec = studio.current_keyframe()
+    if spec:
+        studio.session.edit("remove_keyframe", name=spec["name"])
+        studio.refresh_keyframe_list()
+
+
+def _toggle(studio, g) -> None:
+    spec = studio.current_keyframe()
+    if spec:
+        j = studio.session.skeleton.index(g.joint.value)
+        studio.session.edit("toggle_visible", name=spec["name"], joint=j)
+
+
+def _close(studio) -> None:
+    spec = studio.current_keyframe()
+    if spec:
+        studio.session.edit("close_silhouette", name=spec["name"])
+
+
+def _download(ev, name: str, make) -> None:
+    try:
+        data = make()
+    except ValueError as exc:
+        ev.client.add_notification("Nothing to download", str(exc), auto_close_seconds=5.0)
+        return
+    ev.client.send_file_download(name, data, save_immediately=True)
+
+
+def _upload(studio, ev) -> None:
+    f = ev.target.value
+    try:
+        names = studio.session.import_library(f.content)
+    except ValueError as exc:
+        ev.client.add_notification("Upload failed", f"{f.name}: {exc}", color="red")
+        return
+    studio.refresh_keyframe_list()
+    ev.client.add_notification("Library uploaded", f"{len(names)} key frames from {f.name}",
+                               auto_close_seconds=4.0)

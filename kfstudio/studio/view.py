@@ -1,0 +1,122 @@
+"""Geometry of the studio's 2D view: image pixels <-> scene coordinates, and drawing helpers.
+
+The frame lies in the plane z = 0 (1 scene unit = SCALE px, centred on the origin) and the
+distance curves in a strip below it; the camera looks along +z from -z with a narrow field
+of view, which is close to orthographic. Overlays sit at z = -0.01, nearer the camera.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SCALE = 100.0
+Z_OVERLAY = -0.01
+Z_JOINT = -0.02
+FOV = 0.3
+STRIP_GAP, STRIP_HEIGHT = 0.15, 1.2  # scene units below the image
+
+
+class View:
+    def __init__(self, width: int, height: int, n_frames: int):
+        self.w, self.h, self.n = width, height, max(n_frames, 1)
+
+    # -- image plane ---------------------------------------------------------------------------
+    def to_world(self, uv, z: float = Z_OVERLAY) -> np.ndarray:
+        uv = np.asarray(uv, dtype=np.float64)
+        x = (uv[..., 0] - self.w / 2) / SCALE
+        y = (uv[..., 1] - self.h / 2) / SCALE
+        return np.stack([x, y, np.full_like(x, z)], axis=-1)
+
+    def to_pixel(self, xyz) -> tuple[float, float]:
+        return float(xyz[0] * SCALE + self.w / 2), float(xyz[1] * SCALE + self.h / 2)
+
+    def ray_hit(self, origin, direction, z: float = 0.0):
+        """Where a ray meets the plane z, in scene coordinates, or None."""
+        o, d = np.asarray(origin, float), np.asarray(direction, float)
+        if abs(d[2]) < 1e-12:
+            return None
+        t = (z - o[2]) / d[2]
+        return None if t <= 0 else o + t * d
+
+    def in_image(self, uv) -> bool:
+        return 0 <= uv[0] < self.w and 0 <= uv[1] < self.h
+
+    # -- curve strip ---------------------------------------------------------------------------
+    @property
+    def strip_top(self) -> float:
+        return self.h / 2 / SCALE + STRIP_GAP
+
+    def frame_x(self, t) -> np.ndarray:
+        return (np.asarray(t, float) / max(self.n - 1, 1) - 0.5) * self.w / SCALE
+
+    def strip_frame(self, xyz) -> int | None:
+        """The frame under a point of the strip, or None outside it."""
+        x, y = xyz[0], xyz[1]
+        if not self.strip_top <= y <= self.strip_top + STRIP_HEIGHT:
+            return None
+        f = (x / (self.w / SCALE) + 0.5) * (self.n - 1)
+        return int(round(f)) if -0.5 <= f <= self.n - 0.5 else None
+
+    def curve_segments(self, values: np.ndarray) -> np.ndarray:
+        """(n-1, 2, 3) segments of one curve (NaN/inf gaps skipped), scaled into the strip."""
+        v = np.asarray(values, float)
+        ok = np.isfinite(v)
+        if ok.sum() < 2:
+            return np.zeros((0, 2, 3), np.float32)
+        lo, hi = np.percentile(v[ok], [1, 99])
+        span = max(hi - lo, 1e-9)
+        y = self.strip_top + STRIP_HEIGHT * (1 - np.clip((v - lo) / span, 0, 1))
+        t = np.arange(len(v))
+        pts = np.stack([self.frame_x(t), y, np.full(len(v), Z_OVERLAY)], axis=1)
+        seg = np.stack([pts[:-1], pts[1:]], axis=1)
+        return seg[ok[:-1] & ok[1:]].astype(np.float32)
+
+    def marker(self, t: int) -> np.ndarray:
+        x = float(self.frame_x(t))
+        return np.array([[[x, self.strip_top, Z_OVERLAY],
+                          [x, self.strip_top + STRIP_HEIGHT, Z_OVERLAY]]], np.float32)
+
+    def camera_pose(self) -> tuple[tuple, tuple]:
+        """(position, look_at) that frame the image and the strip."""
+        top, bottom = -self.h / 2 / SCALE, self.strip_top + STRIP_HEIGHT
+        centre_y = 0.5 * (top + bottom)
+        dist = (0.5 * (bottom - top) * 1.1) / np.tan(FOV / 2)
+        return (0.0, centre_y, -dist), (0.0, centre_y, 0.0)
+
+
+def polyline_segments(view: View, pts, closed: bool) -> np.ndarray:
+    pts = np.asarray(pts, float).reshape(-1, 2)
+    if len(pts) < 2:
+        return np.zeros((0, 2, 3), np.float32)
+    w = view.to_world(pts)
+    seg = np.stack([w[:-1], w[1:]], axis=1)
+    if closed:
+        seg = np.concatenate([seg, np.stack([w[-1:], w[:1]], axis=1)])
+    return seg.astype(np.float32)
+
+
+def box_segments(view: View, box) -> np.ndarray:
+    x0, y0, x1, y1 = box
+    return polyline_segments(view, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)], True)
+
+
+def skeleton_segments(view: View, joints: np.ndarray, edges) -> np.ndarray:
+    seg = [(joints[a, :2], joints[b, :2]) for a, b in edges
+           if joints[a, 2] > 0 and joints[b, 2] > 0]
+    if not seg:
+        return np.zeros((0, 2, 3), np.float32)
+    return view.to_world(np.array(seg)).astype(np.float32)
+
+
+def colormap(values: np.ndarray) -> np.ndarray:
+    """(H, W) values -> (H, W, 3) uint8 (low = dark blue, high = yellow), NaN black."""
+    v = np.asarray(values, float)
+    ok = np.isfinite(v)
+    out = np.zeros(v.shape + (3,), np.uint8)
+    if not ok.any():
+        return out
+    lo, hi = np.percentile(v[ok], [1, 99])
+    x = np.clip((v - lo) / max(hi - lo, 1e-9), 0, 1)
+    rgb = np.stack([255 * x, 60 + 160 * x, 140 * (1 - x) + 40], axis=-1)
+    out[ok] = rgb[ok].astype(np.uint8)
+    return out
