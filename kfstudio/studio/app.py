@@ -57,7 +57,6 @@ class Studio:
         self.job: threading.Thread | None = None
         self.cancel = threading.Event()
         server.scene.configure_environment_map(None)
-        server.scene.set_up_direction("-y")
         self.gui = build_gui(self)
         self.open_video(self.videos[0])
 
@@ -140,8 +139,13 @@ class Studio:
         pos, look = self.view.camera_pose()
         client.camera.up_direction = (0, -1, 0)
         client.camera.fov = FOV
-        client.camera.look_at = look
-        client.camera.position = pos
+        with client.atomic():
+            client.camera.look_at = look
+            client.camera.position = pos
+            # looking along +z with y down is the identity in viser's (OpenCV) camera frame;
+            # set it outright so the pose does not depend on the order the client applies
+            # the properties above
+            client.camera.wxyz = (1.0, 0.0, 0.0, 0.0)
 
     # -- what is shown for the current frame ---------------------------------------------------
     def current_keyframe(self) -> dict | None:

@@ -322,6 +322,7 @@ def op_import_keyframes(s: Session, st: dict, file: str, names: list[str]) -> No
         st["keyframes"].append({"name": _unique(st, n), "half": k.half, "frame": int(k.frame),
                                 "joints": k.joints.tolist(), "box": list(map(float, k.box)),
                                 "silhouette": [], "closed": False, "erase": [],
+                                "source": Path(k.source).name,
                                 "imported": {"file": file, "name": n}})
 
 

@@ -1,0 +1,219 @@
+"""The studio end to end in a real browser: Debian's chromium through Playwright.
+
+Skipped, with the reason, where chromium or the playwright package is missing. Screenshots
+of the main views are saved under test-results/studio/.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+pytestmark = pytest.mark.skipif(CHROMIUM is None,
+                                reason="no chromium on this machine (apt-get install chromium)")
+sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is absent")
+
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-results" / "studio"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def wait_until(fn, timeout=20.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            if fn():
+                return True
+        except Exception:
+            pass
+        time.sleep(0.1)
+    return False
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    from kfstudio.analysis import library_from_truth
+    from kfstudio.cli import main
+    from kfstudio.io.library import write_library
+
+    out = tmp_path_factory.mktemp("studio")
+    assert main(["synth", "--out", str(out), "--seconds", "3", "--seed", "9",
+                 "--strokes", "F", "--size", "320x240"]) == 0
+    lib = library_from_truth(out / "video.mp4", out / "truth.json", out / "masks.npz",
+                             [("start", 20, "upper"), ("mid", 30, "upper")])
+    write_library(out / "lib.kfl", lib)
+    return out
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def start_studio(clip, project):
+    from kfstudio.studio.serve import start
+
+    return start([str(clip / "video.mp4")], library=str(clip / "lib.kfl"), project=project,
+                 port=0, workers=1, level="prune")
+
+
+@pytest.fixture()
+def studio(clip, tmp_path):
+    server, st = start_studio(clip, tmp_path / "project")
+    yield server, st
+    st.close()
+    server.stop()
+
+
+def camera_settled(server, st) -> bool:
+    pos, _ = st.view.camera_pose()
+    clients = list(server.get_clients().values())
+    # looking along +z with y down is the identity rotation in viser's camera convention
+    return bool(clients) and all(np.allclose(c.camera.position, pos, atol=1e-3)
+                                 and abs(abs(c.camera.wxyz[0]) - 1) < 1e-4 for c in clients)
+
+
+def connect(browser, port, server=None, st=None):
+    page = browser.new_page(viewport={"width": 1280, "height": 720}, accept_downloads=True)
+    page.goto(f"http://127.0.0.1:{port}/")
+    page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
+                           timeout=30_000)
+    page.wait_for_function("() => window.__viserMutable && window.__viserMutable.camera",
+                           timeout=30_000)
+    page.wait_for_function("() => window.__viserMutable.nodeRefFromName['/frame']",
+                           timeout=30_000)
+    warn = page.locator(".mantine-Notification-root", has_text="Software WebGL")
+    try:
+        warn.wait_for(timeout=3_000)
+        warn.locator("button").first.click()
+    except Exception:
+        pass
+    time.sleep(0.5)
+    if server is not None:
+        assert wait_until(lambda: camera_settled(server, st)), [
+            (c.camera.position, c.camera.wxyz) for c in server.get_clients().values()]
+        time.sleep(0.5)
+    return page
+
+
+def world_on_screen(page, server, point):
+    """Page pixel of a scene point, from the browser's camera as the server knows it."""
+    from viser import transforms
+
+    cam = next(iter(server.get_clients().values())).camera
+    rot = transforms.SO3(np.asarray(cam.wxyz)).as_matrix()
+    p = rot.T @ (np.asarray(point, float) - np.asarray(cam.position, float))
+    tan_v = np.tan(cam.fov / 2)
+    sx = (p[0] / p[2] / (tan_v * cam.aspect) + 1) / 2
+    sy = (p[1] / p[2] / tan_v + 1) / 2
+    r = page.evaluate("() => { const r = window.__viserMutable.canvas.getBoundingClientRect();"
+                      " return [r.left, r.top, r.width, r.height]; }")
+    return r[0] + sx * r[2], r[1] + sy * r[3]
+
+
+def pixel_on_screen(page, st, u, v, z=0.0):
+    return world_on_screen(page, st.server, st.view.to_world((u, v), z))
+
+
+def shot(page, name):
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / f"{name}.png"))
+
+
+def test_click_places_a_joint_drag_moves_it_and_undo_reverts(browser, studio):
+    server, st = studio
+    page = connect(browser, server.get_port(), server, st)
+    st.go(20)  # the key frame "start"
+    st.gui.joint.value = "head"
+    assert wait_until(lambda: st.gui.readout.content.startswith("**frame 20**"))
+    page.wait_for_timeout(1500)
+    shot(page, "key-frame")
+    u, v = 150.0, 60.0
+    page.mouse.click(*pixel_on_screen(page, st, u, v))
+    assert wait_until(lambda: np.allclose(st.session.spec("start")["joints"][0][:2], (u, v),
+                                          atol=1.0)), st.session.spec("start")["joints"][0]
+    # drag the head marker to another pixel
+    page.wait_for_timeout(300)
+    hx, hy = st.session.spec("start")["joints"][0][:2]
+    sx, sy = pixel_on_screen(page, st, hx, hy, -0.02)
+    tx, ty = pixel_on_screen(page, st, 180.0, 80.0)
+    page.mouse.move(sx, sy)
+    page.mouse.down()
+    page.mouse.move(tx, ty, steps=15)
+    page.mouse.up()
+    assert wait_until(lambda: np.allclose(st.session.spec("start")["joints"][0][:2],
+                                          (180.0, 80.0), atol=2.0)), \
+        st.session.spec("start")["joints"][0]
+    # undo in the browser: the drag is one step back to the click
+    page.get_by_role("tab", name="Key frames").click()
+    page.get_by_role("button", name="Undo").click()
+    assert wait_until(lambda: np.allclose(st.session.spec("start")["joints"][0][:2], (u, v),
+                                          atol=1.0))
+    shot(page, "after-undo")
+
+
+def test_matching_shows_curves_and_a_second_client_sees_edits(browser, studio):
+    server, st = studio
+    page = connect(browser, server.get_port(), server, st)
+    other = connect(browser, server.get_port(), server, st)
+    page.get_by_role("button", name="Run matcher").click()
+    assert wait_until(lambda: st.result is not None, timeout=240)
+    js = "() => window.__viserSceneTree.getState()['/strip/curves'].message.props.points.length"
+    assert wait_until(lambda: page.evaluate(js) > 0)
+    st.go(40)
+    page.wait_for_timeout(500)
+    shot(page, "tracked-frame")
+    # a correction of a tracked frame is kept as the user's
+    st.gui.joint.value = "r_wrist"
+    st.click_pixel((30.0, 200.0))
+    assert st.session.corrections()[40][6][:2] == [30.0, 200.0]
+    assert st.frame_joints(40)[1][6] == "user"
+    # both browsers are connected to the one shared state
+    assert len(server.get_clients()) == 2
+    shot(other, "second-client")
+
+
+def test_reload_restores_the_autosaved_state(browser, clip, tmp_path):
+    server, st = start_studio(clip, tmp_path / "p")
+    st.session.edit("set_joint", name="start", joint=1, x=111.0, y=77.0)
+    st.close()
+    server.stop()
+    server, st = start_studio(clip, tmp_path / "p")
+    try:
+        assert st.session.spec("start")["joints"][1] == [111.0, 77.0, 1.0]
+        page = connect(browser, server.get_port(), server, st)
+        st.go(20)
+        assert wait_until(lambda: np.allclose(st.joint_nodes[1].position,
+                                              st.view.to_world((111.0, 77.0), -0.02)))
+        shot(page, "reopened")
+    finally:
+        st.close()
+        server.stop()
+
+
+def test_library_download_and_upload(browser, studio, clip):
+    from kfstudio.io.library import read_library
+
+    server, st = studio
+    page = connect(browser, server.get_port(), server, st)
+    page.get_by_role("tab", name="Files").click()
+    with page.expect_download() as dl:
+        page.get_by_role("button", name="Download library (.kfl)").click()
+    lib = read_library(dl.value.path())
+    assert list(lib.names()) == ["start", "mid"]
+    n = len(st.session.keyframe_specs())
+    page.locator("input[type=file]").set_input_files(files=[{
+        "name": "lib.kfl", "mimeType": "application/zip",
+        "buffer": (clip / "lib.kfl").read_bytes()}])
+    assert wait_until(lambda: len(st.session.keyframe_specs()) == n + 2)
+    names = [k["name"] for k in st.session.keyframe_specs()]
+    assert "start_2" in names and "mid_2" in names
+    shot(page, "files")

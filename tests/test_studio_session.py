@@ -1,0 +1,135 @@
+"""The studio's Session without a browser: edits, undo, autosave, reload."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kfstudio.io import open_video, read_truth
+from kfstudio.studio.session import ProjectFormatError, Session
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
+VIDEO = SAMPLE / "video.mp4"
+
+
+@pytest.fixture()
+def session(tmp_path):
+    s = Session(VIDEO, tmp_path / "proj")
+    yield s
+    s.close()
+
+
+def test_edits_undo_and_redo(session):
+    session.edit("add_keyframe", frame=38, name="start", half="upper")
+    session.edit("set_joint", name="start", joint=0, x=10, y=20)
+    session.edit("set_joint", name="start", joint=0, x=11, y=21)
+    assert session.spec("start")["joints"][0] == [11, 21, 1]
+    session.undo()
+    assert session.spec("start")["joints"][0] == [10, 20, 1]
+    session.redo()
+    assert session.spec("start")["joints"][0] == [11, 21, 1]
+    session.undo()
+    session.undo()
+    session.undo()
+    assert session.keyframe_specs() == []
+    session.undo()  # nothing left: no error
+    session.redo()
+    assert session.spec("start")
+
+
+def test_a_drag_is_one_undo_step(session):
+    session.edit("add_keyframe", frame=5, name="k", half="upper")
+    for x in range(10):
+        session.drag("set_joint", name="k", joint=3, x=float(x), y=1.0)
+    session.end_drag("set_joint", name="k", joint=3, x=42.0, y=1.0)
+    assert session.spec("k")["joints"][3][0] == 42.0
+    session.undo()
+    assert session.spec("k")["joints"][3] == [0.0, 0.0, 0.0]
+
+
+def test_bad_edits_name_the_problem_and_change_nothing(session):
+    with pytest.raises(ValueError, match="unknown edit"):
+        session.edit("explode")
+    with pytest.raises(ValueError, match="half must be one of"):
+        session.edit("add_keyframe", frame=1, name="x", half="middle")
+    session.edit("add_keyframe", frame=1, name="x", half="upper")
+    with pytest.raises(ValueError, match="at least 3 vertices"):
+        session.edit("close_silhouette", name="x")
+    with pytest.raises(ValueError, match="too small"):
+        session.edit("set_box", name="x", box=[0, 0, 1, 1])
+    with pytest.raises(KeyError, match="no key frame"):
+        session.edit("set_joint", name="nope", joint=0, x=1, y=1)
+    assert len(session.undo_stack) == 1
+
+
+def test_a_killed_process_loses_nothing_journaled(tmp_path):
+    s = Session(VIDEO, tmp_path / "p")
+    s.edit("add_keyframe", frame=38, name="start", half="upper")
+    s.edit("correct_joint", frame=100, joint=6, x=5.5, y=6.5)
+    s.snapshot()
+    s.edit("set_joint", name="start", joint=1, x=3, y=4)
+    s._journal.flush()  # no close(): as if the process were killed here
+    with open(tmp_path / "p" / "journal.jsonl", "a") as fh:
+        fh.write('{"seq": 99, "op": "set_jo')  # a line cut short by the crash
+    s._journal.close()
+    again = Session(VIDEO, tmp_path / "p")
+    assert again.spec("start")["joints"][1] == [3.0, 4.0, 1.0]
+    assert again.corrections() == {100: {6: [5.5, 6.5, 1.0]}}
+    again.undo()  # undo history survives too
+    assert again.spec("start")["joints"][1] == [0.0, 0.0, 0.0]
+    again.close()
+    third = Session(VIDEO, tmp_path / "p")
+    assert third.spec("start")["joints"][1] == [0.0, 0.0, 0.0]
+    third.close()
+
+
+def test_newer_or_broken_projects_are_refused(tmp_path):
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "project.json").write_text(json.dumps(
+        {"format": "kfstudio-project", "format_version": 7, "seq": 0, "state": {}}))
+    with pytest.raises(ProjectFormatError, match="newer kfstudio"):
+        Session(VIDEO, tmp_path / "p")
+    (tmp_path / "p" / "project.json").write_text("{")
+    with pytest.raises(ProjectFormatError, match="not JSON"):
+        Session(VIDEO, tmp_path / "p")
+
+
+def test_key_frames_made_in_the_session_match_like_the_library(session):
+    truth = read_truth(SAMPLE / "truth.json")
+    session.edit("add_keyframe", frame=38, name="start", half="upper",
+                 joints=truth.joints[38].tolist())
+    with open_video(VIDEO) as video:
+        lib = session.library(lambda t: video[t])
+    k = lib.keyframes[0]
+    assert k.name == "start" and len(k.edges) > 50 and k.frame == 38
+    n = len(k.edges)
+    x0, y0, x1, y1 = k.box
+    session.edit("erase_edges", name="start", box=[x0, y0, x1, 0.5 * (y0 + y1)])
+    with open_video(VIDEO) as video:
+        erased = session.library(lambda t: video[t]).keyframes[0]
+    assert 0 < len(erased.edges) < n
+    p = erased.edges.points
+    inside = (p[:, 0] > x0) & (p[:, 0] < x1) & (p[:, 1] > y0) & (p[:, 1] < 0.5 * (y0 + y1))
+    assert not inside.any()
+    # a silhouette restricts the edges to the person
+    poly = [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+    for x, y in poly:
+        session.edit("add_vertex", name="start", x=x, y=y)
+    session.edit("close_silhouette", name="start")
+    with open_video(VIDEO) as video:
+        assert session.library(lambda t: video[t]).keyframes[0].edges
+
+
+def test_an_uploaded_library_becomes_editable_key_frames(session):
+    names = session.import_library((SAMPLE / "library.kfl").read_bytes())
+    assert "forehand_start" in names
+    assert session.keyframe_at(38)["name"] == "forehand_start"
+    session.edit("set_joint", name="forehand_start", joint=0, x=200.0, y=100.0)
+    with open_video(VIDEO) as video:
+        lib = session.library(lambda t: video[t])
+    np.testing.assert_allclose(lib.get("forehand_start").joints[0], [200, 100, 1])
+    with pytest.raises(ValueError, match="not a kfstudio library"):
+        session.import_library(b"not a zip")
