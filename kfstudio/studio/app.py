@@ -16,10 +16,8 @@ from ..io.library import write_library
 from ..io.video import open_video
 from ..model import PROVENANCE
 from ..shape.edges import edges_from_image
-from ..track.config import LEVELS
-from ..track.keyframes import half_joints
 from ..track.pipeline import PipelineOptions, frame_edges
-from .panels import HELP, build_gui
+from .panels import build_gui
 from .session import Session, as_array
 from .view import (
     FOV,
@@ -535,9 +533,3 @@ class Studio:
         self.session.close()
         self.reader.close()
 
-
-def half_of(skeleton, joint: int) -> str:
-    return "lower" if joint in half_joints(skeleton, "lower") else "upper"
-
-
-__all__ = ["HELP", "LEVELS", "Studio"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import numpy as np
+
 HELP = """
 **Mouse** — click: place the selected joint (on a key frame) or correct it (on a tracked
 frame); drag a joint to move it; in *silhouette* mode click adds a vertex, alt-click deletes
@@ -50,8 +52,6 @@ def build_gui(studio) -> SimpleNamespace:
         for box in (g.show_edges, g.show_field, g.show_quads):
             box.on_update(lambda _: studio.redraw())
         gui.add_markdown("Distance matrix (rows: key frames, columns: frames)")
-        import numpy as np
-
         g.matrix = gui.add_image(np.zeros((8, 64, 3), np.uint8), format="png")
     with tabs.add_tab("Key frames"):
         g.keyframes = gui.add_dropdown("Key frame", ["(none)"])
