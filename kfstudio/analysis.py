@@ -91,9 +91,14 @@ def own_keyframes(library: Library, video_path) -> dict[int, tuple[Keyframe, ...
 def analyse(video_path, library: Library, options: PipelineOptions | None = None, *,
             workers: int = 1, cache_dir=None, config: LocaliseConfig | None = None,
             progress: Callable[[str, int, int], None] | None = None,
-            partial: Callable[[list, np.ndarray, list], None] | None = None) -> Analysis:
+            partial: Callable[[list, np.ndarray, list], None] | None = None,
+            boxes: np.ndarray | None = None) -> Analysis:
     """Localise, track head and body (when pruning), then match every frame to every key
     frame (cached per key frame).
+
+    ``boxes`` (N, 4): regions of interest from elsewhere (a person detector, or reference
+    joints in an evaluation) instead of the template localiser; torso-anchored like the key
+    frames' (``track.keyframes.body_box``).
 
     ``partial(frames, distances, columns)`` receives the distances (len(frames), len(columns))
     of the key frames being computed as chunks finish (the studio fills its curves with it);
@@ -104,9 +109,17 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
         n, fps, size = len(video), video.fps, video.size
         cache = ResultCache(cache_dir, video_path) if cache_dir else None
         known = {f: ks[0].box for f, ks in own_keyframes(library, video_path).items()}
-        loc_key = digest("loc", *[keyframe_digest(k, "") for k in library.keyframes],
-                         sorted(known.items()))
-        boxes = cache.load_array("boxes", loc_key) if cache else None
+        given = boxes is not None
+        if given:
+            boxes = np.asarray(boxes, dtype=np.float64)
+            if boxes.shape != (n, 4) or not np.all(np.isfinite(boxes)):
+                raise ValueError(f"boxes must be finite with shape ({n}, 4) for {video_path}, "
+                                 f"got {boxes.shape}")
+            loc_key = digest("given", boxes.round(3).tobytes())
+        else:
+            loc_key = digest("loc", *[keyframe_digest(k, "") for k in library.keyframes],
+                             sorted(known.items()))
+            boxes = cache.load_array("boxes", loc_key) if cache else None
         if boxes is None:
             templates = templates_from_keyframes(library.keyframes, library.skeleton)
             boxes, _ = localise(iter(video), templates, known)
@@ -134,7 +147,10 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     if quads is not None:
         ref, _ = reference_keyframe(library.keyframes, library.skeleton)
         quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
-    keys = [digest(keyframe_digest(k, options), quad_digest) for k in library.keyframes]
+    # given boxes key the matches too (they may differ from the localiser's entirely)
+    box_digest = [loc_key] if given else []
+    keys = [digest(keyframe_digest(k, options), quad_digest, *box_digest)
+            for k in library.keyframes]
     todo = []
     for i, key in enumerate(keys):
         hit = cache.load_keyframe(key, n) if cache else None

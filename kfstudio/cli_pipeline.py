@@ -214,6 +214,19 @@ def _cmd_learn(args) -> int:
     return 0
 
 
+def _cmd_eval(args) -> int:
+    from .evaluation import evaluate
+
+    if args.workers < 1:
+        raise CliError(f"--workers must be at least 1, got {args.workers}")
+    import time
+
+    t0 = time.perf_counter()
+    evaluate(Path(args.out), quick=args.quick, workers=args.workers,
+             log=lambda msg: print(f"[{time.perf_counter() - t0:6.0f} s] {msg}", flush=True))
+    return 0
+
+
 def add_pipeline_commands(sub) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     lib = sub.add_parser("library", help="inspect or make key-frame libraries (.kfl)")
@@ -306,3 +319,18 @@ def add_pipeline_commands(sub) -> None:
     _add_run_options(bat)
     bat.set_defaults(func=_cmd_batch)
 
+    ev = sub.add_parser(
+        "eval", formatter_class=fmt,
+        help="accuracy report: kfstudio against baselines on ground truth and real data",
+        description="Recognition P/R/F1 and tracking PCK/pixel errors of kfstudio (each "
+                    "localisation level, shape context in place of order structure) and of "
+                    "open-loop transfer, Lucas-Kanade and key-frame copy, with fixed seeds. "
+                    "Writes results.json, report.md and PNG plots. Parts that need the "
+                    "shared data folder are skipped (and said so) when it is absent.",
+        epilog="examples:\n  kfstudio eval --quick --out eval-quick    # about 3 min on 2 cores"
+               "\n  kfstudio eval --out docs/results            # the full report")
+    ev.add_argument("--quick", action="store_true",
+                    help="shorter sequences and fewer cases (a few minutes)")
+    ev.add_argument("--out", default="eval-results", help="output folder (default eval-results)")
+    ev.add_argument("--workers", type=int, default=2, help="matcher processes (default 2)")
+    ev.set_defaults(func=_cmd_eval)

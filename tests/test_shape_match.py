@@ -142,3 +142,27 @@ def test_fast_mode_shares_the_frame_histogram_across_key_frames():
     single = [matcher.match(matcher.prepare(k), frame) for k in keys]
     for m1, m2 in zip(many, single, strict=True):
         np.testing.assert_array_equal(m1.pairs, m2.pairs)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_chi2_costs_equal_the_numpy_reference(seed):
+    from kfstudio.shape.shape_context import chi2_costs, chi2_costs_reference
+
+    rng = np.random.default_rng(seed)
+    ha = rng.random((int(rng.integers(1, 40)), 60)) * (rng.random((1, 60)) > 0.3)
+    hb = rng.random((int(rng.integers(1, 40)), 60)) * (rng.random((1, 60)) > 0.3)
+    ha /= np.maximum(ha.sum(axis=1, keepdims=True), 1e-12)
+    hb /= np.maximum(hb.sum(axis=1, keepdims=True), 1e-12)
+    np.testing.assert_allclose(chi2_costs(ha, hb), chi2_costs_reference(ha, hb), atol=1e-12)
+
+
+def test_shape_context_match_many_equals_match():
+    rng = np.random.default_rng(3)
+    keys = [random_edges(rng, 30) for _ in range(3)]
+    frame = random_edges(rng, 40)
+    m = ShapeContextMatcher()
+    prepared = m.prepare_many(keys)
+    for one, many in zip([m.match(p, frame) for p in prepared], m.match_many(prepared, frame),
+                         strict=True):
+        assert one.distance == pytest.approx(many.distance)
+        np.testing.assert_array_equal(one.pairs, many.pairs)

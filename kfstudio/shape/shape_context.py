@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..model import EdgeSet
 from .match import NoMatch, begin_match, finish_match, per_keyframe
@@ -36,11 +37,36 @@ def shape_context_descriptors(points: np.ndarray) -> np.ndarray:
     return hist / np.maximum(hist.sum(axis=1, keepdims=True), 1.0)
 
 
-def chi2_costs(ha: np.ndarray, hb: np.ndarray) -> np.ndarray:
-    """Chi-squared cost 0.5 sum (a - b)^2 / (a + b) between all rows, (n_a, n_b) in [0, 1]."""
+def chi2_costs_reference(ha: np.ndarray, hb: np.ndarray) -> np.ndarray:
+    """Chi-squared cost 0.5 sum (a - b)^2 / (a + b) between all rows, (n_a, n_b) in [0, 1]
+    (plain numpy: the reference of ``chi2_costs``)."""
     num = (ha[:, None, :] - hb[None, :, :]) ** 2
     den = ha[:, None, :] + hb[None, :, :]
     return 0.5 * np.sum(np.divide(num, den, out=np.zeros_like(num), where=den > 0), axis=-1)
+
+
+@njit(cache=True)
+def _chi2(ha, hb, out):  # pragma: no cover - compiled
+    for i in range(ha.shape[0]):
+        for j in range(hb.shape[0]):
+            acc = 0.0
+            for k in range(ha.shape[1]):
+                s = ha[i, k] + hb[j, k]
+                if s > 0.0:
+                    d = ha[i, k] - hb[j, k]
+                    acc += d * d / s
+            out[i, j] = 0.5 * acc
+
+
+def chi2_costs(ha: np.ndarray, hb: np.ndarray) -> np.ndarray:
+    """Chi-squared costs (n_a, n_b) as ``chi2_costs_reference``, compiled: the broadcast
+    reference allocates n_a x n_b x 60 temporaries, which made shape context cost more per
+    frame than order structure for reasons unrelated to the method."""
+    ha = np.ascontiguousarray(ha, dtype=np.float64)
+    hb = np.ascontiguousarray(hb, dtype=np.float64)
+    out = np.empty((len(ha), len(hb)))
+    _chi2(ha, hb, out)
+    return out
 
 
 @dataclass(frozen=True)
@@ -62,11 +88,13 @@ class ShapeContextMatcher:
             return NoMatch(f"the key frame has {len(edges)} edge points; at least 4 are needed")
         return PreparedShapeContext(edges, shape_context_descriptors(edges.points))
 
-    def match(self, prepared, edges: EdgeSet, allowed=None):
+    def match(self, prepared, edges: EdgeSet, allowed=None, frame_descriptors=None):
         prepared, stop = begin_match(self, prepared, edges)
         if stop is not None:
             return stop
-        cost = chi2_costs(prepared.descriptors, shape_context_descriptors(edges.points))
+        if frame_descriptors is None:
+            frame_descriptors = shape_context_descriptors(edges.points)
+        cost = chi2_costs(prepared.descriptors, frame_descriptors)
         # scores are positive similarities so that every matcher maximises the same way
         return finish_match(
             prepared.edges, edges, 1.0 - cost + 1e-9, self.assignment, self.distance,
@@ -77,5 +105,7 @@ class ShapeContextMatcher:
         return [self.prepare(e) for e in edge_sets]
 
     def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
+        """Match one frame against several key frames, computing its descriptors once."""
         masks = per_keyframe(allowed, len(prepared))
-        return [self.match(p, edges, m) for p, m in zip(prepared, masks, strict=True)]
+        desc = shape_context_descriptors(edges.points) if len(edges) >= 4 else None
+        return [self.match(p, edges, m, desc) for p, m in zip(prepared, masks, strict=True)]

@@ -1,0 +1,161 @@
+"""The sequences of the accuracy report: what is tracked or recognised, with which key frames.
+
+Every case is made here with fixed seeds, so two runs give the same frames. Cases that need
+the shared data folder (Penn Action, Weizmann) raise ``DataMissing`` when it is absent and
+the report says they were skipped.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis import library_from_truth, phase_library
+from ..io import Truth, open_video, read_masks, read_truth, write_masks, write_truth, write_video
+from ..io.library import read_library
+from ..io.shared import DataMissing, penn_ids
+from ..model import Library
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "sample_data" / "forehand"
+POSE2SIM = ROOT / "sample_data" / "pose2sim_cam01"
+
+QUICK_FRAMES = {"sample": 100, "pose2sim": 50}  # --quick: the first frames only
+RENDER_SEEDS = {"quick": (11,), "full": (11, 12, 13)}
+RENDER_SECONDS = {"quick": 4.0, "full": 20.0}
+PENN_KEY_PLAYER = 1985  # key frames from this player's stroke (back view) ...
+PENN_TARGETS = {"quick": (2000,), "full": (2000, 2080, 2120, 2030, 2060, 2100)}  # ... tracked here
+POSE2SIM_KEYFRAMES = (0, 1 / 3, 2 / 3, 1)  # x the last frame; the nearest frames with
+# every joint seen are used
+
+
+@dataclass(frozen=True, eq=False)
+class Case:
+    """A video with its reference joints and events and the key frames used on it.
+
+    Attributes:
+        name: short label used in tables and file names.
+        video: the video file (its file name differs from every key frame's source unless
+            the key frames were taken from it).
+        truth: reference joints (exact for rendered videos, an estimator's for Pose2Sim).
+        library: the key frames.
+        note: where the key frames come from.
+        exclude: frames not scored (the key frames' own frames, the initialisation frame).
+        given_boxes: also run kfstudio with regions of interest from the reference joints.
+    """
+
+    name: str
+    video: Path
+    truth: Truth
+    library: Library
+    note: str
+    exclude: tuple[int, ...] = ()
+    given_boxes: bool = False
+
+    def scored_frames(self) -> np.ndarray:
+        keep = np.ones(self.truth.n_frames, bool)
+        keep[[f for f in self.exclude if 0 <= f < len(keep)]] = False
+        return np.flatnonzero(keep)
+
+
+def _own_frames(library: Library, video: Path) -> tuple[int, ...]:
+    return tuple(sorted({k.frame for k in library.keyframes if k.source == video.name}))
+
+
+def trimmed(folder: Path, out: Path, n_frames: int) -> tuple[Path, Truth]:
+    """The first ``n_frames`` of a sequence folder (video.mp4, truth.json, masks.npz)."""
+    out.mkdir(parents=True, exist_ok=True)
+    truth = read_truth(folder / "truth.json")
+    n = min(n_frames, truth.n_frames)
+    with open_video(folder / "video.mp4") as video:
+        fps, size = video.fps, video.size
+        write_video(out / "video.mp4", (video[i] for i in range(n)), fps, size)
+    cut = Truth(truth.fps, truth.width, truth.height, truth.joint_names, truth.edges,
+                truth.joints[:n], truth.boxes[:n], tuple(e for e in truth.events if e[0] < n),
+                truth.source)
+    write_truth(out / "truth.json", cut)
+    if (folder / "masks.npz").exists():
+        write_masks(out / "masks.npz", read_masks(folder / "masks.npz")[:n])
+    return out / "video.mp4", cut
+
+
+def sample_case(work: Path, quick: bool) -> Case:
+    """The shipped sample with its library (key frames from its first forehand)."""
+    library = read_library(SAMPLE / "library.kfl")
+    if quick:
+        video, truth = trimmed(SAMPLE, work / "sample", QUICK_FRAMES["sample"])
+    else:
+        video, truth = SAMPLE / "video.mp4", read_truth(SAMPLE / "truth.json")
+    return Case("sample", video, truth, library,
+                "its own library: 4 upper + 4 lower key frames of its first forehand",
+                (0, *_own_frames(library, video)))
+
+
+def render(work: Path, name: str, synth_args: list[str]) -> tuple[Path, Truth, Path]:
+    """Render a sequence with ``kfstudio synth`` into work/name; the video is renamed to
+    name.mp4 so that no key frame taken elsewhere is mistaken for one of its frames."""
+    from ..cli import main as cli_main
+
+    folder = work / name
+    if cli_main(["synth", "--out", str(folder), *synth_args]) != 0:
+        raise RuntimeError(f"kfstudio synth {' '.join(synth_args)} failed")
+    video = folder / f"{name}.mp4"
+    shutil.move(folder / "video.mp4", video)
+    return video, read_truth(folder / "truth.json"), folder / "masks.npz"
+
+
+def rendered_recognition_cases(work: Path, quick: bool) -> list[Case]:
+    """Procedural tennis renders (other seeds: other strokes, clothes and court) recognised
+    with the sample's library."""
+    library = read_library(SAMPLE / "library.kfl")
+    mode = "quick" if quick else "full"
+    out = []
+    for seed in RENDER_SEEDS[mode]:
+        strokes = ["--strokes", "F,F"] if quick else []  # a short clip still has a forehand
+        video, truth, _ = render(work, f"render{seed}", ["--seconds", str(RENDER_SECONDS[mode]),
+                                                         "--seed", str(seed), *strokes])
+        out.append(Case(f"render seed {seed}", video, truth, library,
+                        "the sample's library (key frames from another video)"))
+    return out
+
+
+def penn_cases(work: Path, quick: bool) -> list[Case]:
+    """Rendered Penn Action forehands of several players (each its own clothes and court),
+    all tracked with key frames from one player's stroke (four phases, upper and lower)."""
+    available = set(penn_ids("tennis_forehand"))
+    key_id = PENN_KEY_PLAYER
+    if key_id not in available:
+        raise DataMissing(f"Penn Action sequence {key_id} (the key player) is absent")
+    video, _, masks = render(work, f"penn{key_id}", ["--motion", f"penn:{key_id}",
+                                                     "--seed", "3"])
+    library = phase_library(video, video.parent / "truth.json", masks)
+    out = []
+    for seq in PENN_TARGETS["quick" if quick else "full"]:
+        if seq not in available:
+            continue
+        video, truth, _ = render(work, f"penn{seq}", ["--motion", f"penn:{seq}",
+                                                      "--seed", str(seq)])
+        out.append(Case(f"penn {seq}", video, truth, library,
+                        f"key frames from Penn {key_id}'s stroke (another player)", (0,),
+                        given_boxes=True))
+    return out
+
+
+def pose2sim_case(work: Path, quick: bool) -> Case:
+    """The shipped Pose2Sim clip (real lab video) with 4 key frames, upper and lower, taken
+    with the OpenPose reference joints; no silhouettes, so background edges stay in."""
+    if quick:
+        video, truth = trimmed(POSE2SIM, work / "pose2sim", QUICK_FRAMES["pose2sim"])
+    else:
+        video, truth = POSE2SIM / "video.mp4", read_truth(POSE2SIM / "truth.json")
+    full = np.flatnonzero((truth.joints[:, :, 2] > 0).all(axis=1))
+    frames = sorted({int(full[np.argmin(np.abs(full - f * (truth.n_frames - 1)))])
+                     for f in POSE2SIM_KEYFRAMES})
+    specs = [(f"{half}_{f}", f, half) for half in ("upper", "lower") for f in frames]
+    library = library_from_truth(video, video.parent / "truth.json", None, specs)
+    return Case("pose2sim cam01", video, truth, library,
+                f"{len(frames)} key frames (frames {', '.join(map(str, frames))}) with "
+                "OpenPose's joints", (0, *frames))

@@ -1,0 +1,79 @@
+"""Stroke-start detection on rendered tennis: precision, recall and F1 (+/- 3 frames).
+
+Each matcher's analysis of a case gives the key frames' curves; detections are made the
+way ``kfstudio detect`` makes them (the stroke's key frames aligned, the matcher's own
+cost), and for the order-structure matcher also by the paper's rule (minima of the first
+key frame's curve alone). A stroke whose frames gave the key frames is not scored (finding
+it is trivial).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..analysis import Analysis, analyse, detect
+from ..track.pipeline import PipelineOptions
+from ..track.recognise import score_detections
+from .cases import Case
+
+TOLERANCE = 3  # frames
+MATCHERS = ("order", "shape-context", "chamfer")
+
+
+def timed_analyses(case: Case, cache: str, workers: int,
+                   done: dict[str, tuple[Analysis, float]] | None = None) -> dict:
+    """(Analysis, seconds) per matcher (default options: pruned); ``done`` are reused."""
+    out = dict(done or {})
+    for matcher in MATCHERS:
+        if matcher not in out:
+            t0 = time.perf_counter()
+            a = analyse(case.video, case.library, PipelineOptions(matcher=matcher),
+                        workers=workers, cache_dir=cache)
+            out[matcher] = (a, time.perf_counter() - t0)
+    return out
+
+
+def scored(found, events, excluded, tolerance: int = TOLERANCE) -> dict:
+    """score_detections after dropping ``excluded`` true events and detections near them."""
+    keep = [e for e in events if all(abs(e - x) > tolerance for x in excluded)]
+    found = [f for f in found if all(abs(f - x) > tolerance for x in excluded)]
+    s = score_detections(found, keep, tolerance)
+    s["detections"] = [int(f) for f in found]
+    return s
+
+
+def key_stroke_starts(case: Case, label: str) -> list[int]:
+    """True starts of the strokes the case's key frames were taken from."""
+    own = [k.frame for k in case.library.keyframes if k.source == case.video.name]
+    if not own:
+        return []
+    before = [int(e) for e in case.truth.event_frames(label) if e <= min(own) + TOLERANCE]
+    return [max(before)] if before else []
+
+
+def detection_figures(case: Case, analyses: dict, label: str = "forehand_start") -> dict:
+    """Figures per method on one case; ``analyses`` from ``timed_analyses``."""
+    events = [int(e) for e in case.truth.event_frames(label)]
+    excluded = key_stroke_starts(case, label)
+    n = case.truth.n_frames
+    rows = {}
+    for matcher, (analysis, seconds) in analyses.items():
+        ways = [("aligned", False)] + ([("single", True)] if matcher == "order" else [])
+        for way, single in ways:
+            found = [d["frame"] for d in detect(analysis, case.library, score="own",
+                                                single=single)["detections"]]
+            row = scored(found, events, excluded)
+            row["ms_per_frame"] = 1000.0 * seconds / n
+            rows[f"{matcher} {way}"] = row
+    return {"label": label, "events": events, "excluded": excluded, "n_frames": n,
+            "keyframes": case.note, "methods": rows}
+
+
+def curves_for_plot(case: Case, analysis: Analysis, names: int = 4) -> dict:
+    """The first key frames' own-cost curves (for the report's figure)."""
+    res = analysis.results.own_costs
+    return {case.library.keyframes[i].name: np.where(np.isfinite(res[:, i]), res[:, i],
+                                                     np.nan).round(4).tolist()
+            for i in range(min(names, res.shape[1]))}

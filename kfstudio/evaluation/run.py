@@ -1,0 +1,72 @@
+"""``kfstudio eval``: every case and method of the accuracy report, in one run."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from .. import __version__
+from ..io.shared import DataMissing
+from . import cases as C
+from .recognition import detection_figures, timed_analyses
+from .report import write_report
+from .tracking import METHOD_HELP, run_methods, tracking_figures
+from .weizmann import frame_figures, silhouette_figures
+
+
+def evaluate(out, quick: bool = False, workers: int = 2,
+             log: Callable[[str], None] = print) -> dict:
+    """Run the report (``quick``: shorter sequences, fewer cases) and write it to ``out``."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    results: dict = {
+        "format": "kfstudio-eval", "format_version": 1,
+        "run": {"mode": "quick" if quick else "full", "version": __version__,
+                "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+                "cpus": os.cpu_count(), "workers": workers, "python": platform.python_version(),
+                "machine": platform.machine()},
+        "methods": dict(METHOD_HELP), "tracking": {}, "recognition": {"tennis": {}},
+        "skipped": {},
+    }
+    with tempfile.TemporaryDirectory(prefix="kfstudio-eval-") as tmp:
+        work = Path(tmp)
+        cache = str(work / "cache")
+
+        def tracked(case):
+            log(f"tracking {case.name} ({case.truth.n_frames} frames)")
+            runs, analyses = run_methods(case, cache, workers, log)
+            results["tracking"][case.name] = tracking_figures(case, runs)
+            return analyses
+
+        sample = C.sample_case(work, quick)
+        analyses = tracked(sample)
+        log("recognition on the sample")
+        results["recognition"]["tennis"]["sample"] = detection_figures(
+            sample, timed_analyses(sample, cache, workers, analyses))
+        for case in C.rendered_recognition_cases(work, quick):
+            log(f"recognition on {case.name} ({case.truth.n_frames} frames)")
+            results["recognition"]["tennis"][case.name] = detection_figures(
+                case, timed_analyses(case, cache, workers))
+        try:
+            for case in C.penn_cases(work, quick):
+                tracked(case)
+        except DataMissing as exc:
+            results["skipped"]["Penn Action strokes"] = str(exc)
+        tracked(C.pose2sim_case(work, quick))
+        for key, part in (("weizmann_frames", frame_figures),
+                          ("weizmann_silhouettes", silhouette_figures)):
+            log(f"recognition: {key}")
+            try:
+                results["recognition"][key] = part(quick, log)
+            except DataMissing as exc:
+                results["recognition"][key] = {"skipped": str(exc)}
+                results["skipped"][key] = str(exc)
+    results["run"]["seconds"] = round(time.perf_counter() - t0, 1)
+    write_report(out, results)
+    log(f"wrote {out / 'report.md'} in {results['run']['seconds'] / 60:.1f} min")
+    return results
