@@ -109,52 +109,25 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    import numpy as np
+    from .io.shared import DataMissing
+    from .synth.sequence import make_sequence
 
-    from .io.sequence import write_sequence
-    from .synth.motion import SKELETON, procedural_tennis, retarget_penn
-    from .synth.render import RenderOptions, render_sequence
-
-    w, h = _parse_size(args.size)
-    height = 0.55 * h
-    centre = (w / 2, 0.55 * h)
-    rng = np.random.default_rng(args.seed)
-    if args.motion == "procedural":
-        strokes = None
-        if args.strokes:
-            names = {"F": "forehand", "B": "backhand"}
-            try:
-                strokes = [names[s.strip().upper()] for s in args.strokes.split(",")]
-            except KeyError:
-                raise CliError(f"--strokes takes F and B separated by commas, got "
-                               f"{args.strokes!r}") from None
-        motion = procedural_tennis(args.seconds, rng, height=height, centre=centre,
-                                   strokes=strokes)
-        source = {"kind": "synthetic", "motion": "procedural", "seed": args.seed}
-    elif args.motion.startswith("penn:"):
-        from .io.shared import DataMissing, read_penn
-
+    strokes = None
+    if args.strokes:
+        names = {"F": "forehand", "B": "backhand"}
         try:
-            penn = read_penn(int(args.motion[5:]))
-        except (ValueError, DataMissing) as exc:
-            raise CliError(f"--motion {args.motion}: {exc}") from None
-        label = "serve_start" if "serve" in penn.action else "forehand_start"
-        motion = retarget_penn(penn.joints, height=height, centre=centre, label=label)
-        source = {"kind": "synthetic", "motion": f"penn:{penn.seq_id}", "action": penn.action,
-                  "seed": args.seed}
-    else:
-        raise CliError(f"--motion must be procedural or penn:ID, got {args.motion!r}")
-    options = RenderOptions(width=w, height=h, pan_px=args.pan, jitter_px=args.jitter,
-                            noise=args.noise, person_height=height)
-    frames = render_sequence(motion, options, args.seed)
+            strokes = [names[s.strip().upper()] for s in args.strokes.split(",")]
+        except KeyError:
+            raise CliError(f"--strokes takes F and B separated by commas, got "
+                           f"{args.strokes!r}") from None
     try:
-        from tqdm import tqdm
-
-        frames = tqdm(frames, total=len(motion.joints), desc="render", unit="frame")
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        pass
-    truth = write_sequence(args.out, frames, fps=25.0, size=(w, h), joint_names=SKELETON.joints,
-                           edges=SKELETON.edges, events=motion.events, source=source)
+        truth = make_sequence(args.out, seconds=args.seconds, seed=args.seed,
+                              motion=args.motion, size=_parse_size(args.size), strokes=strokes,
+                              pan=args.pan, jitter=args.jitter, noise=args.noise)
+    except DataMissing as exc:
+        raise CliError(f"--motion {args.motion}: {exc}") from None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     print(f"wrote {truth.n_frames} frames and {len(truth.events)} events to {args.out}")
     return 0
 

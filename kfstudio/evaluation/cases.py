@@ -18,6 +18,7 @@ from ..io import Truth, open_video, read_masks, read_truth, write_masks, write_t
 from ..io.library import read_library
 from ..io.shared import DataMissing, penn_ids
 from ..model import Library
+from ..synth.sequence import make_sequence
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "sample_data" / "forehand"
@@ -94,17 +95,14 @@ def sample_case(work: Path, quick: bool) -> Case:
                 (0, *_own_frames(library, video)))
 
 
-def render(work: Path, name: str, synth_args: list[str]) -> tuple[Path, Truth, Path]:
-    """Render a sequence with ``kfstudio synth`` into work/name; the video is renamed to
-    name.mp4 so that no key frame taken elsewhere is mistaken for one of its frames."""
-    from ..cli import main as cli_main
-
+def render(work: Path, name: str, **synth) -> tuple[Path, Truth, Path]:
+    """Render a sequence (``make_sequence`` arguments) into work/name; the video is renamed
+    to name.mp4 so that no key frame taken elsewhere is mistaken for one of its frames."""
     folder = work / name
-    if cli_main(["synth", "--out", str(folder), *synth_args]) != 0:
-        raise RuntimeError(f"kfstudio synth {' '.join(synth_args)} failed")
+    truth = make_sequence(folder, progress=False, **synth)
     video = folder / f"{name}.mp4"
     shutil.move(folder / "video.mp4", video)
-    return video, read_truth(folder / "truth.json"), folder / "masks.npz"
+    return video, truth, folder / "masks.npz"
 
 
 def rendered_recognition_cases(work: Path, quick: bool) -> list[Case]:
@@ -114,9 +112,9 @@ def rendered_recognition_cases(work: Path, quick: bool) -> list[Case]:
     mode = "quick" if quick else "full"
     out = []
     for seed in RENDER_SEEDS[mode]:
-        strokes = ["--strokes", "F,F"] if quick else []  # a short clip still has a forehand
-        video, truth, _ = render(work, f"render{seed}", ["--seconds", str(RENDER_SECONDS[mode]),
-                                                         "--seed", str(seed), *strokes])
+        strokes = ["forehand"] * 2 if quick else None  # a short clip still has a forehand
+        video, truth, _ = render(work, f"render{seed}", seconds=RENDER_SECONDS[mode],
+                                 seed=seed, strokes=strokes)
         out.append(Case(f"render seed {seed}", video, truth, library,
                         "the sample's library (key frames from another video)"))
     return out
@@ -129,15 +127,13 @@ def penn_cases(work: Path, quick: bool) -> list[Case]:
     key_id = PENN_KEY_PLAYER
     if key_id not in available:
         raise DataMissing(f"Penn Action sequence {key_id} (the key player) is absent")
-    video, _, masks = render(work, f"penn{key_id}", ["--motion", f"penn:{key_id}",
-                                                     "--seed", "3"])
+    video, _, masks = render(work, f"penn{key_id}", motion=f"penn:{key_id}", seed=3)
     library = phase_library(video, video.parent / "truth.json", masks)
     out = []
     for seq in PENN_TARGETS["quick" if quick else "full"]:
         if seq not in available:
             continue
-        video, truth, _ = render(work, f"penn{seq}", ["--motion", f"penn:{seq}",
-                                                      "--seed", str(seq)])
+        video, truth, _ = render(work, f"penn{seq}", motion=f"penn:{seq}", seed=seq)
         out.append(Case(f"penn {seq}", video, truth, library,
                         f"key frames from Penn {key_id}'s stroke (another player)", (0,),
                         given_boxes=True))
