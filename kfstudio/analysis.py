@@ -77,15 +77,39 @@ def phase_library(video_path, truth_path, masks_path=None, phases=(0, 1 / 3, 2 /
     return library_from_truth(video_path, truth_path, masks_path, specs)
 
 
+OWN_PIXELS = 4.0  # mean difference (grey levels) under which a crop is this frame: re-encoding
+# gives about 2, the neighbouring frame 5-10; a miss only costs the frame its known joints
+
+
 def own_keyframes(library: Library, video_path) -> dict[int, tuple[Keyframe, ...]]:
     """Key frames taken from this video, by frame index (their boxes and joints are known);
-    an upper- and a lower-body key frame may share a frame."""
+    an upper- and a lower-body key frame may share a frame.
+
+    A key frame belongs to the video when its source has the video's file name and its crop
+    is what the video shows there: cameras and tools reuse names (video.mp4, GX010001.MP4),
+    and taking another video's frame for a key frame would paste its joints in."""
     name = Path(video_path).name
+    candidates = [k for k in library.keyframes
+                  if k.source and Path(k.source).name == name and not k.mirrored]
     out: dict[int, tuple[Keyframe, ...]] = {}
-    for k in library.keyframes:
-        if k.source and Path(k.source).name == name and not k.mirrored:
-            out[k.frame] = out.get(k.frame, ()) + (k,)
+    if not candidates:
+        return out
+    with open_video(video_path) as video:
+        for k in candidates:
+            if 0 <= k.frame < len(video) and _shows_crop(video[k.frame], k):
+                out[k.frame] = out.get(k.frame, ()) + (k,)
     return out
+
+
+def _shows_crop(image: np.ndarray, k: Keyframe) -> bool:
+    if k.crop is None or k.crop.size == 0:
+        return True  # nothing to compare: trust the name
+    x0, y0 = (max(int(round(v)), 0) for v in k.box[:2])
+    h, w = k.crop.shape[:2]
+    seen = image[y0 : y0 + h, x0 : x0 + w]
+    if seen.shape != k.crop.shape:
+        return False
+    return float(np.mean(np.abs(seen.astype(np.int16) - k.crop.astype(np.int16)))) < OWN_PIXELS
 
 
 def analyse(video_path, library: Library, options: PipelineOptions | None = None, *,

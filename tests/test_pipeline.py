@@ -185,3 +185,15 @@ def test_localisation_levels_and_learnt_parameters(clip, analysed, tmp_path):
                  "--cache", str(clip / "cache"), "--params", str(out), "--localise", "chain",
                  "--out", str(kft)]) == 0
     assert read_track(kft).meta["localise"] == "chain"
+
+
+def test_a_key_frame_of_another_video_with_the_same_name_is_not_taken_as_own(clip, tmp_path):
+    from kfstudio.analysis import own_keyframes
+
+    library = read_library(clip / "lib.kfl")
+    own = own_keyframes(library, clip / "video.mp4")
+    assert sorted(own) == sorted({k.frame for k in library.keyframes})
+    other = tmp_path / "other"
+    assert main(["synth", "--out", str(other), "--seconds", "4", "--seed", "6",
+                 "--size", "400x300"]) == 0
+    assert own_keyframes(library, other / "video.mp4") == {}
