@@ -31,7 +31,11 @@ METHOD_HELP = {
     "kfstudio chain": "+ chain prior with backward-simulation smoothing",
     "kfstudio full": "+ colour patches (the default)",
     "shape context full": "shape context (chi-squared + assignment) in place of order "
-                          "structure, everything else as kfstudio full",
+                          "structure, everything else as kfstudio full (key frames chosen "
+                          "by the translation residual)",
+    "shape context full, own cost": "the same, key frames chosen by shape context's own "
+                                    "chi-squared cost (its better score on real frames, "
+                                    "DESIGN section 7)",
     "open loop (previous frame)": "kfstudio's transfer from the previous frame's estimate "
                                   "instead of a key frame",
     "Lucas-Kanade": "cv2.calcOpticalFlowPyrLK of the joints from frame 0, 21 px window, "
@@ -62,9 +66,10 @@ def run_methods(case: Case, cache: str, workers: int,
                     workers=workers, cache_dir=cache)
         return a, time.perf_counter() - t0
 
-    def add(name: str, analysis: Analysis, t_match: float, level: str):
+    def add(name: str, analysis: Analysis, t_match: float, level: str,
+            score: str = "residual"):
         t0 = time.perf_counter()
-        t = track(analysis, lib, level=level)
+        t = track(analysis, lib, level=level, score=score)
         runs[name] = MethodRun(t.joints, t_match + time.perf_counter() - t0)
         log(f"  {case.name}: {name} done")
         return t
@@ -87,6 +92,7 @@ def run_methods(case: Case, cache: str, workers: int,
     sc, t_sc = timed_analysis("shape-context", True)
     analyses["shape-context"] = (sc, t_sc)
     add("shape context full", sc, t_sc, "full")
+    add("shape context full, own cost", sc, t_sc, "full", score="own")
     start = np.asarray(case.truth.joints[0], dtype=np.float64)
     start = np.column_stack([start[:, :2], np.ones(len(start)), np.ones(len(start))])
     t0 = time.perf_counter()
