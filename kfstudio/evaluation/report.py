@@ -166,8 +166,9 @@ def _plot_pck(plt, tracking, _recognition):
         ax.set_title(f"PCK@0.2, {half} body")
         ax.set_ylim(0, 1)
         ax.grid(axis="y", alpha=0.3)
-    axes[1].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8)
     return fig
 
 
