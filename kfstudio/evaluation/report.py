@@ -112,7 +112,9 @@ def markdown(results: dict, plots: list[str]) -> str:
         "run gives the same figures (the times vary).", "",
         "PCK@a: share of joints within a x max(width, height) of the reference person box. "
         "Times are wall time per frame of the whole video, matching included (the pipeline "
-        "methods use the process pool, the open-loop baselines one process).", "",
+        "methods use the process pool, the open-loop baselines one process; the template "
+        "localisation is cached after the first method, kfstudio transfer, and counts in its "
+        "time only).", "",
         "## Methods", "",
         *(f"- **{m}**: {h}" for m, h in results["methods"].items()), "",
         "## Tracking", "", *tracking_tables(results["tracking"]),
