@@ -80,3 +80,22 @@ def test_weizmann_and_pose2sim_readers(shared_data):
     assert seen.mean() > 0.8
     xy = truth.joints[seen][:, :2]
     assert (xy[:, 0] >= 0).all() and (xy[:, 0] < size[0]).all() and (xy[:, 1] < size[1]).all()
+
+
+@pytest.mark.parametrize("doc, message", [
+    ({"format": "x", "format_version": 1}, None),
+    ([], '"format" must be "x"'),
+    ({"format": "y", "format_version": 1}, '"format" must be "x"'),
+    ({"format": "x"}, "must be an integer, got None"),
+    ({"format": "x", "format_version": "1"}, "must be an integer"),
+    ({"format": "x", "format_version": True}, "must be an integer"),
+    ({"format": "x", "format_version": 3}, "made by a newer kfstudio"),
+])
+def test_every_format_checks_its_header_alike(doc, message):
+    from kfstudio.io.header import check_header
+
+    if message is None:
+        assert check_header(doc, "x", 2, "f.json", ValueError) == 1
+    else:
+        with pytest.raises(ValueError, match=f"^f.json: .*{message}"):
+            check_header(doc, "x", 2, "f.json", ValueError)

@@ -42,7 +42,7 @@ def test_config_checks_its_values_and_round_trips(tmp_path):
     write_params(tmp_path / "p.json", cfg, {"from": "a test"})
     assert read_params(tmp_path / "p.json") == cfg
     (tmp_path / "bad.json").write_text(json.dumps({"format": "kfstudio-params",
-                                                   "params": {"gama": 1}}))
+                                                   "format_version": 1, "params": {"gama": 1}}))
     with pytest.raises(ParamsFormatError, match="unknown localisation parameters"):
         read_params(tmp_path / "bad.json")
     (tmp_path / "new.json").write_text(json.dumps({"format": "kfstudio-params",

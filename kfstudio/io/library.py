@@ -12,6 +12,7 @@ import numpy as np
 
 from ..model import EdgeSet, Keyframe, Library, Skeleton
 from .atomic import atomic_path
+from .header import check_header
 
 FORMAT = "kfstudio-library"
 FORMAT_VERSION = 1
@@ -88,14 +89,8 @@ def read_library(path) -> Library:
             _fail(path, "manifest.json is missing")
         except json.JSONDecodeError as exc:
             _fail(path, f"manifest.json is not valid JSON ({exc})")
-        if manifest.get("format") != FORMAT:
-            _fail(path, f'manifest.json: "format" must be "{FORMAT}"')
-        version = manifest.get("format_version")
-        if not isinstance(version, int):
-            _fail(path, 'manifest.json: "format_version" must be an integer')
-        if version > FORMAT_VERSION:
-            _fail(path, f"made by a newer kfstudio (format_version {version}; this one reads "
-                        f"up to {FORMAT_VERSION}); upgrade kfstudio to open it")
+        check_header(manifest, FORMAT, FORMAT_VERSION, f"{path}: manifest.json",
+                     LibraryFormatError)
         try:
             skeleton = Skeleton(**{k: tuple(tuple(e) if isinstance(e, list) else e for e in v)
                                    for k, v in manifest["skeleton"].items()})

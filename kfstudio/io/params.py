@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..track.config import LocaliseConfig
 from .atomic import write_text_atomic
+from .header import check_header
 
 FORMAT, VERSION = "kfstudio-params", 1
 
@@ -29,11 +30,7 @@ def read_params(path) -> LocaliseConfig:
         raise ParamsFormatError(f"{path}: no such parameter file") from None
     except json.JSONDecodeError as exc:
         raise ParamsFormatError(f"{path}: not JSON ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ParamsFormatError(f"{path}: not a kfstudio parameter file (format {FORMAT!r})")
-    if doc.get("format_version", 0) > VERSION:
-        raise ParamsFormatError(f"{path}: format version {doc['format_version']} was made by a "
-                                f"newer kfstudio (this one reads up to {VERSION})")
+    check_header(doc, FORMAT, VERSION, str(path), ParamsFormatError)
     try:
         return LocaliseConfig.from_dict(doc.get("params", {}))
     except (TypeError, ValueError) as exc:

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..model import PROVENANCE, Skeleton, Track
 from .atomic import atomic_path
+from .header import check_header
 from .library import skeleton_to_dict
 
 FORMAT = "kfstudio-track"
@@ -53,11 +54,7 @@ def read_track(path) -> Track:
         raise TrackFormatError(f"{path}: no such file") from None
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, ValueError) as exc:
         raise TrackFormatError(f"{path}: not a kfstudio track ({exc})") from None
-    if meta.get("format") != FORMAT:
-        raise TrackFormatError(f'{path}: "format" must be "{FORMAT}"')
-    if meta.get("format_version", 0) > FORMAT_VERSION:
-        raise TrackFormatError(f"{path}: made by a newer kfstudio (format_version "
-                               f"{meta['format_version']}); upgrade kfstudio to open it")
+    check_header(meta, FORMAT, FORMAT_VERSION, str(path), TrackFormatError)
     skeleton = Skeleton(**{k: tuple(tuple(e) if isinstance(e, list) else e for e in v)
                            for k, v in meta["skeleton"].items()})
     n = meta["n_frames"]

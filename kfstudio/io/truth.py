@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path, write_text_atomic
+from .header import check_header
 
 FORMAT = "kfstudio-truth"
 FORMAT_VERSION = 1
@@ -95,13 +96,7 @@ def read_truth(path) -> Truth:
         raise TruthFormatError(f"{path}: no such file") from None
     except json.JSONDecodeError as exc:
         raise TruthFormatError(f"{path}: not valid JSON ({exc})") from None
-    _need(isinstance(doc, dict) and doc.get("format") == FORMAT, path,
-          f'"format" must be "{FORMAT}"')
-    version = doc.get("format_version")
-    _need(isinstance(version, int), path, '"format_version" must be an integer')
-    _need(version <= FORMAT_VERSION, path,
-          f"format_version {version} was made by a newer kfstudio (this one reads up to "
-          f"{FORMAT_VERSION}); upgrade kfstudio")
+    check_header(doc, FORMAT, FORMAT_VERSION, str(path), TruthFormatError)
     for key in ("fps", "width", "height", "n_frames", "joints", "edges", "frames"):
         _need(key in doc, path, f'missing "{key}"')
     names = tuple(doc["joints"])

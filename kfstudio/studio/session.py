@@ -21,6 +21,7 @@ import numpy as np
 
 from ..io.atomic import write_bytes_atomic, write_text_atomic
 from ..io.cache import digest
+from ..io.header import check_header
 from ..io.library import read_library
 from ..model import Library, Skeleton
 from .keyframes import build_keyframe
@@ -68,11 +69,7 @@ class Session:
                 doc = json.loads(snap.read_text())
             except json.JSONDecodeError as exc:
                 raise ProjectFormatError(f"{snap}: not JSON ({exc})") from None
-            if doc.get("format") != FORMAT:
-                raise ProjectFormatError(f"{snap}: not a kfstudio project")
-            if doc.get("format_version", 0) > VERSION:
-                raise ProjectFormatError(f"{snap}: made by a newer kfstudio (format version "
-                                         f"{doc['format_version']}, this one reads {VERSION})")
+            check_header(doc, FORMAT, VERSION, str(snap), ProjectFormatError)
             self.state, self.seq = doc["state"], int(doc["seq"])
             self.undo_stack, self.redo_stack = doc.get("undo", []), doc.get("redo", [])
         journal = self.project / "journal.jsonl"
