@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis import library_from_truth, phase_library
+from ..analysis import library_from_truth, own_keyframes, phase_library
 from ..io import Truth, open_video, read_masks, read_truth, write_masks, write_truth, write_video
 from ..io.library import read_library
 from ..io.shared import DataMissing, penn_ids
@@ -62,10 +62,6 @@ class Case:
         return np.flatnonzero(keep)
 
 
-def _own_frames(library: Library, video: Path) -> tuple[int, ...]:
-    return tuple(sorted({k.frame for k in library.keyframes if k.source == video.name}))
-
-
 def trimmed(folder: Path, out: Path, n_frames: int) -> tuple[Path, Truth]:
     """The first ``n_frames`` of a sequence folder (video.mp4, truth.json, masks.npz)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -92,7 +88,7 @@ def sample_case(work: Path, quick: bool) -> Case:
         video, truth = SAMPLE / "video.mp4", read_truth(SAMPLE / "truth.json")
     return Case("sample", video, truth, library,
                 "its own library: 4 upper + 4 lower key frames of its first forehand",
-                (0, *_own_frames(library, video)))
+                (0, *sorted(own_keyframes(library, video))))
 
 
 def render(work: Path, name: str, **synth) -> tuple[Path, Truth, Path]:

@@ -9,14 +9,12 @@ it is trivial).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-from ..analysis import Analysis, analyse, detect
-from ..track.pipeline import PipelineOptions
+from ..analysis import Analysis, detect, own_keyframes
 from ..track.recognise import score_detections
 from .cases import Case
+from .tracking import timed_analysis
 
 TOLERANCE = 3  # frames
 MATCHERS = ("order", "shape-context", "chamfer")
@@ -28,10 +26,7 @@ def timed_analyses(case: Case, cache: str, workers: int,
     out = dict(done or {})
     for matcher in MATCHERS:
         if matcher not in out:
-            t0 = time.perf_counter()
-            a = analyse(case.video, case.library, PipelineOptions(matcher=matcher),
-                        workers=workers, cache_dir=cache)
-            out[matcher] = (a, time.perf_counter() - t0)
+            out[matcher] = timed_analysis(case, cache, workers, matcher)
     return out
 
 
@@ -46,7 +41,7 @@ def scored(found, events, excluded, tolerance: int = TOLERANCE) -> dict:
 
 def key_stroke_starts(case: Case, label: str) -> list[int]:
     """True starts of the strokes the case's key frames were taken from."""
-    own = [k.frame for k in case.library.keyframes if k.source == case.video.name]
+    own = list(own_keyframes(case.library, case.video))
     if not own:
         return []
     before = [int(e) for e in case.truth.event_frames(label) if e <= min(own) + TOLERANCE]

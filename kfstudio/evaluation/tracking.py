@@ -54,17 +54,20 @@ class MethodRun:
     seconds: float  # wall time of the method on the whole video, matching included
 
 
+def timed_analysis(case: Case, cache: str, workers: int, matcher: str, *, prune: bool = True,
+                   boxes: np.ndarray | None = None) -> tuple[Analysis, float]:
+    """The case analysed with ``matcher`` and the seconds it took."""
+    t0 = time.perf_counter()
+    a = analyse(case.video, case.library, PipelineOptions(matcher=matcher, prune=prune),
+                workers=workers, cache_dir=cache, boxes=boxes)
+    return a, time.perf_counter() - t0
+
+
 def run_methods(case: Case, cache: str, workers: int,
                 log: Callable[[str], None] = print) -> tuple[dict[str, MethodRun], dict]:
     """Every method's joints on ``case``, and the analyses made on the way as
     (Analysis, seconds) by matcher (the recognition figures reuse them)."""
     lib, runs, analyses = case.library, {}, {}
-
-    def timed_analysis(matcher: str, prune: bool) -> tuple[Analysis, float]:
-        t0 = time.perf_counter()
-        a = analyse(case.video, lib, PipelineOptions(matcher=matcher, prune=prune),
-                    workers=workers, cache_dir=cache)
-        return a, time.perf_counter() - t0
 
     def add(name: str, analysis: Analysis, t_match: float, level: str,
             score: str = "residual"):
@@ -74,22 +77,20 @@ def run_methods(case: Case, cache: str, workers: int,
         log(f"  {case.name}: {name} done")
         return t
 
-    plain, t_plain = timed_analysis("order", False)
+    plain, t_plain = timed_analysis(case, cache, workers, "order", prune=False)
     t = add("kfstudio transfer", plain, t_plain, "transfer")
     t0 = time.perf_counter()
     copy = keyframe_copy(t.chosen, t.halves, lib, plain.boxes)
     runs["key-frame copy"] = MethodRun(copy, t_plain + time.perf_counter() - t0)
-    pruned, t_pruned = timed_analysis("order", True)
+    pruned, t_pruned = timed_analysis(case, cache, workers, "order")
     analyses["order"] = (pruned, t_pruned)
     for level in ("prune", "chain", "full"):
         add(f"kfstudio {level}", pruned, t_pruned, level)
     if case.given_boxes:
-        t0 = time.perf_counter()
-        boxes = given_boxes(case, pruned.boxes)
-        given = analyse(case.video, lib, PipelineOptions(), workers=workers, cache_dir=cache,
-                        boxes=boxes)
-        add(GIVEN, given, time.perf_counter() - t0, "full")
-    sc, t_sc = timed_analysis("shape-context", True)
+        given, t_given = timed_analysis(case, cache, workers, "order",
+                                        boxes=given_boxes(case, pruned.boxes))
+        add(GIVEN, given, t_given, "full")
+    sc, t_sc = timed_analysis(case, cache, workers, "shape-context")
     analyses["shape-context"] = (sc, t_sc)
     add("shape context full", sc, t_sc, "full")
     add("shape context full, own cost", sc, t_sc, "full", score="own")
