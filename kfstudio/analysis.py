@@ -23,6 +23,15 @@ from .track.pipeline import (
     score_table,
 )
 from .track.recognise import detect_strokes, find_minima, stroke_length
+from .track.region import (
+    REGION_SOURCES,
+    RegionConfig,
+    Regions,
+    clip_boxes,
+    follow_regions,
+    person_to_region,
+)
+from .track.temporal import FusionConfig, fuse_joints
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,6 +43,11 @@ class Analysis:
     quads: np.ndarray | None  # (N, 2, 4, 2) head and body quadrangles (None: not tracked)
     results: FrameResults
     recomputed: tuple[str, ...]  # key frames whose matches were computed (not cached)
+    regions: Regions  # the region per frame with its source and confidence
+
+    def empty_frames(self) -> np.ndarray:
+        """Frames whose region held no edge points in any tracked half (no distance)."""
+        return np.flatnonzero(self.results.n_edges.max(axis=1) == 0)
 
 
 def library_from_truth(video_path, truth_path, masks_path, specs) -> Library:
@@ -112,108 +126,165 @@ def _shows_crop(image: np.ndarray, k: Keyframe) -> bool:
     return float(np.mean(np.abs(seen.astype(np.int16) - k.crop.astype(np.int16)))) < OWN_PIXELS
 
 
+REGION_MOVED = 0.5  # px: a cached match is reused where its region moved less than this
+
+
 def analyse(video_path, library: Library, options: PipelineOptions | None = None, *,
             workers: int = 1, cache_dir=None, config: LocaliseConfig | None = None,
             progress: Callable[[str, int, int], None] | None = None,
             partial: Callable[[list, np.ndarray, list], None] | None = None,
-            boxes: np.ndarray | None = None) -> Analysis:
-    """Localise, track head and body (when pruning), then match every frame to every key
-    frame (cached per key frame).
+            boxes: np.ndarray | None = None, user_boxes: dict[int, tuple] | None = None,
+            region: RegionConfig | None = None) -> Analysis:
+    """Follow the person's region, track head and body (when pruning), then match every
+    frame to every key frame (cached per key frame).
 
-    ``boxes`` (N, 4): regions of interest from elsewhere (a person detector, or reference
-    joints in an evaluation) instead of the template localiser; torso-anchored like the key
-    frames' (``track.keyframes.body_box``).
+    The region (``track.region``): anchored at the video's own key frames and at
+    ``user_boxes`` (frame -> person box x0, y0, x1, y1, as drawn or from a COCO bbox),
+    found by the person detector elsewhere, fused over time by median flow.
+    ``boxes`` (N, 4): regions of interest from elsewhere for every frame (reference joints
+    in an evaluation) instead; torso-anchored like the key frames' (``body_box``).
 
-    ``partial(frames, distances, columns)`` receives the distances (len(frames), len(columns))
-    of the key frames being computed as chunks finish (the studio fills its curves with it);
-    an exception raised by ``progress`` or ``partial`` cancels the run."""
+    ``progress(stage, done, total)`` reports every stage ("region", "body", "match");
+    ``partial(frames, distances, columns)`` receives the distances (len(frames),
+    len(columns)) of the key frames being computed as chunks finish (the studio fills its
+    curves with it); an exception raised by either cancels the run."""
     options = options or PipelineOptions()
     config = config or LocaliseConfig()
     with open_video(video_path) as video:
-        n, fps, size = len(video), video.fps, video.size
+        fps, size = video.fps, video.size
         cache = ResultCache(cache_dir, video_path) if cache_dir else None
-        known = {f: ks[0].box for f, ks in own_keyframes(library, video_path).items()}
-        given = boxes is not None
-        if given:
-            boxes = np.asarray(boxes, dtype=np.float64)
-            if boxes.shape != (n, 4) or not np.all(np.isfinite(boxes)):
-                raise ValueError(f"boxes must be finite with shape ({n}, 4) for {video_path}, "
-                                 f"got {boxes.shape}")
-            loc_key = digest("given", boxes.round(3).tobytes())
-        else:
-            loc_key = digest("loc", *[keyframe_digest(k, "") for k in library.keyframes],
-                             sorted(known.items()))
-            boxes = cache.load_array("boxes", loc_key) if cache else None
-        if boxes is None:
-            templates = templates_from_keyframes(library.keyframes, library.skeleton)
-            boxes, _ = localise(iter(video), templates, known)
-            if cache:
-                cache.save_array("boxes", loc_key, boxes)
+        regions = _regions(video, library, cache, boxes, user_boxes, region, progress)
         quads = None
         if options.prune:
-            quad_key = digest("quads", loc_key, repr(config))
+            quad_key = digest("quads", regions.boxes.round(2), repr(config))
             quads = cache.load_array("quads", quad_key) if cache else None
             if quads is None:
-                quads = track_quadrangles(iter(video), boxes, library.keyframes,
-                                          library.skeleton, config)
+                quads = track_quadrangles(_counted(video, "body", progress), regions.boxes,
+                                          library.keyframes, library.skeleton, config)
                 if cache:
                     cache.save_array("quads", quad_key, quads)
+    results, recomputed = _match(video_path, library, options, regions.boxes, quads, cache,
+                                 workers, config, progress, partial)
+    return Analysis(str(video_path), fps, size, regions.boxes, quads, results,
+                    tuple(library.keyframes[i].name for i in recomputed), regions)
+
+
+def _counted(video, stage: str, progress):
+    n = len(video)
+    for t, image in enumerate(video):
+        yield image
+        if progress and (t % 10 == 9 or t == n - 1):
+            progress(stage, t + 1, n)
+
+
+def _regions(video, library, cache, boxes, user_boxes, config, progress) -> Regions:
+    n, size = len(video), video.size
+    if boxes is not None:
+        boxes = np.asarray(boxes, dtype=np.float64)
+        if boxes.shape != (n, 4) or not np.all(np.isfinite(boxes)):
+            raise ValueError(f"boxes must be finite with shape ({n}, 4) for {video.path}, "
+                             f"got {boxes.shape}")
+        return Regions(clip_boxes(boxes, size), np.full(n, REGION_SOURCES.index("user"),
+                                                        np.uint8), np.ones(n))
+    config = config or RegionConfig()
+    anchors = {f: (np.asarray(ks[0].box, float), "keyframe")
+               for f, ks in own_keyframes(library, video.path).items()}
+    for f, box in (user_boxes or {}).items():
+        if not 0 <= f < n:
+            raise ValueError(f"a box is given for frame {f}, outside 0..{n - 1}")
+        anchors[int(f)] = (person_to_region(box)[0], "user")
+    key = digest("regions", sorted((f, a[0].round(2).tolist(), a[1])
+                                   for f, a in anchors.items()), repr(config))
+    if cache:
+        hit = cache.load_array("regions", key)
+        if hit is not None:
+            return Regions(hit[:, :4], hit[:, 4].astype(np.uint8), hit[:, 5])
+
+    def fallback() -> np.ndarray:  # nothing observed the person: the key-frame templates
+        templates = templates_from_keyframes(library.keyframes, library.skeleton)
+        return localise(iter(video), templates)[0]
+
+    tick = (lambda done, total: progress("region", done, total)) if progress else None
+    regions = follow_regions(iter(video), size, anchors, config=config, fallback=fallback,
+                             progress=tick, n_frames=n)
+    if cache and (regions.source != REGION_SOURCES.index("template")).all():
+        cache.save_array("regions", key, np.column_stack(
+            [regions.boxes, regions.source, regions.confidence]))
+    return regions
+
+
+def _match(video_path, library, options, boxes, quads, cache, workers, config, progress,
+           partial):
+    """Every frame against every key frame; cached rows are reused where the frame's region
+    (and quadrangles) did not move, so a new anchor recomputes only the frames it moved."""
+    n = len(boxes)
     k_all, n_j = len(library.keyframes), len(library.skeleton.joints)
     dist = np.full((n, k_all), np.inf)
     own = np.full((n, k_all), np.inf)
     joints = np.zeros((n, k_all, n_j, 4))
     n_edges = np.zeros((n, 2), np.int64)
-    # Pruned matches depend on the quadrangles: their key holds what the quadrangle tracker
-    # depends on apart from the boxes (its reference key frame and parameters). Like the
-    # boxes, the localisation is not keyed by every key frame, so that editing one key frame
-    # recomputes only its matches.
+    # pruned matches depend on the quadrangles' reference key frame and parameters beyond
+    # the per-frame quadrangles that the cache compares
     quad_digest = ""
     if quads is not None:
         ref, _ = reference_keyframe(library.keyframes, library.skeleton)
         quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
-    # given boxes key the matches too (they may differ from the localiser's entirely)
-    box_digest = [loc_key] if given else []
-    keys = [digest(keyframe_digest(k, options), quad_digest, *box_digest)
-            for k in library.keyframes]
-    todo = []
+    keys = [digest(keyframe_digest(k, options), quad_digest) for k in library.keyframes]
+    stale: dict[int, np.ndarray] = {}
     for i, key in enumerate(keys):
         hit = cache.load_keyframe(key, n) if cache else None
         if hit is None:
-            todo.append(i)
-        else:
-            dist[:, i], own[:, i], joints[:, i], n_edges = hit
-    if todo:
-        sub = Library(library.skeleton, tuple(library.keyframes[i] for i in todo))
-        done = [0]
+            stale[i] = np.arange(n)
+            continue
+        dist[:, i], own[:, i], joints[:, i], n_edges, old_boxes, old_quads = hit
+        moved = np.abs(old_boxes - boxes).max(axis=1) > REGION_MOVED
+        if quads is not None:
+            if old_quads is None or old_quads.shape != quads.shape:
+                moved[:] = True
+            else:
+                moved |= np.abs(old_quads - quads).reshape(n, -1).max(axis=1) > REGION_MOVED
+        if moved.any():
+            stale[i] = np.flatnonzero(moved)
+    groups: dict[bytes, list[int]] = {}
+    for i, frames in stale.items():
+        groups.setdefault(frames.tobytes(), []).append(i)
+    total = sum(len(stale[ids[0]]) for ids in groups.values())
+    done = [0]
 
-        def tick(k: int) -> None:
-            done[0] += k
-            if progress:
-                progress("match", done[0], n)
+    def tick(k: int) -> None:
+        done[0] += k
+        if progress:
+            progress("match", done[0], total)
 
-        def chunk(frames, results) -> None:
+    for ids in groups.values():
+        frames = stale[ids[0]]
+        sub = Library(library.skeleton, tuple(library.keyframes[i] for i in ids))
+
+        def chunk(fr, res, ids=ids) -> None:
             if partial:
-                partial(frames, np.stack([r[0] for r in results]), todo)
+                partial(fr, np.stack([r[0] for r in res]), ids)
 
-        res = match_frames(video_path, sub, boxes, options, workers=workers, quads=quads,
-                           progress=tick, partial=chunk)
-        for col, i in enumerate(todo):
-            dist[:, i], own[:, i], joints[:, i] = (res.distances[:, col], res.own_costs[:, col],
-                                                   res.joints[:, col])
-            if cache:
-                cache.save_keyframe(keys[i], res.distances[:, col], res.own_costs[:, col],
-                                    res.joints[:, col], res.n_edges)
-        n_edges = res.n_edges
-    return Analysis(str(video_path), fps, size, boxes, quads,
-                    FrameResults(dist, own, joints, n_edges),
-                    tuple(library.keyframes[i].name for i in todo))
+        res = match_frames(video_path, sub, boxes, options, frames=frames.tolist(),
+                           workers=workers, quads=quads, progress=tick, partial=chunk)
+        n_edges[frames] = res.n_edges
+        for col, i in enumerate(ids):
+            dist[frames, i] = res.distances[:, col]
+            own[frames, i] = res.own_costs[:, col]
+            joints[frames, i] = res.joints[:, col]
+    if cache:
+        for i in stale:
+            cache.save_keyframe(keys[i], dist[:, i], own[:, i], joints[:, i], n_edges, boxes,
+                                quads)
+    return FrameResults(dist, own, joints, n_edges), sorted(stale)
 
 
 def track(analysis: Analysis, library: Library, markov: bool = False,
           score: str = "residual", level: str = "full",
-          config: LocaliseConfig | None = None) -> Track:
+          config: LocaliseConfig | None = None, fuse: bool = True,
+          fusion: FusionConfig | None = None) -> Track:
     """The track of an analysed video; ``level`` chain or full smooths the transferred
-    joints with the chain prior (full: with colour), reading the video once more."""
+    joints with the chain prior (full: with colour), reading the video once more; ``fuse``
+    then fuses each joint over time with its optical flow (``track.temporal``)."""
     check_level(level)
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
@@ -224,11 +295,24 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
                                            t.provenance, library, analysis.boxes,
                                            config or LocaliseConfig(), colour=level == "full")
         t = replace(t, joints=smoothed.astype(np.float32), meta=dict(t.meta))
+    if fuse:
+        fused, _ = fuse_joints(lambda: _frames(analysis.video), t.joints, t.provenance,
+                               analysis.boxes, fusion)
+        t = replace(t, joints=fused.astype(np.float32), meta=dict(t.meta))
+    regions = analysis.regions
     t.meta.update({"width": analysis.size[0], "height": analysis.size[1], "localise": level,
-                   "boxes": np.round(analysis.boxes, 2).tolist()})
+                   "fused": bool(fuse), "boxes": np.round(analysis.boxes, 2).tolist(),
+                   "region_source": regions.source_names(),
+                   "region_confidence": np.round(regions.confidence, 3).tolist(),
+                   "empty_frames": analysis.empty_frames().tolist()})
     if analysis.quads is not None:
         t.meta["quads"] = np.round(analysis.quads, 2).tolist()
     return t
+
+
+def _frames(path):
+    with open_video(path) as video:
+        yield from video
 
 
 def stroke_keyframes(library: Library, name: str) -> tuple[list[int], list[int]]:

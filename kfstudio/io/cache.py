@@ -1,7 +1,8 @@
 """On-disk cache of per-video results, so a re-run recomputes only what changed.
 
 Layout: ``<cache dir>/<video key>/`` holds ``boxes-<hash>.npy`` (localisation) and
-``kf-<hash>.npz`` (one key frame against every frame: distances, own costs, joints). The
+``kf-<hash>.npz`` (one key frame against every frame: distances, own costs, joints, and the
+regions the frames were matched in). The
 video key covers the path, size and modification time; a key frame's hash covers its
 content and the matcher's options, so editing one key frame invalidates only its file.
 """
@@ -66,10 +67,16 @@ class ResultCache:
         if not p.exists():
             return None
         with np.load(p) as d:
-            if len(d["distances"]) != n_frames:
+            if len(d["distances"]) != n_frames or "boxes" not in d:
                 return None
-            return d["distances"], d["own_costs"], d["joints"], d["n_edges"]
+            quads = d["quads"] if d["quads"].size else None
+            return (d["distances"], d["own_costs"], d["joints"], d["n_edges"], d["boxes"],
+                    quads)
 
-    def save_keyframe(self, key: str, distances, own_costs, joints, n_edges) -> None:
+    def save_keyframe(self, key: str, distances, own_costs, joints, n_edges, boxes,
+                      quads=None) -> None:
+        """One key frame against every frame, with the regions (and quadrangles) each frame
+        was matched in: a later run recomputes only the frames whose region moved."""
         self._save(f"kf-{key}.npz", distances=distances, own_costs=own_costs, joints=joints,
-                   n_edges=n_edges)
+                   n_edges=n_edges, boxes=boxes,
+                   quads=np.zeros(0) if quads is None else quads)

@@ -2,6 +2,11 @@
 
 - ``lucas_kanade``: pyramidal Lucas-Kanade point tracking of the joints from the first
   frame (cv2.calcOpticalFlowPyrLK), frame to frame, open loop.
+- ``anchored_lucas_kanade``: the joints of every key frame tracked forwards and backwards
+  with the same LK; each frame blends the tracks of its two neighbouring key frames by
+  temporal distance (VATIC's idea in its simplest form).
+- ``interpolate_keyframes``: the key frames' joints linearly interpolated (what CVAT does
+  between key frames), held before the first and after the last.
 - ``keyframe_copy``: the chosen key frame's joints pasted into the frame's region of
   interest, without any transfer by correspondences (exemplar lookup).
 
@@ -10,6 +15,7 @@ The open-loop transfer from the previous frame is in ``openloop.py``.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 
 import cv2
@@ -87,4 +93,56 @@ def keyframe_copy(chosen: np.ndarray, halves: tuple[str, ...], library: Library,
             out[t, ids, :2] = (k.joints[ids, :2] - kc) * scale + fc
             out[t, ids, 2] = k.joints[ids, 2]
             out[t, ids, 3] = 1.0
+    return out
+
+
+def _track_from(frames: list[np.ndarray], start: int, joints: np.ndarray, stop: int,
+                window: int, levels: int) -> np.ndarray:
+    """LK track (|stop - start| + 1, J, 4) of ``joints`` from frame ``start`` to ``stop``."""
+    step = 1 if stop >= start else -1
+    order = [frames[t] for t in range(start, stop + step, step)]
+    return lucas_kanade(order, joints, window=window, levels=levels)
+
+
+def anchored_lucas_kanade(frames: Iterable[np.ndarray], anchors: dict[int, np.ndarray], *,
+                          window: int = LK_WINDOW, levels: int = LK_LEVELS) -> np.ndarray:
+    """Joints (N, J, 4): LK tracks from every anchor frame (frame -> joints (J, >=3)),
+    forwards and backwards; between two anchors a and b frame t blends the track from a
+    (weight (b - t) / (b - a)) and the one from b; before the first and after the last
+    anchor its track alone."""
+    greys = [_grey(f) for f in frames]
+    n = len(greys)
+    keys = sorted(t for t in anchors if 0 <= t < n)
+    if not keys:
+        raise ValueError("anchored Lucas-Kanade needs at least one anchor frame")
+    first = np.asarray(anchors[keys[0]], np.float64)
+    out = np.zeros((n, len(first), 4))
+    out[: keys[0] + 1] = _track_from(greys, keys[0], first, 0, window, levels)[::-1]
+    for a, b in itertools.pairwise(keys):
+        fa = _track_from(greys, a, np.asarray(anchors[a], np.float64), b, window, levels)
+        fb = _track_from(greys, b, np.asarray(anchors[b], np.float64), a, window, levels)[::-1]
+        w = (b - np.arange(a, b + 1)) / (b - a)
+        out[a : b + 1] = w[:, None, None] * fa + (1 - w)[:, None, None] * fb
+        out[a : b + 1, :, 2] = np.maximum(fa[:, :, 2], fb[:, :, 2])
+    last = keys[-1]
+    out[last:] = _track_from(greys, last, np.asarray(anchors[last], np.float64), n - 1,
+                             window, levels)
+    return out
+
+
+def interpolate_keyframes(n_frames: int, anchors: dict[int, np.ndarray]) -> np.ndarray:
+    """Joints (N, J, 4) linearly interpolated between anchor frames (frame -> joints
+    (J, >=3)), held constant before the first and after the last."""
+    keys = sorted(t for t in anchors if 0 <= t < n_frames)
+    if not keys:
+        raise ValueError("interpolation needs at least one anchor frame")
+    stack = np.stack([np.asarray(anchors[k], np.float64)[:, :3] for k in keys])
+    t = np.arange(n_frames)
+    out = np.zeros((n_frames, stack.shape[1], 4))
+    for j in range(stack.shape[1]):
+        for c in range(2):
+            out[:, j, c] = np.interp(t, keys, stack[:, j, c])
+    idx = np.clip(np.searchsorted(keys, t), 0, len(keys) - 1)
+    out[:, :, 2] = stack[idx, :, 2]
+    out[:, :, 3] = 1.0
     return out

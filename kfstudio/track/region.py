@@ -1,0 +1,392 @@
+"""The region of interest that follows the person: anchors, a person finder and median flow,
+fused over time.
+
+Observations of the region come from three sources: the video's own key frames and boxes
+the user gives (anchors: they fix their frame), and OpenCV's HOG people detector (Dalal &
+Triggs 2005; no download), which does not depend on the key frames' clothes or background.
+Between observations the region moves with the person by median flow (Kalal, Mikolajczyk &
+Matas 2010): features in the box's core tracked by pyramidal Lucas-Kanade forwards and
+backwards, those whose round trip returns within a pixel or so kept, the box moved and
+scaled by their medians. A Kalman/RTS smoother (``fusion``) fuses the two: forward and
+backward from every anchor, weighted by the variances, with false detections down-weighted
+by a Student-t. Each frame gets a box, its source and a confidence from the smoothed
+variance.
+
+Boxes here are kfstudio's regions of interest, anchored on the torso like the key frames'
+(``keyframes.body_box``); person boxes (tight, as COCO's bbox or a user's drawing) and the
+detector's windows are mapped to them with ratios measured on a rendered training sequence
+(the sample, ``benchmarks/region_boxes.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .fusion import robust_smooth
+from .keyframes import BOX_BOTTOM, BOX_SIDE, BOX_TOP
+
+REGION_SOURCES = ("none", "keyframe", "user", "detected", "tracked", "template")
+ASPECT = 2 * BOX_SIDE / (BOX_TOP + 1 + BOX_BOTTOM)  # width / height of a region of interest
+# person box -> region: centre shifted up by dy x height, height scaled by h (medians over
+# the sample's 750 frames; a HOG window pads the person, so its ratio is smaller)
+PERSON_TO_REGION = {"dy": -0.10, "h": 1.22}
+WINDOW_TO_REGION = {"dy": -0.094, "h": 0.853}
+CORE = (0.30, 0.15, 0.70, 0.70)  # the box's part that holds the head and torso (fractions)
+WORK_SIDE = 480  # frames are tracked at this longer side at most (px)
+DETECT_HEIGHT = 360  # smaller frames are upscaled for the detector (people >= 96 px tall)
+
+
+@dataclass(frozen=True)
+class RegionConfig:
+    """Parameters of the region tracker (lengths x the box height unless said otherwise).
+
+    Attributes:
+        detect: run the person finder: "always", "never" or "auto" (only when there is no
+            anchor, i.e. no own key frame and no user box).
+        detect_stride: run it on every n-th frame.
+        detection_sd: spread of a detection's centre about the true region's.
+        detection_scale_sd: spread of its log height.
+        min_detection: detector scores below this are ignored.
+        anchor_sd: spread of an anchor (px).
+        flow_sd: per-step spread of median-flow translation beyond its forward-backward
+            error (px at the working scale).
+        flow_scale_sd: per-step spread of its log scale.
+        lost_sd: per-step spread when median flow fails (too few points come back).
+        fb_max: a feature whose forward-backward error exceeds this (px) is dropped.
+        confident_sd: the smoothed sd (x height) at which confidence is 1/e.
+    """
+
+    detect: str = "always"
+    detect_stride: int = 5
+    detection_sd: float = 0.08
+    detection_scale_sd: float = 0.12
+    min_detection: float = 0.3
+    anchor_sd: float = 1.0
+    flow_sd: float = 0.3
+    flow_scale_sd: float = 0.01
+    lost_sd: float = 0.15
+    fb_max: float = 1.5
+    confident_sd: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.detect not in ("always", "never", "auto"):
+            raise ValueError(f"detect must be always, never or auto, got {self.detect!r}")
+        if self.detect_stride < 1:
+            raise ValueError(f"detect_stride must be >= 1, got {self.detect_stride}")
+
+
+@dataclass(frozen=True, eq=False)
+class Regions:
+    """Per frame: box (N, 4) x0, y0, x1, y1 in image pixels, clipped to the image; source
+    (N,) index into REGION_SOURCES; confidence (N,) in [0, 1]."""
+
+    boxes: np.ndarray
+    source: np.ndarray
+    confidence: np.ndarray
+
+    def source_names(self) -> list[str]:
+        return [REGION_SOURCES[int(s)] for s in self.source]
+
+
+# -- boxes as (centre x, centre y, log width, log height) ----------------------------------
+def to_state(boxes) -> np.ndarray:
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    w = np.maximum(b[:, 2] - b[:, 0], 1e-3)
+    h = np.maximum(b[:, 3] - b[:, 1], 1e-3)
+    return np.column_stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.log(w),
+                            np.log(h)])
+
+
+def from_state(state) -> np.ndarray:
+    s = np.asarray(state, np.float64).reshape(-1, 4)
+    w, h = np.exp(s[:, 2]), np.exp(s[:, 3])
+    return np.column_stack([s[:, 0] - w / 2, s[:, 1] - h / 2, s[:, 0] + w / 2, s[:, 1] + h / 2])
+
+
+def person_to_region(boxes, ratios=PERSON_TO_REGION) -> np.ndarray:
+    """Regions of interest (N, 4) for person boxes (N, 4) (tight, or a detector's windows
+    with ``WINDOW_TO_REGION``)."""
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    hp = b[:, 3] - b[:, 1]
+    if np.any(hp <= 0) or np.any(b[:, 2] <= b[:, 0]):
+        raise ValueError("a person box must have x1 > x0 and y1 > y0")
+    cx, cy = (b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2 + ratios["dy"] * hp
+    h = ratios["h"] * hp
+    w = ASPECT * h
+    return np.column_stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2])
+
+
+def clip_boxes(boxes, size: tuple[int, int]) -> np.ndarray:
+    """Boxes clipped to an image of ``size`` (w, h); a box wholly outside becomes a 1 px box
+    at the nearest border (it holds no edge points, which is then counted)."""
+    w, h = size
+    b = np.array(boxes, np.float64).reshape(-1, 4)
+    b[:, [0, 2]] = np.clip(b[:, [0, 2]], 0, w)
+    b[:, [1, 3]] = np.clip(b[:, [1, 3]], 0, h)
+    b[:, 2] = np.maximum(b[:, 2], np.minimum(b[:, 0] + 1, w))
+    b[:, 0] = np.minimum(b[:, 0], b[:, 2] - 1)
+    b[:, 3] = np.maximum(b[:, 3], np.minimum(b[:, 1] + 1, h))
+    b[:, 1] = np.minimum(b[:, 1], b[:, 3] - 1)
+    return b
+
+
+def box_iou(a, b) -> np.ndarray:
+    """IoU (N,) of boxes a and b (N, 4)."""
+    a, b = np.asarray(a, np.float64).reshape(-1, 4), np.asarray(b, np.float64).reshape(-1, 4)
+    iw = np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0, None)
+    inter = iw * ih
+    area = lambda c: (c[:, 2] - c[:, 0]) * (c[:, 3] - c[:, 1])  # noqa: E731
+    return inter / np.maximum(area(a) + area(b) - inter, 1e-9)
+
+
+# -- median flow -----------------------------------------------------------------------------
+LK = {"winSize": (15, 15), "maxLevel": 3,
+      "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)}
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Median-flow motion of a box from one frame to the next: translation (px), log scale,
+    the median forward-backward error of the kept points (px) and whether it held."""
+
+    dx: float
+    dy: float
+    dlog: float
+    fb: float
+    ok: bool
+
+
+def _core_points(grey: np.ndarray, box) -> np.ndarray:
+    h, w = grey.shape
+    x0, y0, x1, y1 = box
+    bw, bh = x1 - x0, y1 - y0
+    cx0, cy0 = int(max(x0 + CORE[0] * bw, 0)), int(max(y0 + CORE[1] * bh, 0))
+    cx1, cy1 = int(min(x0 + CORE[2] * bw, w)), int(min(y0 + CORE[3] * bh, h))
+    if cx1 - cx0 < 4 or cy1 - cy0 < 4:
+        return np.zeros((0, 2), np.float32)
+    mask = np.zeros_like(grey)
+    mask[cy0:cy1, cx0:cx1] = 255
+    pts = cv2.goodFeaturesToTrack(grey, 80, 0.01, 3, mask=mask)
+    if pts is None or len(pts) < 12:  # little texture: a regular grid, as median flow does
+        gx, gy = np.meshgrid(np.linspace(cx0, cx1 - 1, 10), np.linspace(cy0, cy1 - 1, 10))
+        return np.column_stack([gx.ravel(), gy.ravel()]).astype(np.float32)
+    return pts.reshape(-1, 2).astype(np.float32)
+
+
+def median_flow(prev: np.ndarray, cur: np.ndarray, box, fb_max: float = 1.5) -> Motion:
+    """Motion of the content of ``box`` from grey image ``prev`` to ``cur``."""
+    p0 = _core_points(prev, box)
+    if len(p0) < 8:
+        return Motion(0.0, 0.0, 0.0, np.inf, False)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0.reshape(-1, 1, 2), None, **LK)
+    p2, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, None, **LK)
+    p1, p2 = p1.reshape(-1, 2), p2.reshape(-1, 2)
+    fb = np.hypot(*(p2 - p0).T)
+    good = (st1.ravel() > 0) & (st2.ravel() > 0) & np.isfinite(fb)
+    good &= fb <= max(fb_max, np.median(fb[good]) if good.any() else 0)
+    if good.sum() < 8:
+        return Motion(0.0, 0.0, 0.0, np.inf, False)
+    a, b = p0[good].astype(np.float64), p1[good].astype(np.float64)
+    d = np.median(b - a, axis=0)
+    i, j = np.triu_indices(len(a), 1)
+    da, db = np.hypot(*(a[i] - a[j]).T), np.hypot(*(b[i] - b[j]).T)
+    keep = da > 4
+    dlog = float(np.median(np.log(db[keep] / da[keep]))) if keep.any() else 0.0
+    return Motion(float(d[0]), float(d[1]), float(np.clip(dlog, -0.1, 0.1)),
+                  float(np.median(fb[good])), True)
+
+
+# -- the person finder --------------------------------------------------------------------------
+_HOG: list = []
+
+
+def _hog() -> cv2.HOGDescriptor:
+    if not _HOG:
+        if not hasattr(cv2, "HOGDescriptor"):
+            raise RuntimeError(f"OpenCV {cv2.__version__} has no HOGDescriptor (5.x wheels "
+                               "dropped it); kfstudio needs opencv-python-headless 4.x")
+        hog = cv2.HOGDescriptor()
+        hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        _HOG.append(hog)
+    return _HOG[0]
+
+
+def detect_people(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """HOG people in an image: region boxes (M, 4) and scores (M,)."""
+    h = image.shape[0]
+    up = max(1.0, DETECT_HEIGHT / h)
+    img = cv2.resize(image, None, fx=up, fy=up) if up > 1 else image
+    rects, scores = _hog().detectMultiScale(img, winStride=(8, 8), padding=(8, 8), scale=1.05)
+    if len(rects) == 0:
+        return np.zeros((0, 4)), np.zeros(0)
+    r = np.asarray(rects, np.float64) / up
+    windows = np.column_stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]])
+    return person_to_region(windows, WINDOW_TO_REGION), np.ravel(scores).astype(np.float64)
+
+
+def associate(detections: dict[int, tuple[np.ndarray, np.ndarray]], miss: float = 2.0,
+              min_score: float = 0.3) -> dict[int, tuple[np.ndarray, float]]:
+    """One detection per frame, or none, chosen by dynamic programming so that the chosen
+    boxes move smoothly (the person, not a passer-by or a false alarm).
+
+    Cost of a path: per frame -score (or ``miss`` for none); per step between chosen boxes
+    the squared centre jump in heights per sqrt(frame gap) / 0.15^2 plus the squared log
+    height ratio / 0.2^2.
+    """
+    frames = sorted(t for t, (b, s) in detections.items() if len(b))
+    if not frames:
+        return {}
+    # states per frame: its detections (score >= min_score) then "none"
+    states = []
+    for t in frames:
+        b, s = detections[t]
+        keep = s >= min_score
+        states.append((to_state(b[keep]), s[keep]))
+    cost = [np.append(-s, miss) for _, s in states]
+    back: list[np.ndarray] = [np.zeros(len(cost[0]), np.int64)]
+    total = cost[0]
+    last_box: list[np.ndarray] = [np.vstack([st, np.full((1, 4), np.nan)]) for st, _ in states]
+    for i in range(1, len(frames)):
+        gap = frames[i] - frames[i - 1]
+        prev, cur = last_box[i - 1], last_box[i]
+        trans = np.zeros((len(prev), len(cur)))
+        for a in range(len(prev)):
+            for b in range(len(cur)):
+                if np.isnan(prev[a, 0]) or np.isnan(cur[b, 0]):
+                    continue
+                h = np.exp(0.5 * (prev[a, 3] + cur[b, 3]))
+                jump = np.hypot(*(cur[b, :2] - prev[a, :2])) / h / np.sqrt(gap)
+                trans[a, b] = (jump / 0.15) ** 2 + ((cur[b, 3] - prev[a, 3]) / 0.2) ** 2
+        # a "none" state carries the last chosen box forward
+        for b in range(len(cur)):
+            if np.isnan(cur[b, 0]):
+                continue
+            for a in range(len(prev)):
+                if np.isnan(prev[a, 0]):
+                    trans[a, b] = 0.0
+        step = total[:, None] + trans
+        back.append(np.argmin(step, axis=0))
+        total = step.min(axis=0) + cost[i]
+        # none states inherit the box of their best predecessor
+        best_none = int(back[-1][-1])
+        cur[-1] = prev[best_none]
+    path = [int(np.argmin(total))]
+    for i in range(len(frames) - 1, 0, -1):
+        path.append(int(back[i][path[-1]]))
+    path.reverse()
+    out = {}
+    for t, (st, s), k in zip(frames, states, path, strict=True):
+        if k < len(s):
+            out[t] = (from_state(st[k])[0], float(s[k]))
+    return out
+
+
+# -- fusion ----------------------------------------------------------------------------------
+def _work_scale(size: tuple[int, int]) -> float:
+    return min(1.0, WORK_SIDE / max(size))
+
+
+def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
+                   anchors: dict[int, tuple[np.ndarray, str]], *,
+                   config: RegionConfig | None = None,
+                   fallback: Callable[[], np.ndarray] | None = None,
+                   progress: Callable[[int, int], None] | None = None,
+                   n_frames: int | None = None) -> Regions:
+    """The region of interest of every frame.
+
+    frames: the video's frames (BGR or grey), read once.
+    anchors: frame -> (region box, source) fixed by the user or a key frame ("keyframe",
+        "user").
+    fallback: called for boxes (N, 4) when nothing observes any frame (no anchor, no
+        detection): the key-frame template localiser.
+    """
+    config = config or RegionConfig()
+    scale = _work_scale(size)
+    detect = config.detect == "always" or (config.detect == "auto" and not anchors)
+    greys, found = [], {}
+    for t, image in enumerate(frames):
+        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        if detect and t % config.detect_stride == 0 and image.ndim == 3:
+            found[t] = detect_people(image)
+        greys.append(cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+                     if scale < 1 else grey)
+        if progress:
+            progress(t + 1, n_frames or 0)
+    n = len(greys)
+    if n == 0:
+        raise ValueError("the video has no frames")
+    anchors = {t: a for t, a in anchors.items() if 0 <= t < n}
+    chosen = associate(found, min_score=config.min_detection) if found else {}
+    obs, var, fixed, source = _observations(n, anchors, chosen, config)
+    if not np.isfinite(var).any():
+        if fallback is None:
+            raise ValueError("nothing locates the person: no key frame of this video, no box "
+                             "given and no person detected")
+        boxes = clip_boxes(fallback(), size)
+        return Regions(boxes, np.full(n, REGION_SOURCES.index("template"), np.uint8),
+                       np.full(n, 0.2))
+    state = _initial_path(obs, var)
+    for _ in range(2):  # measure the motion at the current path, smooth, once more
+        u, q = _motions(greys, from_state(state) * scale, config, scale)
+        state, p, _ = robust_smooth(obs, var, u, q, fixed=fixed)
+    sd = np.sqrt(p[:, :2].max(axis=1)) / np.exp(state[:, 3])
+    confidence = np.exp(-sd / config.confident_sd)
+    src = np.where(source > 0, source, REGION_SOURCES.index("tracked")).astype(np.uint8)
+    return Regions(clip_boxes(from_state(state), size), src, confidence)
+
+
+def _observations(n, anchors, chosen, config: RegionConfig):
+    obs = np.zeros((n, 4))
+    var = np.full((n, 4), np.inf)
+    fixed = np.zeros((n, 4), bool)
+    source = np.zeros(n, np.uint8)
+    for t, (box, score) in chosen.items():
+        s = to_state(box)[0]
+        h = np.exp(s[3])
+        spread = 1.0 / np.sqrt(min(max(score, 0.1), 2.0))  # stronger detections are surer
+        obs[t] = s
+        var[t] = (np.array([config.detection_sd * h, config.detection_sd * h,
+                            config.detection_scale_sd, config.detection_scale_sd])
+                  * spread) ** 2
+        source[t] = REGION_SOURCES.index("detected")
+    for t, (box, kind) in anchors.items():
+        s = to_state(box)[0]
+        obs[t] = s
+        var[t] = np.array([config.anchor_sd, config.anchor_sd, 0.01, 0.01]) ** 2
+        fixed[t] = True
+        source[t] = REGION_SOURCES.index(kind)
+    return obs, var, fixed, source
+
+
+def _initial_path(obs: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """Observations carried to the frames between them (nearest observed frame)."""
+    seen = np.flatnonzero(np.isfinite(var[:, 0]))
+    idx = np.searchsorted(seen, np.arange(len(obs)))
+    left = seen[np.clip(idx - 1, 0, len(seen) - 1)]
+    right = seen[np.clip(idx, 0, len(seen) - 1)]
+    t = np.arange(len(obs))
+    nearest = np.where(np.abs(t - left) <= np.abs(right - t), left, right)
+    return obs[nearest]
+
+
+def _motions(greys, boxes_work: np.ndarray, config: RegionConfig, scale: float):
+    """Motion u (N-1, 4) of the state and its variance q, measured at ``boxes_work``."""
+    n = len(greys)
+    u = np.zeros((n - 1, 4))
+    q = np.zeros((n - 1, 4))
+    for t in range(n - 1):
+        m = median_flow(greys[t], greys[t + 1], boxes_work[t], config.fb_max)
+        h = boxes_work[t, 3] - boxes_work[t, 1]
+        if m.ok:
+            u[t] = [m.dx / scale, m.dy / scale, m.dlog, m.dlog]
+            sd = (config.flow_sd + m.fb) / scale
+            q[t] = [sd**2, sd**2, config.flow_scale_sd**2, config.flow_scale_sd**2]
+        else:
+            sd = config.lost_sd * h / scale
+            q[t] = [sd**2, sd**2, 0.05**2, 0.05**2]
+    return u, q
