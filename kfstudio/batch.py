@@ -14,23 +14,39 @@ def videos_in(folder) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES)
 
 
+def boxes_for(video: Path, boxes_dir) -> Path | None:
+    """The boxes file of a video in ``boxes_dir`` (VIDEO_STEM.csv or .json), if any."""
+    if boxes_dir is None:
+        return None
+    for suffix in (".csv", ".json"):
+        p = Path(boxes_dir) / f"{video.stem}{suffix}"
+        if p.exists():
+            return p
+    return None
+
+
 def track_one(video: str, library_path: str, out: str, options, workers: int = 1,
-              level: str = "full", config=None) -> str:
+              level: str = "full", config=None, boxes: str | None = None, region=None,
+              fuse: bool = True) -> str:
     """Analyse and track one video, writing ``out`` (a .kft track); returns ``out``."""
     from .analysis import analyse, track
+    from .io.boxes import read_boxes
     from .io.library import read_library
     from .io.track import write_track
 
     library = read_library(library_path)
     analysis = analyse(video, library, options, workers=workers,
-                       cache_dir=Path(out).parent / ".kfstudio-cache", config=config)
-    write_track(out, track(analysis, library, level=level, config=config))
+                       cache_dir=Path(out).parent / ".kfstudio-cache", config=config,
+                       user_boxes=read_boxes(boxes) if boxes else None, region=region)
+    write_track(out, track(analysis, library, level=level, config=config, fuse=fuse))
     return out
 
 
 def run_batch(folder, library_path, out_dir, options, *, workers: int = 2,
-              scheduler: str | None = None, level: str = "full", config=None) -> list[str]:
-    """Track the videos of ``folder`` whose track is not yet in ``out_dir``.
+              scheduler: str | None = None, level: str = "full", config=None,
+              boxes_dir=None, region=None, fuse: bool = True) -> list[str]:
+    """Track the videos of ``folder`` whose track is not yet in ``out_dir``; a video's boxes
+    (``boxes_for``) anchor its region when ``boxes_dir`` holds them.
 
     Locally the videos run one after another, each with a process pool of ``workers``
     across its frames; with ``scheduler`` (a Dask address) every video is one job.
@@ -49,10 +65,15 @@ def run_batch(folder, library_path, out_dir, options, *, workers: int = 2,
                                "pip install 'kfstudio[distributed]'") from None
         with Client(scheduler) as client:
             futures = [client.submit(track_one, str(v), str(library_path), str(o), options,
-                                     1, level, config, pure=False) for v, o in todo]
+                                     1, level, config, _str(boxes_for(v, boxes_dir)), region,
+                                     fuse, pure=False) for v, o in todo]
             return [f.result() for f in tqdm(futures, desc="videos", unit="video")]
     done = []
     for v, o in tqdm(todo, desc="videos", unit="video"):
         done.append(track_one(str(v), str(library_path), str(o), options, workers, level,
-                              config))
+                              config, _str(boxes_for(v, boxes_dir)), region, fuse))
     return done
+
+
+def _str(p: Path | None) -> str | None:
+    return None if p is None else str(p)

@@ -138,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    from .io.boxes import BoxesFormatError
     from .io.library import LibraryFormatError
     from .io.params import ParamsFormatError
     from .io.track import TrackFormatError
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (CliError, VideoError, LibraryFormatError, TrackFormatError, TruthFormatError,
-            ParamsFormatError,
+            ParamsFormatError, BoxesFormatError,
             KeyError, FileNotFoundError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"kfstudio {args.command}: error: {message}", file=sys.stderr)

@@ -49,12 +49,60 @@ def _analyse(args, library):
     with open_video(args.video) as v:
         n = len(v)
     cache = None if args.no_cache else (args.cache or Path(args.video).parent / ".kfstudio-cache")
-    bar, update = _progress(f"match {Path(args.video).name}", n)
+    user = _user_boxes(args, n)
+    update, close = _stages(Path(args.video).name)
     try:
-        return library, analyse(args.video, library, _options(args), workers=args.workers,
-                                cache_dir=cache, config=_config(args), progress=update)
+        analysis = analyse(args.video, library, _options(args), workers=args.workers,
+                           cache_dir=cache, config=_config(args), progress=update,
+                           user_boxes=user, region=_region(args))
     finally:
-        bar.close()
+        close()
+    print(region_summary(analysis))
+    return library, analysis
+
+
+def _user_boxes(args, n_frames: int):
+    from .io.boxes import read_boxes
+
+    return read_boxes(args.boxes, n_frames) if getattr(args, "boxes", None) else None
+
+
+def _region(args):
+    from .track.region import RegionConfig
+
+    return RegionConfig(detect=getattr(args, "detect_people", "always"))
+
+
+def _stages(name: str):
+    """A progress bar per stage of ``analyse`` (region, body, match), each opened when its
+    stage reports first."""
+    from tqdm import tqdm
+
+    bars: dict = {}
+
+    def update(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            bar = bars[stage] = tqdm(total=total or None, desc=f"{stage} {name}", unit="frame")
+        bar.update(done - bar.n)
+
+    def close() -> None:
+        for bar in bars.values():
+            bar.close()
+
+    return update, close
+
+
+def region_summary(analysis) -> str:
+    """One line: where the region came from and how many frames held no edge points."""
+    names = analysis.regions.source_names()
+    counts = ", ".join(f"{s} {names.count(s)}" for s in dict.fromkeys(names))
+    empty = analysis.empty_frames()
+    line = (f"region: {counts}; mean confidence {float(analysis.regions.confidence.mean()):.2f}"
+            f"; {len(empty)} of {len(names)} frames without edge points in the region")
+    if len(empty):
+        line += " (first: " + ", ".join(map(str, empty[:8].tolist())) + ")"
+    return line
 
 
 def _add_run_options(p) -> None:
@@ -76,6 +124,15 @@ def _add_run_options(p) -> None:
     p.add_argument("--params", default=None,
                    help="localisation parameters (JSON from 'kfstudio learn'; default: "
                         "the hand-set ones)")
+    p.add_argument("--boxes", default=None, metavar="FILE",
+                   help="person boxes you know (CSV frame,x0,y0,x1,y1 or COCO bbox JSON): "
+                        "anchors of the region of interest on their frames (batch: a folder "
+                        "of VIDEO_STEM.csv or .json files)")
+    p.add_argument("--detect-people", default="always", choices=["always", "auto", "never"],
+                   help="HOG person finder for the region (auto: only when no own key frame "
+                        "or box anchors it; default always)")
+    p.add_argument("--no-fuse", action="store_true",
+                   help="do not fuse the joints over time with their optical flow")
 
 
 def _cmd_library_info(args) -> int:
@@ -134,7 +191,7 @@ def _cmd_track(args) -> int:
     library = read_library(args.library)
     library, analysis = _analyse(args, library)
     result = track(analysis, library, markov=args.markov, score=args.score,
-                   level=args.localise, config=_config(args))
+                   level=args.localise, config=_config(args), fuse=not args.no_fuse)
     write_track(args.out, result)
     conf = result.joints[:, :, 3]
     print(f"tracked {result.n_frames} frames -> {args.out} (mean joint confidence "
@@ -183,7 +240,8 @@ def _cmd_batch(args) -> int:
     from .batch import run_batch
 
     done = run_batch(args.folder, args.library, args.out, _options(args), workers=args.workers,
-                     scheduler=args.scheduler, level=args.localise, config=_config(args))
+                     scheduler=args.scheduler, level=args.localise, config=_config(args),
+                     boxes_dir=args.boxes, region=_region(args), fuse=not args.no_fuse)
     print(f"{len(done)} videos done -> {args.out}")
     return 0
 

@@ -18,6 +18,7 @@ from ..io import Truth, open_video, read_masks, read_truth, write_masks, write_t
 from ..io.library import read_library
 from ..io.shared import DataMissing, penn_ids
 from ..model import Library
+from ..synth.camera import pan_sequence
 from ..synth.sequence import make_sequence
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -46,6 +47,8 @@ class Case:
         note: where the key frames come from.
         exclude: frames not scored (the key frames' own frames, the initialisation frame).
         given_boxes: also run kfstudio with regions of interest from the reference joints.
+        tuned_on: whether parameters were set by hand looking at this sequence (the
+            report names them; the others are held out).
     """
 
     name: str
@@ -55,6 +58,7 @@ class Case:
     note: str
     exclude: tuple[int, ...] = ()
     given_boxes: bool = False
+    tuned_on: bool = False
 
     def scored_frames(self) -> np.ndarray:
         keep = np.ones(self.truth.n_frames, bool)
@@ -88,7 +92,7 @@ def sample_case(work: Path, quick: bool) -> Case:
         video, truth = SAMPLE / "video.mp4", read_truth(SAMPLE / "truth.json")
     return Case("sample", video, truth, library,
                 "its own library: 4 upper + 4 lower key frames of its first forehand",
-                (0, *sorted(own_keyframes(library, video))))
+                (0, *sorted(own_keyframes(library, video))), tuned_on=True)
 
 
 def render(work: Path, name: str, **synth) -> tuple[Path, Truth, Path]:
@@ -150,4 +154,67 @@ def pose2sim_case(work: Path, quick: bool) -> Case:
     library = library_from_truth(video, video.parent / "truth.json", None, specs)
     return Case("pose2sim cam01", video, truth, library,
                 f"{len(frames)} key frames (frames {', '.join(map(str, frames))}) with "
-                "OpenPose's joints", (0, *frames))
+                "OpenPose's joints", (0, *frames), tuned_on=True)
+
+
+def own_keyframe_case(name: str, video: Path, truth: Truth, note: str, n_keys: int = 4,
+                      tuned_on: bool = False) -> Case:
+    """A case with ``n_keys`` of the video's own key frames (upper and lower) spread evenly,
+    at the nearest frames whose joints are all seen."""
+    full = np.flatnonzero((truth.joints[:, :, 2] > 0).all(axis=1))
+    if len(full) == 0:
+        raise ValueError(f"{name}: no frame shows every joint")
+    frames = sorted({int(full[np.argmin(np.abs(full - f * (truth.n_frames - 1)))])
+                     for f in np.linspace(0, 1, n_keys)})
+    specs = [(f"{half}_{f}", f, half) for half in ("upper", "lower") for f in frames]
+    masks = video.parent / "masks.npz"
+    library = library_from_truth(video, video.parent / "truth.json",
+                                 masks if masks.exists() else None, specs)
+    return Case(name, video, truth, library,
+                f"{len(frames)} own key frames (frames {', '.join(map(str, frames))}); {note}",
+                (0, *frames), tuned_on=tuned_on)
+
+
+def pose2sim_clip(cam: int, out: Path) -> Path:
+    """Camera ``cam`` of the Pose2Sim demo scaled like the shipped clip (needs the shared
+    data), as a sequence folder."""
+    from ..io.shared import pose2sim_video, read_pose2sim_keypoints
+
+    out.mkdir(parents=True, exist_ok=True)
+    with open_video(pose2sim_video(cam), max_side=480) as video:
+        size, fps = video.size, video.fps
+        write_video(out / "video.mp4", iter(video), fps, size)
+    write_truth(out / "truth.json", read_pose2sim_keypoints(cam, fps, size,
+                                                             scale=size[1] / 1920))
+    return out
+
+
+def camera_motion_cases(work: Path, quick: bool) -> list[Case]:
+    """Own key frames on clips seen through a moving virtual camera (pan, zoom, shake,
+    motion blur; ``synth.camera``): the Pose2Sim clip (real pixels, tuned on), other
+    Pose2Sim cameras (real pixels, held out; need the shared data) and a new render."""
+    out = []
+    p2s = POSE2SIM
+    if quick:
+        _, _ = trimmed(POSE2SIM, work / "pose2sim_q", QUICK_FRAMES["pose2sim"])
+        p2s = work / "pose2sim_q"
+    truth = pan_sequence(p2s, work / "p2s1_pan", seed=1)
+    out.append(own_keyframe_case("pose2sim cam01 panned", work / "p2s1_pan" / "video.mp4",
+                                 truth, "real pixels, virtual pan/zoom/shake/blur",
+                                 tuned_on=True))
+    if quick:
+        return out
+    for cam in (2, 3):
+        try:
+            folder = pose2sim_clip(cam, work / f"p2s{cam}")
+        except DataMissing:
+            break
+        truth = pan_sequence(folder, work / f"p2s{cam}_pan", seed=cam)
+        out.append(own_keyframe_case(f"pose2sim cam{cam:02d} panned",
+                                     work / f"p2s{cam}_pan" / "video.mp4", truth,
+                                     "real pixels, virtual camera; held out"))
+    make_sequence(work / "render21", progress=False, seconds=12.0, seed=21, pan=0.0)
+    truth = pan_sequence(work / "render21", work / "render21_pan", seed=21)
+    out.append(own_keyframe_case("render seed 21 panned", work / "render21_pan" / "video.mp4",
+                                 truth, "rendered, virtual camera; held out"))
+    return out

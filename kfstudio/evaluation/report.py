@@ -50,8 +50,19 @@ def tracking_tables(tracking: dict) -> list[str]:
             continue
         ref = "OpenPose reference (an estimator, not ground truth)" \
             if fig["reference"] == "estimator" else "exact rendered joints"
+        held = "tuned on" if fig.get("tuned_on") else "held out (not tuned on)"
         lines += [f"### {case}", "", f"{fig['frames']} of {fig['n_frames']} frames scored "
-                  f"against {ref}; key frames: {fig['keyframes']}.", ""]
+                  f"against {ref}; key frames: {fig['keyframes']}; {held}.", ""]
+        region, conf = fig.get("region"), fig.get("confidence")
+        if region:
+            lines += [f"kfstudio's region: IoU with the true region {_f(region['iou_mean'])} "
+                      f"on average, >= 0.7 on {_f(region['iou_share_07'])} of the frames; "
+                      f"{region['empty_frames']} frames without edge points; sources "
+                      + ", ".join(f"{k} {v}" for k, v in region["sources"].items()) + ".", ""]
+        if conf and conf.get("spearman") is not None:
+            lines += [f"Rank correlation of kfstudio default's joint confidence with its "
+                      f"error: {_f(conf['spearman'])} (negative: confidence predicts "
+                      "accuracy).", ""]
         rows = [[m, _f(r["pck10_upper"]), _f(r["pck20_upper"]), _f(r["pck10_lower"]),
                  _f(r["pck20_lower"]), _f(r["mean_error_upper"], 1),
                  _f(r["mean_error_lower"], 1), _f(r["ms_per_frame"], 0)]

@@ -15,7 +15,14 @@ from ..io.shared import DataMissing
 from . import cases as C
 from .recognition import detection_figures, timed_analyses
 from .report import write_report
-from .tracking import METHOD_HELP, run_methods, tracking_figures
+from .tracking import (
+    DEFAULT,
+    METHOD_HELP,
+    confidence_figures,
+    region_figures,
+    run_methods,
+    tracking_figures,
+)
 from .weizmann import frame_figures, silhouette_figures
 
 
@@ -40,7 +47,11 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         def tracked(case):
             log(f"tracking {case.name} ({case.truth.n_frames} frames)")
             runs, analyses = run_methods(case, cache, workers, log)
-            results["tracking"][case.name] = tracking_figures(case, runs)
+            figures = tracking_figures(case, runs)
+            figures["region"] = region_figures(case, analyses["order"][0])
+            figures["confidence"] = confidence_figures(case, runs[DEFAULT].joints)
+            figures["tuned_on"] = case.tuned_on
+            results["tracking"][case.name] = figures
             return analyses
 
         sample = C.sample_case(work, quick)
@@ -58,6 +69,8 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         except DataMissing as exc:
             results["skipped"]["Penn Action strokes"] = str(exc)
         tracked(C.pose2sim_case(work, quick))
+        for case in C.camera_motion_cases(work, quick):
+            tracked(case)
         for key, part in (("weizmann_frames", frame_figures),
                           ("weizmann_silhouettes", silhouette_figures)):
             log(f"recognition: {key}")
