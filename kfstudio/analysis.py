@@ -126,7 +126,10 @@ def _shows_crop(image: np.ndarray, k: Keyframe) -> bool:
     return float(np.mean(np.abs(seen.astype(np.int16) - k.crop.astype(np.int16)))) < OWN_PIXELS
 
 
-REGION_MOVED = 0.5  # px: a cached match is reused where its region moved less than this
+# Regions and quadrangles are rounded to 1/100 px, and a cached match is reused only where
+# they are exactly as they were: a cached run gives exactly what a fresh one does, and an
+# anchor's far reach below 0.005 px recomputes nothing.
+ROUND = 2
 
 
 def analyse(video_path, library: Library, options: PipelineOptions | None = None, *,
@@ -161,8 +164,10 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
             if quads is None:
                 quads = track_quadrangles(_counted(video, "body", progress), regions.boxes,
                                           library.keyframes, library.skeleton, config)
+                quads = np.round(quads, ROUND)
                 if cache:
                     cache.save_array("quads", quad_key, quads)
+    regions = replace(regions, boxes=np.round(regions.boxes, ROUND))
     results, recomputed = _match(video_path, library, options, regions.boxes, quads, cache,
                                  workers, config, progress, partial)
     return Analysis(str(video_path), fps, size, regions.boxes, quads, results,
@@ -237,12 +242,12 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
             stale[i] = np.arange(n)
             continue
         dist[:, i], own[:, i], joints[:, i], n_edges, old_boxes, old_quads = hit
-        moved = np.abs(old_boxes - boxes).max(axis=1) > REGION_MOVED
+        moved = (old_boxes != boxes).any(axis=1)
         if quads is not None:
             if old_quads is None or old_quads.shape != quads.shape:
                 moved[:] = True
             else:
-                moved |= np.abs(old_quads - quads).reshape(n, -1).max(axis=1) > REGION_MOVED
+                moved |= (old_quads != quads).reshape(n, -1).any(axis=1)
         if moved.any():
             stale[i] = np.flatnonzero(moved)
     groups: dict[bytes, list[int]] = {}

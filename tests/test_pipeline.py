@@ -87,6 +87,48 @@ def test_cache_recomputes_only_the_edited_key_frame(clip, analysed):
     assert third.recomputed == (k.name,)
 
 
+def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analysed):
+    library, first = analysed
+    truth = read_truth(clip / "truth.json")
+    t = 200  # far from the key frames: the region there is tracked or detected
+    x0, y0, x1, y1 = truth.boxes[t]
+    box = (x0 + 12.0, y0, x1 + 12.0, y1)  # the user's box, off by 12 px
+    stages = {}
+    again = analyse(clip / "video.mp4", library, PipelineOptions(), cache_dir=clip / "cache",
+                    user_boxes={t: box},
+                    progress=lambda stage, done, total: stages.__setitem__(stage, total))
+    assert again.regions.source_names()[t] == "user"
+    moved = (again.boxes != first.boxes).any(axis=1)
+    # an anchor reaches as far as the flow carries it; frames held by the key frames stay
+    assert moved[t] and 0 < moved.sum() < len(moved)
+    quads = (again.quads != first.quads).reshape(len(moved), -1).any(axis=1)
+    assert stages["match"] == (moved | quads).sum()  # only those frames were matched again
+    fresh = analyse(clip / "video.mp4", library, PipelineOptions(), user_boxes={t: box})
+    np.testing.assert_allclose(again.boxes, fresh.boxes)
+    np.testing.assert_allclose(again.results.distances, fresh.results.distances)
+    np.testing.assert_allclose(again.results.joints, fresh.results.joints)
+
+
+def test_cli_track_with_boxes_reports_the_region(clip, tmp_path, capsys):
+    truth = read_truth(clip / "truth.json")
+    boxes = tmp_path / "boxes.csv"
+    boxes.write_text("frame,x0,y0,x1,y1\n" + "".join(
+        f"{t},{','.join(str(v) for v in truth.boxes[t])}\n" for t in (100, 180)))
+    kft = tmp_path / "t.kft"
+    assert main(["track", str(clip / "video.mp4"), "--library", str(clip / "lib.kfl"),
+                 "--cache", str(clip / "cache"), "--boxes", str(boxes), "--localise",
+                 "transfer", "--out", str(kft)]) == 0
+    out = capsys.readouterr().out
+    assert "region: " in out and "user 2" in out and "frames without edge points" in out
+    t = read_track(kft)
+    assert t.meta["region_source"][100] == "user" and t.meta["fused"] is True
+    assert len(t.meta["region_confidence"]) == t.n_frames
+    boxes.write_text("frame,x0,y0,x1,y1\n999,0,0,10,10\n")
+    assert main(["track", str(clip / "video.mp4"), "--library", str(clip / "lib.kfl"),
+                 "--boxes", str(boxes), "--out", str(kft)]) == 2
+    assert "beyond the video's 250 frames" in capsys.readouterr().err
+
+
 def test_cli_track_export_and_formats(clip, tmp_path):
     pytest.importorskip("pycocotools")
     from pycocotools.coco import COCO

@@ -51,7 +51,9 @@ class RegionConfig:
         detection_sd: spread of a detection's centre about the true region's.
         detection_scale_sd: spread of its log height.
         min_detection: detector scores below this are ignored.
-        anchor_sd: spread of an anchor (px).
+        anchor_sd: spread of an anchor (px): next to nothing, so that an anchor fixes its
+            frame and splits the video into parts that do not affect each other (an error
+            never outlives the next anchor, and a new anchor changes only its part).
         flow_sd: per-step spread of median-flow translation beyond its forward-backward
             error (px at the working scale).
         flow_scale_sd: per-step spread of its log scale.
@@ -65,7 +67,7 @@ class RegionConfig:
     detection_sd: float = 0.08
     detection_scale_sd: float = 0.12
     min_detection: float = 0.3
-    anchor_sd: float = 1.0
+    anchor_sd: float = 1e-3
     flow_sd: float = 0.3
     flow_scale_sd: float = 0.01
     lost_sd: float = 0.15
@@ -357,7 +359,7 @@ def _observations(n, anchors, chosen, config: RegionConfig):
     for t, (box, kind) in anchors.items():
         s = to_state(box)[0]
         obs[t] = s
-        var[t] = np.array([config.anchor_sd, config.anchor_sd, 0.01, 0.01]) ** 2
+        var[t] = np.array([config.anchor_sd, config.anchor_sd, 1e-5, 1e-5]) ** 2
         fixed[t] = True
         source[t] = REGION_SOURCES.index(kind)
     return obs, var, fixed, source

@@ -1,0 +1,259 @@
+"""The region that follows the person, temporal fusion, the boxes reader, the virtual camera
+and the key-frame-anchored baselines."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from kfstudio.io.boxes import BoxesFormatError, read_boxes
+from kfstudio.io.truth import Truth
+from kfstudio.model import PROVENANCE
+from kfstudio.synth.camera import CameraMotion, camera_path, move_truth
+from kfstudio.track.baselines import anchored_lucas_kanade, interpolate_keyframes
+from kfstudio.track.fusion import robust_smooth, smooth, smooth_reference
+from kfstudio.track.region import (
+    associate,
+    box_iou,
+    clip_boxes,
+    follow_regions,
+    from_state,
+    median_flow,
+    person_to_region,
+    to_state,
+)
+from kfstudio.track.temporal import fuse_joints
+
+
+# -- the smoother ---------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", range(5))
+def test_rts_smoother_equals_the_dense_solution(seed):
+    rng = np.random.default_rng(seed)
+    n, d = int(rng.integers(2, 40)), 3
+    y = rng.normal(0, 10, (n, d))
+    r = rng.uniform(0.1, 5, (n, d))
+    r[rng.random((n, d)) < 0.5] = np.inf  # unobserved frames
+    r[0, 0] = 1.0  # every series observed at least once
+    r[-1, 1] = r[n // 2, 2] = 2.0
+    u = rng.normal(0, 2, (n - 1, d))
+    q = rng.uniform(0.01, 3, (n - 1, d))
+    m, p = smooth(y, r, u, q)
+    m_ref, p_ref = smooth_reference(y, r, u, q)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(p, p_ref, rtol=1e-5, atol=1e-6)
+
+
+def test_smoother_carries_anchors_by_the_motion_and_rejects_an_outlier():
+    n = 21
+    truth = np.cumsum(np.r_[0.0, np.full(n - 1, 2.0)])[:, None]
+    u = np.full((n - 1, 1), 2.0)
+    q = np.full((n - 1, 1), 0.01)
+    y = truth + np.random.default_rng(0).normal(0, 0.5, (n, 1))
+    y[10] += 40.0  # a matcher's outlier
+    r = np.full((n, 1), 0.25)
+    m, _, w = robust_smooth(y, r, u, q)
+    assert abs(m[10, 0] - truth[10, 0]) < 1.0
+    assert w[10, 0] < 0.05 < w[3, 0]
+    plain, _ = smooth(y, r, u, q)
+    assert abs(plain[10, 0] - truth[10, 0]) > 1.0  # without the Student-t it is pulled
+
+
+def test_smoother_refuses_bad_input():
+    with pytest.raises(ValueError, match="motions"):
+        smooth(np.zeros((3, 1)), np.ones((3, 1)), np.zeros((3, 1)), np.ones((3, 1)))
+    with pytest.raises(ValueError, match="positive"):
+        smooth(np.zeros((3, 1)), -np.ones((3, 1)), np.zeros((2, 1)), np.ones((2, 1)))
+
+
+# -- boxes and the region tracker -----------------------------------------------------------
+def test_box_state_round_trip_clip_and_iou():
+    b = np.array([[10, 20, 50, 100], [0, 0, 5, 5]], float)
+    np.testing.assert_allclose(from_state(to_state(b)), b, atol=1e-9)
+    c = clip_boxes([[-10, -10, 30, 40], [900, 10, 950, 40]], (640, 360))
+    np.testing.assert_allclose(c[0], [0, 0, 30, 40])
+    assert c[1, 0] < c[1, 2] <= 640  # wholly outside: a 1 px box at the border
+    assert box_iou(b, b).tolist() == [1.0, 1.0]
+    assert box_iou([[0, 0, 10, 10]], [[5, 0, 15, 10]])[0] == pytest.approx(1 / 3)
+    r = person_to_region([[100, 50, 160, 250]])[0]
+    assert r[3] - r[1] == pytest.approx(1.22 * 200)
+    with pytest.raises(ValueError, match="x1 > x0"):
+        person_to_region([[10, 10, 5, 20]])
+
+
+def _texture(rng, size=(240, 320)):
+    img = rng.integers(0, 255, size).astype(np.uint8)
+    return cv2.GaussianBlur(img, (5, 5), 1.5)
+
+
+def _translated(image, dx, dy):
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(image, m, image.shape[::-1], borderMode=cv2.BORDER_REFLECT)
+
+
+def test_median_flow_recovers_a_translation():
+    rng = np.random.default_rng(1)
+    a = _texture(rng)
+    b = _translated(a, 3.0, -2.0)
+    m = median_flow(a, b, (100, 60, 200, 200))
+    assert m.ok
+    assert m.dx == pytest.approx(3.0, abs=0.2) and m.dy == pytest.approx(-2.0, abs=0.2)
+    assert abs(m.dlog) < 0.02
+    flat = np.full((240, 320), 128, np.uint8)
+    assert not median_flow(flat, flat, (100, 60, 200, 200)).ok
+
+
+def _moving_square(n=30, step=(3.0, 1.0)):
+    """A textured square moving over a textured background moving the other way (a
+    panning camera)."""
+    rng = np.random.default_rng(2)
+    bg = _texture(rng, (400, 600))
+    fg = _texture(rng, (120, 80))
+    frames, boxes = [], []
+    for t in range(n):
+        img = _translated(bg, -1.0 * t, 0)[100:340, 100:420].copy()
+        x, y = 60 + step[0] * t, 50 + step[1] * t
+        img[int(y) : int(y) + 120, int(x) : int(x) + 80] = fg
+        frames.append(img)
+        boxes.append((x - 20, y - 20, x + 100, y + 140))
+    return frames, np.array(boxes, float)
+
+
+def test_region_follows_between_anchors_and_holds_them():
+    frames, truth = _moving_square()
+    anchors = {0: (truth[0], "keyframe"), 29: (truth[29], "user")}
+    r = follow_regions(frames, (320, 240), anchors, fallback=None)
+    iou = box_iou(r.boxes, clip_boxes(truth, (320, 240)))
+    assert iou.min() > 0.85
+    assert r.source_names()[0] == "keyframe" and r.source_names()[29] == "user"
+    assert r.source_names()[15] == "tracked"
+    assert r.confidence[0] > r.confidence[15]  # farthest from the anchors: least sure
+
+
+def test_region_with_one_anchor_tracks_forwards_and_backwards():
+    frames, truth = _moving_square()
+    r = follow_regions(frames, (320, 240), {15: (truth[15], "keyframe")})
+    assert box_iou(r.boxes, clip_boxes(truth, (320, 240))).min() > 0.8
+
+
+def test_region_without_anything_to_go_on():
+    frames, _ = _moving_square(5)
+    with pytest.raises(ValueError, match="nothing locates the person"):
+        follow_regions(frames, (320, 240), {})
+    fallback = np.tile([1.0, 2.0, 50.0, 80.0], (5, 1))
+    r = follow_regions(frames, (320, 240), {}, fallback=lambda: fallback)
+    assert r.source_names() == ["template"] * 5
+    np.testing.assert_allclose(r.boxes, fallback)
+
+
+def test_association_prefers_the_smooth_path_to_a_stronger_false_alarm():
+    person = lambda t: np.array([100 + 2 * t, 50, 160 + 2 * t, 250], float)  # noqa: E731
+    det = {}
+    for t in range(0, 50, 5):
+        boxes, scores = [person(t)], [1.0]
+        if t == 25:  # a false alarm far away, scored higher
+            boxes.append(np.array([400, 50, 460, 250], float))
+            scores.append(1.6)
+        det[t] = (np.array(boxes), np.array(scores))
+    chosen = associate(det)
+    assert sorted(chosen) == list(range(0, 50, 5))
+    np.testing.assert_allclose(chosen[25][0], person(25))
+
+
+# -- joints fused over time -----------------------------------------------------------------
+def test_fusion_pulls_back_a_misplaced_joint_and_keeps_anchors():
+    frames, truth = _moving_square(20)
+    n = len(frames)
+    centre = np.column_stack([(truth[:, 0] + truth[:, 2]) / 2, (truth[:, 1] + truth[:, 3]) / 2])
+    joints = np.zeros((n, 1, 4))
+    joints[:, 0, :2] = centre + np.random.default_rng(3).normal(0, 1.0, (n, 2))
+    joints[:, 0, 2] = joints[:, 0, 3] = 1
+    joints[9, 0, :2] += [45.0, -30.0]  # the matcher misplaces it on one frame
+    prov = np.full((n, 1), PROVENANCE.index("matched"), np.uint8)
+    prov[0] = prov[-1] = PROVENANCE.index("keyframe")
+    joints[0, 0, :2], joints[-1, 0, :2] = centre[0], centre[-1]
+    out, sd = fuse_joints(lambda: iter(frames), joints, prov, truth)
+    err = np.hypot(*(out[:, 0, :2] - centre).T)
+    assert err[9] < 3.0
+    assert err.mean() < 1.5
+    np.testing.assert_array_equal(out[[0, -1], 0, :2], centre[[0, -1]])
+    assert sd[0, 0] == 0 and sd[10, 0] > 0
+    assert np.all((out[:, 0, 3] > 0) & (out[:, 0, 3] <= 1))
+
+
+# -- baselines --------------------------------------------------------------------------------
+def test_anchored_lucas_kanade_and_interpolation():
+    frames, truth = _moving_square(21)
+    centre = np.column_stack([(truth[:, 0] + truth[:, 2]) / 2, (truth[:, 1] + truth[:, 3]) / 2])
+    anchors = {0: np.array([[*centre[0], 2]]), 20: np.array([[*centre[20], 2]])}
+    lk = anchored_lucas_kanade(frames, anchors)
+    assert np.hypot(*(lk[:, 0, :2] - centre).T).max() < 1.0
+    lin = interpolate_keyframes(25, anchors)
+    np.testing.assert_allclose(lin[10, 0, :2], (centre[0] + centre[20]) / 2)
+    np.testing.assert_allclose(lin[24, 0, :2], centre[20])  # held after the last
+    with pytest.raises(ValueError, match="anchor"):
+        interpolate_keyframes(5, {})
+
+
+# -- the virtual camera ------------------------------------------------------------------------
+def test_virtual_camera_moves_the_joints_with_the_pixels():
+    n, w, h = 12, 320, 240
+    joints = np.zeros((n, 2, 3))
+    joints[:, 0] = [160, 120, 2]
+    joints[:, 1] = [40, 30, 2]
+    boxes = np.tile([100.0, 60, 220, 200], (n, 1))
+    truth = Truth(25.0, w, h, ("a", "b"), (("a", "b"),), joints, boxes, (), {})
+    maps = camera_path(truth, CameraMotion(), seed=4)
+    moved = move_truth(truth, maps)
+    for t in (0, 7):
+        img = np.zeros((h, w), np.uint8)
+        img[118:123, 158:163] = 255  # a dot at joint a
+        out = cv2.warpAffine(img, maps[t], (w, h))
+        ys, xs = np.nonzero(out > 128)
+        assert np.hypot(xs.mean() - moved.joints[t, 0, 0], ys.mean() - moved.joints[t, 0, 1]) < 1
+    assert np.any(maps[:, 0, 0] > 1.05)  # it zooms
+    seen_b = moved.joints[:, 1, 2]
+    xb, yb = moved.joints[:, 1, 0], moved.joints[:, 1, 1]
+    outside = (xb < 0) | (xb >= w) | (yb < 0) | (yb >= h)
+    assert np.all(seen_b[outside] == 0)
+
+
+# -- the boxes file --------------------------------------------------------------------------
+def test_boxes_from_csv_and_coco(tmp_path):
+    p = tmp_path / "b.csv"
+    p.write_text("frame,x0,y0,x1,y1\n3,10,20,50,120\n7,11,21,51,121\n")
+    assert read_boxes(p) == {3: (10.0, 20.0, 50.0, 120.0), 7: (11.0, 21.0, 51.0, 121.0)}
+    coco = {"images": [{"id": 1, "frame_index": 0}, {"id": 2, "frame_index": 5}],
+            "annotations": [{"image_id": 2, "bbox": [10, 20, 40, 100]}]}
+    j = tmp_path / "b.json"
+    j.write_text(json.dumps(coco))
+    assert read_boxes(j) == {5: (10.0, 20.0, 50.0, 120.0)}
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("frame,x0,y0,x1,y1\n", "holds no boxes"),
+    ("1,2,3\n", "expected frame,x0,y0,x1,y1"),
+    ("-1,0,0,10,10\n", "integer >= 0"),
+    ("1.5,0,0,10,10\n", "integer >= 0"),
+    ("1,0,0,nan,10\n", "not finite"),
+    ("1,10,0,5,10\n", "x1 > x0"),
+    ("1,a,0,5,10\n", "4 numbers"),
+    ('{"annotations": [{"image_id": 9, "bbox": [0, 0, 1, 1]}]}', "names no listed image"),
+    ('{"foo": 1}', "expected COCO"),
+    ('[{"frame": 1, "bbox": [0, 0]}]', "bbox must be"),
+    ("{", "not JSON"),
+])
+def test_bad_boxes_files_are_refused_with_the_reason(tmp_path, text, message):
+    p = tmp_path / "b.csv"
+    p.write_text(text)
+    with pytest.raises(BoxesFormatError, match=message):
+        read_boxes(p)
+
+
+def test_boxes_beyond_the_video_are_refused(tmp_path):
+    p = tmp_path / "b.csv"
+    p.write_text("99,0,0,10,10\n")
+    with pytest.raises(BoxesFormatError, match="beyond the video's 10 frames"):
+        read_boxes(p, n_frames=10)
