@@ -137,13 +137,15 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
             progress: Callable[[str, int, int], None] | None = None,
             partial: Callable[[list, np.ndarray, list], None] | None = None,
             boxes: np.ndarray | None = None, user_boxes: dict[int, tuple] | None = None,
+            user_regions: dict[int, tuple] | None = None,
             region: RegionConfig | None = None) -> Analysis:
     """Follow the person's region, track head and body (when pruning), then match every
     frame to every key frame (cached per key frame).
 
     The region (``track.region``): anchored at the video's own key frames and at
     ``user_boxes`` (frame -> person box x0, y0, x1, y1, as drawn or from a COCO bbox),
-    found by the person detector elsewhere, fused over time by median flow.
+    and at ``user_regions`` (frame -> region of interest, as drawn in the studio), found by
+    the person detector elsewhere, fused over time by median flow.
     ``boxes`` (N, 4): regions of interest from elsewhere for every frame (reference joints
     in an evaluation) instead; torso-anchored like the key frames' (``body_box``).
 
@@ -156,7 +158,10 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     with open_video(video_path) as video:
         fps, size = video.fps, video.size
         cache = ResultCache(cache_dir, video_path) if cache_dir else None
-        regions = _regions(video, library, cache, boxes, user_boxes, region, progress)
+        anchors = {int(f): (person_to_region(b)[0], "user") for f, b in (user_boxes or {}).items()}
+        anchors.update({int(f): (np.asarray(b, np.float64), "user")
+                        for f, b in (user_regions or {}).items()})
+        regions = _regions(video, library, cache, boxes, anchors, region, progress)
         quads = None
         if options.prune:
             quad_key = digest("quads", regions.boxes.round(2), repr(config))
@@ -182,7 +187,7 @@ def _counted(video, stage: str, progress):
             progress(stage, t + 1, n)
 
 
-def _regions(video, library, cache, boxes, user_boxes, config, progress) -> Regions:
+def _regions(video, library, cache, boxes, user, config, progress) -> Regions:
     n, size = len(video), video.size
     if boxes is not None:
         boxes = np.asarray(boxes, dtype=np.float64)
@@ -194,10 +199,12 @@ def _regions(video, library, cache, boxes, user_boxes, config, progress) -> Regi
     config = config or RegionConfig()
     anchors = {f: (np.asarray(ks[0].box, float), "keyframe")
                for f, ks in own_keyframes(library, video.path).items()}
-    for f, box in (user_boxes or {}).items():
+    for f, anchor in user.items():
         if not 0 <= f < n:
             raise ValueError(f"a box is given for frame {f}, outside 0..{n - 1}")
-        anchors[int(f)] = (person_to_region(box)[0], "user")
+        if not np.all(np.isfinite(anchor[0])):
+            raise ValueError(f"the box given for frame {f} is not finite: {anchor[0]}")
+        anchors[f] = anchor  # the user's box wins over a key frame's
     key = digest("regions", sorted((f, a[0].round(2).tolist(), a[1])
                                    for f, a in anchors.items()), repr(config))
     if cache:

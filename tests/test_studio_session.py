@@ -65,6 +65,32 @@ def test_bad_edits_name_the_problem_and_change_nothing(session):
     assert len(session.undo_stack) == 1
 
 
+def test_a_drawn_region_anchors_the_region_tracker(session, tmp_path):
+    from kfstudio.analysis import analyse
+    from kfstudio.io.library import read_library
+    from kfstudio.track.pipeline import PipelineOptions
+
+    session.edit("set_region", frame=5, box=[100, 40, 260, 330])
+    assert session.regions() == {5: [100.0, 40.0, 260.0, 330.0]}
+    with pytest.raises(ValueError, match="too small"):
+        session.edit("set_region", frame=6, box=[10, 10, 11, 11])
+    session.undo()
+    assert session.regions() == {}
+    session.redo()
+    again = Session(VIDEO, session.project)  # journaled and restored
+    assert again.regions() == {5: [100.0, 40.0, 260.0, 330.0]}
+    again.close()
+    trimmed = tmp_path / "short.mp4"
+    from kfstudio.io import write_video
+
+    with open_video(VIDEO) as v:
+        write_video(trimmed, (v[i] for i in range(12)), v.fps, v.size)
+    lib = read_library(SAMPLE / "library.kfl")
+    a = analyse(trimmed, lib, PipelineOptions(prune=False), user_regions=session.regions())
+    assert a.regions.source_names()[5] == "user"
+    np.testing.assert_allclose(a.boxes[5], [100, 40, 260, 330], atol=0.02)
+
+
 def test_a_killed_process_loses_nothing_journaled(tmp_path):
     s = Session(VIDEO, tmp_path / "p")
     s.edit("add_keyframe", frame=38, name="start", half="upper")

@@ -32,6 +32,9 @@ from .view import (
     skeleton_segments,
 )
 
+# the region's outline says where it came from
+REGION_COLOURS = {"keyframe": (40, 220, 40), "user": (60, 140, 255), "detected": (255, 160, 0),
+                  "tracked": (255, 255, 0), "template": (160, 160, 160), "none": (160, 160, 160)}
 PROV_COLOURS = {"none": (128, 128, 128), "keyframe": (40, 220, 40), "matched": (255, 80, 60),
                 "user": (60, 160, 255)}
 CURVE_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
@@ -185,6 +188,8 @@ class Studio:
                 box = self._box(t, spec)
                 self.n_roi.points = box_segments(v, box) if box is not None else np.zeros(
                     (0, 2, 3), np.float32)
+                self.n_roi.colors = np.tile(np.array(REGION_COLOURS[self._box_source(t, spec)],
+                                                     np.uint8), (len(self.n_roi.points), 2, 1))
                 self.n_quads.points = self._quad_segments(t)
                 self.n_sil.points = (polyline_segments(v, spec["silhouette"], spec["closed"])
                                      if spec else np.zeros((0, 2, 3), np.float32))
@@ -197,9 +202,21 @@ class Studio:
     def _box(self, t, spec):
         if spec and spec.get("box"):
             return spec["box"]
+        drawn = self.session.regions().get(t)
+        if drawn is not None:
+            return drawn
         if self.analysis is not None:
             return self.analysis.boxes[t]
         return None
+
+    def _box_source(self, t, spec) -> str:
+        if spec and spec.get("box"):
+            return "keyframe"
+        if t in self.session.regions():
+            return "user"
+        if self.analysis is not None:
+            return self.analysis.regions.source_names()[t]
+        return "none"
 
     def _quad_segments(self, t):
         if self.analysis is None or self.analysis.quads is None or not self.gui.show_quads.value:
@@ -253,6 +270,12 @@ class Studio:
                     lines.append(f"{half}: {self.result.keyframe_names[k]}, distance {d:.2f}")
             conf = self.result.joints[t, :, 3]
             lines.append(f"mean confidence {float(conf.mean()):.2f}")
+        if self.analysis is not None:
+            r = self.analysis.regions
+            lines.append(f"region: {r.source_names()[t]}, confidence "
+                         f"{float(r.confidence[t]):.2f}")
+            if self.analysis.results.n_edges[t].max() == 0:
+                lines.append("**no edge points in the region**: no distance on this frame")
         if "user" in prov:
             lines.append(f"{prov.count('user')} joints corrected by you")
         return "  \n".join(lines)
@@ -380,10 +403,16 @@ class Studio:
             self.session.edit("erase_edges", name=spec["name"], box=box)
 
     def _on_shift_rect(self, ev) -> None:
+        """Shift-drag: the key frame's region, or on any other frame a region that anchors
+        the region tracker there (no key frame is made)."""
         spec = self.current_keyframe()
         box = self._rect_pixels(ev)
-        if spec and box:
+        if not box:
+            return
+        if spec:
             self.session.edit("set_box", name=spec["name"], box=box)
+        else:
+            self.session.edit("set_region", frame=self.frame, box=box)
 
     def _drag_handler(self, j: int):
         async def on_drag(ev) -> None:
@@ -454,7 +483,9 @@ class Studio:
                     raise Cancelled
                 gui.progress.value = 100.0 * done / max(total, 1)
                 if note:
-                    note.body = f"{done} of {total} frames"
+                    stage_name = {"region": "following the person", "body": "head and body",
+                                  "match": "matching"}.get(stage, stage)
+                    note.body = f"{stage_name}: {done} of {total} frames"
 
             def partial(frames, dist, columns) -> None:
                 with self.lock:
@@ -465,7 +496,7 @@ class Studio:
             options = PipelineOptions(prune=self.level != "transfer")
             analysis = analyse(self.session.video, library, options, workers=self.workers,
                                cache_dir=self.session.project / "cache", progress=progress,
-                               partial=partial)
+                               partial=partial, user_regions=self.session.regions())
             if note:
                 note.body = "locating joints"
             result = track(analysis, library, level=self.level)
@@ -481,7 +512,10 @@ class Studio:
             self.redraw_curves()
             self.redraw()
             if note:
-                note.title, note.body = "Matching done", f"{len(detections)} detections"
+                empty = len(analysis.empty_frames())
+                note.title = "Matching done"
+                note.body = (f"{len(detections)} detections; {empty} frames without edge "
+                             "points in the region" if empty else f"{len(detections)} detections")
         except Cancelled:
             if note:
                 note.title, note.body = "Matching cancelled", "results so far are kept"

@@ -191,6 +191,11 @@ class Session:
             return {int(f): {int(j): v for j, v in c.items()}
                     for f, c in self.state["corrections"].items()}
 
+    def regions(self) -> dict[int, list[float]]:
+        """Regions of interest the user drew on frames that are not key frames."""
+        with self.lock:
+            return {int(f): list(b) for f, b in self.state.get("regions", {}).items()}
+
     def library(self, image_of) -> Library:
         """The key frames as a Library; ``image_of(frame)`` gives a frame's image (BGR)."""
         out = []
@@ -310,6 +315,21 @@ def op_correct_joint(s: Session, st: dict, frame: int, joint: int, x: float, y: 
 
 def op_clear_correction(s: Session, st: dict, frame: int) -> None:
     st["corrections"].pop(str(int(frame)), None)
+
+
+def op_set_region(s: Session, st: dict, frame: int, box) -> None:
+    """The region of interest of a frame that is not a key frame: an anchor of the region
+    tracker (it fixes that frame's region without making a key frame)."""
+    x0, y0, x1, y1 = (float(v) for v in box)
+    if not all(np.isfinite([x0, y0, x1, y1])) or x1 - x0 < 4 or y1 - y0 < 4:
+        raise ValueError(f"the region of interest is too small: {box}")
+    if int(frame) < 0:
+        raise ValueError(f"frame must be >= 0, got {frame}")
+    st.setdefault("regions", {})[str(int(frame))] = [x0, y0, x1, y1]
+
+
+def op_clear_region(s: Session, st: dict, frame: int) -> None:
+    st.setdefault("regions", {}).pop(str(int(frame)), None)
 
 
 def op_import_keyframes(s: Session, st: dict, file: str, names: list[str]) -> None:
