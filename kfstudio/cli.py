@@ -82,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     synth.add_argument("--out", required=True, help="output folder")
     synth.add_argument("--seconds", type=float, default=10.0)
+    synth.add_argument("--slow", type=float, default=1.0,
+                       help="slow motion: 0.3 plays the motion at 0.3x speed (default 1)")
     synth.add_argument("--seed", type=int, default=0)
     synth.add_argument("--motion", default="procedural",
                        help="procedural, or penn:ID for a Penn Action stroke (needs shared data)")
@@ -123,7 +125,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     try:
         truth = make_sequence(args.out, seconds=args.seconds, seed=args.seed,
                               motion=args.motion, size=_parse_size(args.size), strokes=strokes,
-                              pan=args.pan, jitter=args.jitter, noise=args.noise)
+                              pan=args.pan, jitter=args.jitter, noise=args.noise,
+                              slow=args.slow)
     except DataMissing as exc:
         raise CliError(f"--motion {args.motion}: {exc}") from None
     except ValueError as exc:

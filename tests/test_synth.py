@@ -92,6 +92,18 @@ def test_strokes_follow_the_requested_order_and_timing():
     assert np.all(np.diff(starts) >= 25 * 1.2)  # a stroke lasts about 1.5 s at 25 fps
 
 
+def test_slow_motion_stretches_the_motion_and_its_events():
+    from kfstudio.synth.sequence import slowed
+
+    rng = np.random.default_rng(1)
+    m = procedural_tennis(6, rng, strokes=["forehand"])
+    s = slowed(m, 0.25)
+    assert len(s.joints) == 4 * (len(m.joints) - 1) + 1
+    np.testing.assert_allclose(s.joints[::4], m.joints)  # the original frames are kept
+    np.testing.assert_allclose(s.joints[2], (m.joints[0] + m.joints[1]) / 2)
+    assert [f for f, _ in s.events] == [4 * f for f, _ in m.events]
+
+
 def test_truth_errors_name_the_problem(tmp_path):
     p = tmp_path / "t.json"
     p.write_text("{nope")

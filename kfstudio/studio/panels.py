@@ -12,7 +12,8 @@ frame); drag a joint to move it; in *silhouette* mode click adds a vertex, alt-c
 the nearest; in *erase* mode drag a box to erase background edges; shift-drag sets the
 region of interest (on a key frame its own; on any other frame an anchor that the region
 tracker follows from, without making a key frame; its outline: green key frame, blue yours,
-orange detected, yellow tracked); click the curve strip to jump to a frame. Wheel zooms, right-drag pans.
+orange detected, yellow tracked); click the curve strip to jump to a frame. Wheel zooms,
+right-drag pans.
 
 **Keys** — J / L: previous / next frame; page up / page down: 10 frames; K: play / pause;
 B / N: previous / next key frame; F / G: previous / next detection; V: worst frame by

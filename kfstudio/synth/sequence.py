@@ -3,33 +3,56 @@ what ``kfstudio synth`` writes, callable without the command line."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..io.sequence import write_sequence
 from ..io.truth import Truth
-from .motion import SKELETON, procedural_tennis, retarget_penn
+from .motion import SKELETON, Motion, procedural_tennis, retarget_penn
 from .render import RenderOptions, render_sequence
 
 FPS = 25.0
 
 
+def slowed(moves: Motion, slow: float) -> Motion:
+    """The motion played at ``slow`` x its speed: 1 / slow times as many frames, joints
+    interpolated between the original ones, events moved."""
+    src = np.arange(len(moves.joints))
+    n = int(np.floor((len(src) - 1) / slow)) + 1
+    t = np.arange(n) * slow
+    joints = np.stack([np.column_stack([np.interp(t, src, moves.joints[:, j, c])
+                                        for c in range(2)])
+                       for j in range(moves.joints.shape[1])], axis=1)
+    events = tuple((int(np.ceil(f / slow)), name) for f, name in moves.events
+                   if f / slow < n)
+    return replace(moves, joints=joints, events=events)
+
+
 def make_sequence(out, *, seconds: float = 10.0, seed: int = 0, motion: str = "procedural",
                   size: tuple[int, int] = (480, 360), strokes: list[str] | None = None,
                   pan: float = 30.0, jitter: float = 0.5, noise: float = 3.0,
-                  progress: bool = True) -> Truth:
+                  slow: float = 1.0, progress: bool = True) -> Truth:
     """Render and write a sequence; its truth.
 
     ``motion``: "procedural" (standby and ``strokes``, e.g. ["forehand", "backhand"];
     default random) or "penn:ID" (a Penn Action stroke retargeted; needs the shared data,
     else ``DataMissing``). The seed decides the strokes, clothes, court clutter and noise.
+    ``slow``: slow motion, e.g. 0.3 plays the motion at 0.3x (every frame advances 0.3 of a
+    frame's time, at the same frame rate; a procedural clip keeps ``seconds``, a Penn
+    stroke lasts 1 / slow times as long).
     """
+    if not 0.05 <= slow <= 1.0:
+        raise ValueError(f"slow must be in [0.05, 1], got {slow}")
+    if seconds <= 0:
+        raise ValueError(f"seconds must be > 0, got {seconds}")
     w, h = size
     height, centre = 0.55 * h, (w / 2, 0.55 * h)
     rng = np.random.default_rng(seed)
     if motion == "procedural":
-        moves = procedural_tennis(seconds, rng, height=height, centre=centre, strokes=strokes)
+        moves = procedural_tennis(seconds * slow, rng, height=height, centre=centre,
+                                  strokes=strokes)
         source = {"kind": "synthetic", "motion": "procedural", "seed": seed}
     elif motion.startswith("penn:"):
         from ..io.shared import read_penn
@@ -45,6 +68,8 @@ def make_sequence(out, *, seconds: float = 10.0, seed: int = 0, motion: str = "p
                   "seed": seed}
     else:
         raise ValueError(f"motion must be procedural or penn:ID, got {motion!r}")
+    if slow != 1.0:
+        moves = slowed(moves, slow)
     options = RenderOptions(width=w, height=h, pan_px=pan, jitter_px=jitter, noise=noise,
                             person_height=height)
     frames = render_sequence(moves, options, seed)
