@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -276,7 +277,8 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
             if partial:
                 partial(fr, np.stack([r[0] for r in res]), ids)
 
-        res = match_frames(video_path, sub, boxes, options, frames=frames.tolist(),
+        res = match_frames(functools.partial(open_video, str(video_path)), sub, boxes, options,
+                           frames=frames.tolist(),
                            workers=workers, quads=quads, progress=tick, partial=chunk)
         n_edges[frames] = res.n_edges
         for col, i in enumerate(ids):
@@ -293,23 +295,26 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
 def track(analysis: Analysis, library: Library, markov: bool = False,
           score: str = "residual", level: str = "full",
           config: LocaliseConfig | None = None, fuse: bool = True,
-          fusion: FusionConfig | None = None) -> Track:
+          fusion: FusionConfig | None = None, workers: int = 1,
+          progress: Callable[[str, int, int], None] | None = None) -> Track:
     """The track of an analysed video; ``level`` chain or full smooths the transferred
-    joints with the chain prior (full: with colour), reading the video once more; ``fuse``
-    then fuses each joint over time with its optical flow (``track.temporal``)."""
+    joints with the chain prior (full: with colour) across ``workers`` processes; ``fuse``
+    then fuses each joint over time with its optical flow (``track.temporal``).
+    ``progress(stage, done, total)`` reports the stages "chain" and "fuse"."""
     check_level(level)
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
                     score=score)
     if level in ("chain", "full"):
-        with open_video(analysis.video) as video:
-            smoothed = refine_track_joints(iter(video), t.joints, t.chosen, t.halves,
-                                           t.provenance, library, analysis.boxes,
-                                           config or LocaliseConfig(), colour=level == "full")
+        tick = (lambda done, total: progress("chain", done, total)) if progress else None
+        smoothed = refine_track_joints(functools.partial(open_video, analysis.video), t.joints,
+                                       t.chosen, t.halves, t.provenance, library,
+                                       analysis.boxes, config or LocaliseConfig(),
+                                       colour=level == "full", workers=workers, progress=tick)
         t = replace(t, joints=smoothed.astype(np.float32), meta=dict(t.meta))
     if fuse:
-        fused, _ = fuse_joints(lambda: _frames(analysis.video), t.joints, t.provenance,
-                               analysis.boxes, fusion)
+        fused, _ = fuse_joints(lambda: _frames(analysis.video, "fuse", progress), t.joints,
+                               t.provenance, analysis.boxes, fusion)
         t = replace(t, joints=fused.astype(np.float32), meta=dict(t.meta))
     regions = analysis.regions
     t.meta.update({"width": analysis.size[0], "height": analysis.size[1], "localise": level,
@@ -322,9 +327,9 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     return t
 
 
-def _frames(path):
+def _frames(path, stage: str, progress):
     with open_video(path) as video:
-        yield from video
+        yield from _counted(video, stage, progress)
 
 
 def stroke_keyframes(library: Library, name: str) -> tuple[list[int], list[int]]:

@@ -38,7 +38,8 @@ def track_one(video: str, library_path: str, out: str, options, workers: int = 1
     analysis = analyse(video, library, options, workers=workers,
                        cache_dir=Path(out).parent / ".kfstudio-cache", config=config,
                        user_boxes=read_boxes(boxes) if boxes else None, region=region)
-    write_track(out, track(analysis, library, level=level, config=config, fuse=fuse))
+    write_track(out, track(analysis, library, level=level, config=config, fuse=fuse,
+                           workers=workers))
     return out
 
 

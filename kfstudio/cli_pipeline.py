@@ -190,8 +190,13 @@ def _cmd_track(args) -> int:
 
     library = read_library(args.library)
     library, analysis = _analyse(args, library)
-    result = track(analysis, library, markov=args.markov, score=args.score,
-                   level=args.localise, config=_config(args), fuse=not args.no_fuse)
+    update, close = _stages(Path(args.video).name)
+    try:
+        result = track(analysis, library, markov=args.markov, score=args.score,
+                       level=args.localise, config=_config(args), fuse=not args.no_fuse,
+                       workers=args.workers, progress=update)
+    finally:
+        close()
     write_track(args.out, result)
     conf = result.joints[:, :, 3]
     print(f"tracked {result.n_frames} frames -> {args.out} (mean joint confidence "

@@ -109,6 +109,16 @@ def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analys
     np.testing.assert_allclose(again.results.joints, fresh.results.joints)
 
 
+def test_the_chain_pass_in_processes_equals_one_process(clip, analysed):
+    library, result = analysed
+    stages = []
+    one = track(result, library, level="full", fuse=False)
+    two = track(result, library, level="full", fuse=False, workers=2,
+                progress=lambda stage, done, total: stages.append((stage, done, total)))
+    np.testing.assert_array_equal(one.joints, two.joints)
+    assert stages and stages[-1][0] == "chain" and stages[-1][1] == stages[-1][2]
+
+
 def test_cli_track_with_boxes_reports_the_region(clip, tmp_path, capsys):
     truth = read_truth(clip / "truth.json")
     boxes = tmp_path / "boxes.csv"

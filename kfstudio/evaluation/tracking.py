@@ -90,7 +90,7 @@ def run_methods(case: Case, cache: str, workers: int,
     def add(name: str, analysis: Analysis, t_match: float, level: str,
             score: str = "residual", fuse: bool = False):
         t0 = time.perf_counter()
-        t = track(analysis, lib, level=level, score=score, fuse=fuse)
+        t = track(analysis, lib, level=level, score=score, fuse=fuse, workers=workers)
         runs[name] = MethodRun(t.joints, t_match + time.perf_counter() - t0)
         log(f"  {case.name}: {name} done")
         return t

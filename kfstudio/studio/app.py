@@ -484,7 +484,8 @@ class Studio:
                 gui.progress.value = 100.0 * done / max(total, 1)
                 if note:
                     stage_name = {"region": "following the person", "body": "head and body",
-                                  "match": "matching"}.get(stage, stage)
+                                  "match": "matching", "chain": "locating joints",
+                                  "fuse": "fusing over time"}.get(stage, stage)
                     note.body = f"{stage_name}: {done} of {total} frames"
 
             def partial(frames, dist, columns) -> None:
@@ -499,7 +500,8 @@ class Studio:
                                partial=partial, user_regions=self.session.regions())
             if note:
                 note.body = "locating joints"
-            result = track(analysis, library, level=self.level)
+            result = track(analysis, library, level=self.level, workers=self.workers,
+                           progress=progress)
             try:
                 det = detect(analysis, library)["detections"]
                 detections = [d["frame"] for d in det]

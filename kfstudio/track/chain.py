@@ -13,7 +13,7 @@ observation), and a share propagated through the link prior (see ``smoother``).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -22,6 +22,7 @@ from scipy.stats import multivariate_normal
 from ..model import PROVENANCE, Keyframe, Library, Skeleton
 from .config import LocaliseConfig
 from .keyframes import half_joints
+from .pool import map_chunks
 from .smoother import smooth
 
 PROFILE_SAMPLES = 12
@@ -164,27 +165,58 @@ def refine_joints(image: np.ndarray, keyframe: Keyframe, skeleton: Skeleton, ids
     return out
 
 
-def refine_track_joints(frames: Iterable[np.ndarray], joints: np.ndarray, chosen: np.ndarray,
+def refine_track_joints(open_frames: Callable, joints: np.ndarray, chosen: np.ndarray,
                         halves, provenance: np.ndarray, library: Library, boxes: np.ndarray,
-                        cfg: LocaliseConfig, *, colour: bool) -> np.ndarray:
+                        cfg: LocaliseConfig, *, colour: bool, workers: int = 1,
+                        progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """(N, J, 4) joints after the chain prior: every matched frame and half is smoothed with
     its chosen key frame; key frames' and users' joints are kept as they are.
 
-    Frame t uses the generator seeded (cfg.seed, t), so any frame can be recomputed alone.
+    ``open_frames()`` returns a random-access reader of the video (picklable). Frames are
+    independent (frame t uses the generator seeded (cfg.seed, t)), so they run in chunks
+    across ``workers`` processes with the same result as one; ``progress(done, total)``.
     """
     out = np.array(joints, dtype=np.float64)
-    sk = library.skeleton
+    n = len(out)
     matched = PROVENANCE.index("matched")
-    for t, image in enumerate(frames):
-        if t >= len(out):
-            break
+    todo = [t for t in range(n) if (provenance[t] == matched).any()
+            and (np.asarray(chosen[t]) >= 0).any()]
+    size = 16
+    chunks = [todo[s : s + size] for s in range(0, len(todo), size)]
+    args = [(c, out[c], np.asarray(chosen)[c], np.asarray(provenance)[c],
+             np.asarray(boxes)[c]) for c in chunks]
+    finished = [0]
+
+    def done(i: int, res: np.ndarray) -> None:
+        out[chunks[i]] = res
+        finished[0] += len(chunks[i])
+        if progress:
+            progress(finished[0], len(todo))
+
+    map_chunks(open_frames, _refine_chunk, args, workers=workers, init=_chain_init,
+               init_args=(library, tuple(halves), cfg, colour), done=done)
+    return out
+
+
+def _chain_init(worker: dict, library: Library, halves: tuple, cfg: LocaliseConfig,
+                colour: bool) -> None:
+    worker["chain"] = (library, halves, cfg, colour)
+
+
+def _refine_chunk(worker: dict, frames, joints, chosen, provenance, boxes) -> np.ndarray:
+    library, halves, cfg, colour = worker["chain"]
+    reader, sk = worker["frames"], library.skeleton
+    matched = PROVENANCE.index("matched")
+    out = np.array(joints, dtype=np.float64)
+    for i, t in enumerate(frames):
+        image = reader[int(t)]
         image = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
         for h, half in enumerate(halves):
-            k = int(chosen[t, h])
-            ids = [j for j in half_joints(sk, half) if provenance[t, j] == matched]
+            k = int(chosen[i, h])
+            ids = [j for j in half_joints(sk, half) if provenance[i, j] == matched]
             if k < 0 or not ids:
                 continue
-            rng = np.random.default_rng((cfg.seed, t, h))
-            out[t] = refine_joints(image, library.keyframes[k], sk, ids, out[t], boxes[t], cfg,
+            rng = np.random.default_rng((cfg.seed, int(t), h))
+            out[i] = refine_joints(image, library.keyframes[k], sk, ids, out[i], boxes[i], cfg,
                                    colour=colour, rng=rng)
     return out

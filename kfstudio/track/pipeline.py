@@ -3,10 +3,8 @@ choose key frames, transfer joints (paper sections 3, 4 and 5.1)."""
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +16,7 @@ from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
 from .config import LocaliseConfig
 from .keyframes import half_joints
+from .pool import map_chunks
 from .transfer import transfer
 
 MATCHERS = ("order", "shape-context", "chamfer")
@@ -155,63 +154,45 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
 
 
 # -- process pool ---------------------------------------------------------------------------
-_WORKER: dict = {}
+def _prepare(worker: dict, library: Library, options: PipelineOptions) -> None:
+    worker["prep"] = PreparedLibrary(library, options)
 
 
-def _init_worker(video_path: str, library: Library, options: PipelineOptions) -> None:
-    from ..io.video import open_video
-
-    _WORKER["video"] = open_video(video_path)
-    _WORKER["prep"] = PreparedLibrary(library, options)
-
-
-def _run_chunk(frames: Sequence[int], boxes: np.ndarray, quads):
-    video, prep = _WORKER["video"], _WORKER["prep"]
+def _run_chunk(worker: dict, frames: Sequence[int], boxes: np.ndarray, quads):
+    video, prep = worker["frames"], worker["prep"]
     quads = [None] * len(frames) if quads is None else quads
     return [process_frame(video[int(f)], b, prep, q)
             for f, b, q in zip(frames, boxes, quads, strict=True)]
 
 
-def match_frames(video_path, library: Library, boxes: np.ndarray, options: PipelineOptions, *,
-                 frames: Sequence[int] | None = None, workers: int = 1, quads=None,
-                 progress: Callable[[int], None] | None = None,
+def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
+                 options: PipelineOptions, *, frames: Sequence[int] | None = None,
+                 workers: int = 1, quads=None, progress: Callable[[int], None] | None = None,
                  partial: Callable[[list, list], None] | None = None) -> FrameResults:
     """Match ``frames`` (default: all) of a video to every key frame, in a process pool.
 
-    ``quads`` (N, 2, 4, 2): head/body quadrangles per frame for pruning (None: no pruning).
-    ``progress(n)`` is called after each chunk of n frames and ``partial(frames, results)``
-    with its per-frame results; an exception raised by either cancels the run (the pool's
-    pending chunks are dropped).
+    ``open_frames()`` returns a random-access reader of the video (picklable: each worker
+    opens its own). ``quads`` (N, 2, 4, 2): head/body quadrangles per frame for pruning
+    (None: no pruning). ``progress(n)`` is called after each chunk of n frames and
+    ``partial(frames, results)`` with its per-frame results; an exception raised by either
+    cancels the run (the pool's pending chunks are dropped).
     """
     frames = list(range(len(boxes))) if frames is None else list(frames)
     quads = None if quads is None or not options.prune else np.asarray(quads)
     chunk = 16
     chunks = [frames[s : s + chunk] for s in range(0, len(frames), chunk)]
+    args = [(c, boxes[c], None if quads is None else quads[c]) for c in chunks]
     out = []
-    def done(c, res) -> None:
+
+    def done(i: int, res) -> None:
         out.extend(res)
         if partial:
-            partial(c, res)
+            partial(chunks[i], res)
         if progress:
-            progress(len(c))
+            progress(len(chunks[i]))
 
-    if workers <= 1:
-        _init_worker(str(video_path), library, options)
-        for c in chunks:
-            done(c, _run_chunk(c, boxes[c], None if quads is None else quads[c]))
-    else:
-        # spawn, not fork: forking a process that runs threads (the histogram kernel's
-        # pool, a Dask client, the studio's server) can deadlock the children
-        ctx = multiprocessing.get_context("spawn")
-        pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                   initargs=(str(video_path), library, options))
-        try:
-            futures = [pool.submit(_run_chunk, c, boxes[c], None if quads is None else quads[c])
-                       for c in chunks]
-            for c, fut in zip(chunks, futures, strict=True):
-                done(c, fut.result())
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+    map_chunks(open_frames, _run_chunk, args, workers=workers, init=_prepare,
+               init_args=(library, options), done=done)
     return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)))
 
 

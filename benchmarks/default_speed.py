@@ -1,0 +1,76 @@
+"""Cost of the default path per frame, stage by stage, against Lucas-Kanade in the same run.
+
+    .venv/bin/python benchmarks/default_speed.py [--workers 2] [--frames N]
+
+Runs kfstudio's default (region, head/body quadrangles, matching, chain pass with colour,
+temporal fusion) on the shipped sample with a cold cache, timing each stage by its progress
+reports, then pyramidal Lucas-Kanade from frame 0 on the same frames (the cheapest
+baseline a user would pick) and prints ms per frame and the ratio to it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kfstudio.analysis import analyse, track
+from kfstudio.evaluation.cases import trimmed
+from kfstudio.io import open_video, read_truth
+from kfstudio.io.library import read_library
+from kfstudio.track.baselines import lucas_kanade
+from kfstudio.track.pipeline import PipelineOptions
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
+
+
+class StageClock:
+    """Seconds between the first and last report of each stage."""
+
+    def __init__(self) -> None:
+        self.start: dict[str, float] = {}
+        self.end: dict[str, float] = {}
+        self.mark = time.perf_counter()
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if stage not in self.start:
+            self.start[stage] = self.mark  # the stage began when the one before ended
+        self.end[stage] = self.mark = now
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--frames", type=int, default=300)
+    args = parser.parse_args()
+    library = read_library(SAMPLE / "library.kfl")
+    with tempfile.TemporaryDirectory() as tmp:
+        video, _ = trimmed(SAMPLE, Path(tmp) / "clip", args.frames)
+        n = read_truth(Path(tmp) / "clip" / "truth.json").n_frames
+        clock = StageClock()
+        t0 = time.perf_counter()
+        a = analyse(video, library, PipelineOptions(), workers=args.workers,
+                    cache_dir=Path(tmp) / "cache", progress=clock)
+        clock.mark = time.perf_counter()
+        t = track(a, library, workers=args.workers, progress=clock)
+        total = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        with open_video(video) as v:
+            lucas_kanade(iter(v), np.column_stack([t.joints[0, :, :2], np.ones((14, 2))]))
+        lk = time.perf_counter() - t0
+    print(f"{n} frames of the sample, {args.workers} workers, cold cache")
+    for stage in clock.start:
+        ms = 1000 * (clock.end[stage] - clock.start[stage]) / n
+        print(f"  {stage:8s} {ms:7.1f} ms/frame")
+    print(f"  {'total':8s} {1000 * total / n:7.1f} ms/frame (choosing key frames, writing "
+          "and the gaps between stages included)")
+    print(f"  Lucas-Kanade from frame 0: {1000 * lk / n:.1f} ms/frame; kfstudio default / LK = "
+          f"{total / lk:.0f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""Work over a video's frames in a process pool: each worker opens its own reader (from a
+picklable factory, so this package never opens files itself) and runs chunks of frames.
+
+spawn, not fork: forking a process that runs threads (the histogram kernel's pool, a Dask
+client, the studio's server) can deadlock the children.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+WORKER: dict = {}  # per process: "frames" (the reader) and what the job's init put there
+
+
+def _init(open_frames: Callable, init: Callable | None, init_args: tuple) -> None:
+    WORKER.clear()
+    WORKER["frames"] = open_frames()
+    if init is not None:
+        init(WORKER, *init_args)
+
+
+def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
+               workers: int = 1, init: Callable | None = None, init_args: tuple = (),
+               done: Callable[[int, object], None] | None = None) -> list:
+    """``fn(WORKER, *chunk)`` for every chunk, in order; ``done(i, result)`` as each
+    finishes (an exception it raises cancels the pending chunks).
+
+    open_frames: returns a random-access reader of the video's frames (reader[t]).
+    init: ``init(WORKER, *init_args)`` once per process (e.g. prepare the key frames).
+    """
+    out = []
+    if workers <= 1:
+        _init(open_frames, init, init_args)
+        for i, c in enumerate(chunks):
+            out.append(fn(WORKER, *c))
+            if done:
+                done(i, out[-1])
+        return out
+    ctx = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
+                               initargs=(open_frames, init, init_args))
+    try:
+        futures = [pool.submit(_call, fn, c) for c in chunks]
+        for i, fut in enumerate(futures):
+            out.append(fut.result())
+            if done:
+                done(i, out[-1])
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return out
+
+
+def _call(fn: Callable, chunk: tuple):
+    return fn(WORKER, *chunk)
