@@ -118,15 +118,23 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
     assert res["run"]["mode"] == "quick" and res["run"]["seconds"] > 0
     shared = shared_data_dir() is not None
     cases = set(res["tracking"])
-    assert {"sample", "pose2sim cam01"} <= cases
+    assert {"sample", "pose2sim cam01", "pose2sim cam01 panned"} <= cases
     assert any(c.startswith("penn ") for c in cases) == shared
     if not shared:
         assert "Penn Action strokes" in res["skipped"]
-    base = set(METHOD_HELP) - {GIVEN}
+    own_only = {"anchored Lucas-Kanade", "linear interpolation"}  # need own key frames
+    base = set(METHOD_HELP) - {GIVEN} - own_only
     for name, fig in res["tracking"].items():
         methods = fig["methods"]
         assert base <= set(methods), name
         assert (GIVEN in methods) == name.startswith("penn ")
+        assert (own_only <= set(methods)) == (not name.startswith("penn ")), name
+        region = fig["region"]
+        assert 0.0 <= region["iou_mean"] <= 1.0 and 0.0 <= region["iou_share_07"] <= 1.0
+        assert sum(region["sources"].values()) == fig["n_frames"]
+        assert region["empty_frames"] >= 0
+        assert fig["confidence"]["spearman"] is None or -1 <= fig["confidence"]["spearman"] <= 1
+        assert isinstance(fig["tuned_on"], bool)
         assert 0 < fig["frames"] <= fig["n_frames"]
         for m, row in methods.items():
             for key in ("pck10_upper", "pck20_upper", "pck10_lower", "pck20_lower"):
