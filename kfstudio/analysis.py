@@ -23,7 +23,13 @@ from .track.pipeline import (
     match_frames,
     score_table,
 )
-from .track.recognise import detect_strokes, find_minima, stroke_length
+from .track.recognise import (
+    detect_strokes,
+    find_minima,
+    finite_curve,
+    stroke_length,
+    stroke_score,
+)
 from .track.region import (
     REGION_SOURCES,
     RegionConfig,
@@ -334,12 +340,20 @@ def _frames(path, stage: str, progress):
 
 def stroke_keyframes(library: Library, name: str) -> tuple[list[int], list[int]]:
     """Library indices and frame offsets of the stroke that key frame ``name`` starts: the
-    key frames of its body half taken from the same source, in library order."""
+    key frames of its body half taken from the same source, in library order, mirrored
+    when ``name`` is (a mirrored stroke is its key frames' mirror images)."""
     first = library.get(name)
     idx = [i for i, k in enumerate(library.keyframes)
-           if k.half == first.half and k.source == first.source and not k.mirrored
-           and k.frame >= first.frame]
+           if k.half == first.half and k.source == first.source
+           and k.mirrored == first.mirrored and k.frame >= first.frame]
     return idx, [library.keyframes[i].frame - first.frame for i in idx]
+
+
+def _evidence(score: np.ndarray) -> float:
+    """How well a stroke fits the video at its best frames (lower is better): the mean of
+    the lowest 1% of its aligned score (at least 3 frames)."""
+    c = np.sort(finite_curve(score))
+    return float(c[: max(3, len(c) // 100)].mean())
 
 
 def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
@@ -347,26 +361,47 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
     """Detections of the start of the stroke that ``keyframe`` (default: the first) begins.
 
     With ``single`` the paper's rule: minima of that key frame's own curve; otherwise the
-    stroke's key frames together (``detect_strokes``). ``score`` "own" uses the matcher's
-    own cost, "residual" the translation residual, "combined" both.
+    stroke's key frames together at the best time scale (``detect_strokes``), each
+    detection with its robust z, speed and confidence. When the library holds the stroke's
+    mirror images too (``--mirror``), the stroke or its mirror is chosen per video by the
+    better fit (``mirrored`` in the result); naming a mirrored key frame uses it alone.
+    ``score`` "own" uses the matcher's own cost, "residual" the translation residual,
+    "combined" both.
     """
-    name = keyframe or library.keyframes[0].name
+    names = library.names()
+    name = keyframe or next((k.name for k in library.keyframes if not k.mirrored), names[0])
     library.get(name)  # a clear error for an unknown name
-    col = library.names().index(name)
     table = score_table(analysis.results, score)
-    idx, offsets = stroke_keyframes(library, name)
-    if single or len(idx) < 2:
-        frames = find_minima(table[:, col], min_separation=stroke_length(
-            [library.keyframes[i].frame for i in idx]))
-    else:
-        frames, _ = detect_strokes(table[:, idx], offsets)
+    candidates = [name]
+    if not library.get(name).mirrored and f"{name}_mirrored" in names:
+        candidates.append(f"{name}_mirrored")
+    best = None
+    for cand in candidates:
+        idx, offsets = stroke_keyframes(library, cand)
+        col = names.index(cand)
+        if single or len(idx) < 2:
+            curve = table[:, col]
+            frames = find_minima(curve, min_separation=stroke_length(
+                [library.keyframes[i].frame for i in idx]))
+            found = [{"frame": int(f)} for f in frames]
+        else:
+            strokes = detect_strokes(table[:, idx], offsets)
+            curve = stroke_score(table[:, idx], offsets)[0]
+            found = [{"frame": int(f), "score": round(float(z), 3),
+                      "speed": round(float(v), 3), "confidence": round(float(c), 4)}
+                     for f, z, v, c in zip(strokes.frames, strokes.score, strokes.speed,
+                                           strokes.confidence, strict=True)]
+        fit = _evidence(curve)
+        if best is None or fit < best[0]:
+            best = (fit, cand, col, found)
+    _, chosen, col, found = best
+    for d in found:
+        d.update({"keyframe": chosen, "distance": float(analysis.results.distances[d["frame"],
+                                                                                  col])})
     curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
-              for i, n in enumerate(library.names())}
-    return {"keyframe": name, "score": score,
-            "detections": [{"frame": int(f), "keyframe": name,
-                            "distance": float(analysis.results.distances[f, col])}
-                           for f in frames],
-            "curves": curves}
+              for i, n in enumerate(names)}
+    return {"keyframe": chosen, "score": score, "mirrored": chosen != name,
+            "detections": found, "curves": curves}
 
 
 def distance_matrix(video_path, analysis: Analysis, library: Library, frames: range, *,

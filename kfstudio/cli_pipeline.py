@@ -179,8 +179,14 @@ def _cmd_detect(args) -> int:
     out = detect(analysis, library, args.keyframe, score=args.score, single=args.single)
     write_text_atomic(args.out, json.dumps(out))
     print(f"{len(out['detections'])} detections of {out['keyframe']} -> {args.out}: "
-          + ", ".join(str(d["frame"]) for d in out["detections"]))
+          + ", ".join(_detection(d) for d in out["detections"]))
     return 0
+
+
+def _detection(d: dict) -> str:
+    if "speed" not in d:
+        return str(d["frame"])
+    return f"{d['frame']} (speed x{d['speed']:.2f}, confidence {d['confidence']:.2f})"
 
 
 def _cmd_track(args) -> int:

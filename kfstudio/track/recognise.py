@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.signal import find_peaks
 
@@ -65,19 +67,36 @@ def score_detections(found, truth, tolerance: int = 3) -> dict:
             "truth": len(truth)}
 
 
-SLACK = 0.15  # a stroke may run this much faster or slower than the key frames' one
+SLACK = 0.05  # within one time scale a key frame may come this much (x its offset) early or late
+# time scales searched: the stroke's duration over the key frames' (slow motion 0.3x -> 3.3)
+SCALES = tuple(np.geomspace(0.3, 3.3, 25))
+P_MAX = 0.05  # a stroke start must be this unlikely to come from unaligned key frames
+PERMUTATIONS = 200  # shuffles of the key frames' curves that calibrate the score per video
 
 
-def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK) -> np.ndarray:
+def robust_z(curve: np.ndarray) -> np.ndarray:
+    """(c - median) / (1.4826 MAD): a score in units of the curve's own spread, so that one
+    threshold means the same on every video (non-finite entries as the largest)."""
+    c = finite_curve(curve)
+    med = float(np.median(c))
+    mad = 1.4826 * float(np.median(np.abs(c - med)))
+    if mad <= 0:
+        mad = float(np.std(c)) or 1.0
+    return (c - med) / mad
+
+
+def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK,
+                  scale: float = 1.0) -> np.ndarray:
     """How well a stroke that starts at frame t fits all its key frames, (N,).
 
     ``curves`` (N, K) are the distance curves of a stroke's key frames in order, ``offsets``
     (K,) their frames relative to the first key frame (from the key frames' source frames).
-    Each curve is divided by its median, the k-th is read at t + offset_k, taking the
-    minimum within +/- slack x offset_k frames (strokes vary in speed), and the K values are
-    averaged. Its minima are stroke starts: a matched filter over the key-frame sequence,
-    much more selective than one key frame's curve (the stroke's first pose is often the
-    player's rest pose, seen all the time).
+    Each curve is put in units of its own spread (``robust_z``), the k-th is read at
+    t + scale x offset_k, taking the minimum within +/- slack x scale x offset_k frames,
+    and the K values are averaged. Its
+    minima are stroke starts: a matched filter over the key-frame sequence, much more
+    selective than one key frame's curve (the stroke's first pose is often the player's rest
+    pose, seen all the time).
     """
     from scipy.ndimage import minimum_filter1d
 
@@ -85,10 +104,8 @@ def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK) -> np.ndarr
     n, k = curves.shape
     total = np.zeros(n)
     for c, off in zip(range(k), offsets, strict=True):
-        cur = finite_curve(curves[:, c])
-        med = float(np.median(cur))
-        cur = cur / med if med > 0 else cur
-        off = int(off)
+        cur = robust_z(curves[:, c])
+        off = int(round(scale * off))
         width = int(np.ceil(slack * abs(off)))
         if width:
             cur = minimum_filter1d(cur, 2 * width + 1, mode="nearest")
@@ -101,14 +118,64 @@ def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK) -> np.ndarr
     return total / max(k, 1)
 
 
-def detect_strokes(curves: np.ndarray, offsets, *, min_separation: int | None = None,
-                   prominence: float = 0.6, slack: float = SLACK) -> tuple[np.ndarray, np.ndarray]:
-    """Stroke starts (frames) and their aligned scores; see ``aligned_score``.
+def stroke_score(curves: np.ndarray, offsets, scales=SCALES,
+                 slack: float = SLACK) -> tuple[np.ndarray, np.ndarray]:
+    """The aligned score at the best time scale per frame (N,) and that scale (N,): a stroke
+    may run at any speed in ``scales`` (x the key frames' duration)."""
+    table = np.stack([aligned_score(curves, offsets, slack, s) for s in scales])
+    best = np.argmin(table, axis=0)
+    return table[best, np.arange(table.shape[1])], np.asarray(scales, np.float64)[best]
 
-    ``min_separation`` defaults to twice the key frames' span (``stroke_length``).
+
+@dataclass(frozen=True)
+class Strokes:
+    """Detected stroke starts: frame, aligned score (mean robust z of the key frames at
+    their times: lower is a better fit), the stroke's speed relative to the key frames'
+    (1 / time scale) and a confidence in [0, 1]: 1 - p, where p is the share of shuffles of
+    the key frames' curves (each shifted in time at random, so that they no longer line up)
+    whose best score anywhere in the video is as low. It means the same on every video."""
+
+    frames: np.ndarray
+    score: np.ndarray
+    speed: np.ndarray
+    confidence: np.ndarray
+
+
+def null_minima(curves: np.ndarray, offsets, scales=SCALES, slack: float = SLACK,
+                permutations: int = PERMUTATIONS, seed: int = 0) -> np.ndarray:
+    """The lowest stroke score of each of ``permutations`` shuffles of the curves (each key
+    frame's curve rolled by its own random shift): what unaligned key frames reach."""
+    curves = np.asarray(curves, dtype=np.float64)
+    n, k = curves.shape
+    rng = np.random.default_rng(seed)
+    out = np.empty(permutations)
+    for i in range(permutations):
+        shifts = rng.integers(0, n, k)
+        rolled = np.column_stack([np.roll(curves[:, c], shifts[c]) for c in range(k)])
+        out[i] = stroke_score(rolled, offsets, scales, slack)[0].min()
+    return out
+
+
+def detect_strokes(curves: np.ndarray, offsets, *, min_separation: int | None = None,
+                   prominence: float = 0.6, slack: float = SLACK, scales=SCALES,
+                   p_max: float = P_MAX, permutations: int = PERMUTATIONS) -> Strokes:
+    """Stroke starts (``Strokes``) of a stroke's key-frame curves; see ``aligned_score`` and
+    ``stroke_score``.
+
+    A start is a minimum of the best-scale aligned score, at least ``min_separation`` frames
+    (default twice the key frames' span, ``stroke_length``) from a deeper one, standing out by
+    ``prominence`` x the score's spread, and with confidence at least 1 - ``p_max``
+    (``p_max`` 1 keeps every minimum; ``permutations`` 0 skips the calibration).
     """
-    score = aligned_score(curves, offsets, slack)
+    score, scale = stroke_score(curves, offsets, scales, slack)
     if min_separation is None:
         min_separation = stroke_length([0, *list(offsets)])
     frames = find_minima(score, min_separation=min_separation, prominence=prominence)
-    return frames, score[frames]
+    if permutations:
+        null = null_minima(curves, offsets, scales, slack, permutations)
+        p = np.array([(1 + np.sum(null <= score[f])) / (1 + len(null)) for f in frames])
+    else:
+        p = np.zeros(len(frames))
+    keep = p <= p_max
+    frames = frames[keep]
+    return Strokes(frames, score[frames], 1.0 / scale[frames], 1.0 - p[keep])

@@ -1,0 +1,98 @@
+"""The stroke rule: time-scale search, robust scores, confidence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kfstudio.track.recognise import detect_strokes, robust_z, stroke_score
+
+
+def _curves(starts, durations, n=600, offsets=(0, 10, 20, 30), seed=0):
+    """Curves of 4 key frames: low where a stroke of the given duration (x the key frames')
+    passes through each key frame's pose, noise elsewhere."""
+    rng = np.random.default_rng(seed)
+    curves = 1.0 + 0.1 * rng.standard_normal((n, len(offsets)))
+    for s, d in zip(starts, durations, strict=True):
+        for k, off in enumerate(offsets):
+            t = int(round(s + d * off))
+            curves[max(t - 1, 0) : t + 2, k] -= 0.6
+    return curves, list(offsets)
+
+
+def test_strokes_at_any_speed_are_found_with_their_speed():
+    starts, scales = [50, 200, 420], [1.0, 3.0, 0.4]  # normal, 0.33x slow motion, fast
+    curves, offsets = _curves(starts, scales)
+    found = detect_strokes(curves, offsets)
+    assert np.all(np.abs(np.sort(found.frames) - starts) <= 1)
+    order = np.argsort(found.frames)
+    np.testing.assert_allclose(found.speed[order], 1 / np.asarray(scales), rtol=0.1)
+    assert np.all(found.confidence > 0.95) and np.all(found.score < -2)
+    # a fixed-speed rule misses the slow stroke
+    fixed = detect_strokes(curves, offsets, scales=(1.0,))
+    assert not np.any(np.abs(fixed.frames - 200) <= 1)
+
+
+def test_noise_alone_gives_no_confident_stroke():
+    curves, offsets = _curves([], [], seed=3)
+    assert len(detect_strokes(curves, offsets).frames) == 0
+    every = detect_strokes(curves, offsets, p_max=1.0)  # the minima are there, not confident
+    assert len(every.frames) > 0 and np.all(every.confidence < 0.95)
+
+
+def test_one_pose_alone_is_not_a_stroke():
+    # the rest pose (first key frame) seen often, the rest of the stroke never
+    curves, offsets = _curves([], [], seed=4)
+    for t in range(30, 600, 60):
+        curves[t : t + 3, 0] -= 0.6
+    assert len(detect_strokes(curves, offsets).frames) == 0
+
+
+def test_robust_z_is_invariant_to_the_curve_scale():
+    rng = np.random.default_rng(5)
+    c = rng.standard_normal(300)
+    np.testing.assert_allclose(robust_z(c), robust_z(40 * c + 7))
+    c[10] = np.inf
+    assert np.isfinite(robust_z(c)).all()
+
+
+@pytest.mark.parametrize("scale", [0.5, 1.0, 2.0])
+def test_best_scale_is_the_strokes(scale):
+    curves, offsets = _curves([100], [scale])
+    score, best = stroke_score(curves, offsets)
+    assert best[100] == pytest.approx(scale, rel=0.1)
+    assert abs(int(np.argmin(score)) - 100) <= 1
+
+
+def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
+    from pathlib import Path
+
+    from kfstudio.analysis import Analysis, detect, stroke_keyframes
+    from kfstudio.io.library import read_library
+    from kfstudio.track.keyframes import with_mirrors
+    from kfstudio.track.pipeline import FrameResults
+    from kfstudio.track.region import Regions
+
+    lib = with_mirrors(read_library(Path(__file__).resolve().parents[1] / "sample_data"
+                                    / "forehand" / "library.kfl"))
+    names = lib.names()
+    idx, offsets = stroke_keyframes(lib, "forehand_start_mirrored")
+    assert all(lib.keyframes[i].mirrored for i in idx) and len(idx) >= 2
+    n = 600
+    rng = np.random.default_rng(0)
+    own = 1.0 + 0.1 * rng.standard_normal((n, len(names)))
+    for start in (100, 400):  # a left-handed player: only the mirrored stroke fits
+        for i, off in zip(idx, offsets, strict=True):
+            own[start + off - 1 : start + off + 2, i] -= 0.6
+    results = FrameResults(own, own, np.zeros((n, len(names), 14, 4)), np.ones((n, 2)))
+    regions = Regions(np.zeros((n, 4)), np.zeros(n, np.uint8), np.ones(n))
+    a = Analysis("v.mp4", 25.0, (480, 360), np.zeros((n, 4)), None, results, (), regions)
+    out = detect(a, lib)
+    assert out["keyframe"] == "forehand_start_mirrored" and out["mirrored"]
+    assert len(out["detections"]) == 2
+    assert all(abs(d["frame"] - s) <= 1 for d, s in zip(out["detections"], (100, 400),
+                                                        strict=True))
+    # speeds within one step of the scale grid (10%)
+    assert all(d["confidence"] > 0.95 and 0.85 < d["speed"] < 1.15 for d in out["detections"])
+    plain = detect(a, lib, "forehand_start_mirrored")
+    assert plain["keyframe"] == "forehand_start_mirrored"
