@@ -80,6 +80,7 @@ class Studio:
             self.analysis = None
             self.result = None
             self.detections: list[int] = []
+            self.detection_info: dict[int, dict] = {}
             self.curves = np.full((len(self.reader), 0), np.nan)
             self._edges_cache: dict = {}
             self._build_scene()
@@ -270,6 +271,11 @@ class Studio:
                     lines.append(f"{half}: {self.result.keyframe_names[k]}, distance {d:.2f}")
             conf = self.result.joints[t, :, 3]
             lines.append(f"mean confidence {float(conf.mean()):.2f}")
+        d = self.detection_info.get(t)
+        if d is not None:
+            extra = (f", speed x{d['speed']:.2f}, confidence {d['confidence']:.2f}"
+                     if "speed" in d else "")
+            lines.append(f"detected **{d['keyframe']}**{extra}")
         if self.analysis is not None:
             r = self.analysis.regions
             lines.append(f"region: {r.source_names()[t]}, confidence "
@@ -504,11 +510,12 @@ class Studio:
                            progress=progress)
             try:
                 det = detect(analysis, library)["detections"]
-                detections = [d["frame"] for d in det]
             except ValueError:
-                detections = []
+                det = []
+            detections = [d["frame"] for d in det]
             with self.lock:
                 self.analysis, self.result, self.detections = analysis, result, detections
+                self.detection_info = {d["frame"]: d for d in det}
                 self.curves = np.where(np.isfinite(analysis.results.distances),
                                        analysis.results.distances, np.nan)
             self.redraw_curves()
