@@ -143,6 +143,9 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
             assert row["mean_error_upper"] >= 0 and row["ms_per_frame"] > 0
             assert len(row["error_per_joint"]) == 14
             assert len(row["error_over_time"]) == fig["frames"]
+    if shared:
+        for setting in res["regions"]["weizmann"]["eli_jack"].values():
+            assert 0.0 <= setting["iou_mean"] <= 1.0
     tennis = res["recognition"]["tennis"]
     assert "sample" in tennis and any(c.startswith("render") for c in tennis)
     for fig in tennis.values():

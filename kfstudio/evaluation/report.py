@@ -76,6 +76,20 @@ def tracking_tables(tracking: dict) -> list[str]:
     return lines
 
 
+def region_tables(regions: dict) -> list[str]:
+    """The region of interest on panned real Weizmann frames."""
+    w = regions.get("weizmann", {})
+    if not w or "skipped" in w:
+        return [f"Skipped: {w.get('skipped', 'not run')}", ""]
+    rows = [[seq, setting, _f(r.get("iou_mean")), _f(r.get("iou_share_07")),
+             str(r.get("frames", r.get("failed", "")))]
+            for seq, settings in w.items() for setting, r in settings.items()]
+    return ["Weizmann frames (real pixels, fixed camera) through the virtual camera; true "
+            "region from the silhouette's box (for jumping jacks the box grows with the "
+            "arms, so the torso-anchored truth is rough):", "",
+            *_table(["sequence", "setting", "IoU mean", "IoU >= 0.7", "frames"], rows)]
+
+
 def recognition_tables(recognition: dict) -> list[str]:
     lines = []
     tennis = recognition.get("tennis", {})
@@ -129,6 +143,8 @@ def markdown(results: dict, plots: list[str]) -> str:
         "## Methods", "",
         *(f"- **{m}**: {h}" for m, h in results["methods"].items()), "",
         "## Tracking", "", *tracking_tables(results["tracking"]),
+        "## Region of interest on real pixels with camera motion", "",
+        *region_tables(results.get("regions", {})),
         "## Recognition", "", *recognition_tables(results["recognition"]),
         "## Plots", "", *(f"![{p}]({p})" for p in plots), "",
     ]

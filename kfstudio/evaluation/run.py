@@ -14,6 +14,7 @@ from .. import __version__
 from ..io.shared import DataMissing
 from . import cases as C
 from .recognition import detection_figures, timed_analyses
+from .regions import weizmann_region_figures
 from .report import write_report
 from .tracking import (
     DEFAULT,
@@ -71,6 +72,12 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         tracked(C.pose2sim_case(work, quick))
         for case in C.camera_motion_cases(work, quick):
             tracked(case)
+        log("regions: panned Weizmann frames")
+        try:
+            results["regions"] = {"weizmann": weizmann_region_figures(quick, log)}
+        except DataMissing as exc:
+            results["regions"] = {"weizmann": {"skipped": str(exc)}}
+            results["skipped"]["weizmann regions"] = str(exc)
         for key, part in (("weizmann_frames", frame_figures),
                           ("weizmann_silhouettes", silhouette_figures)):
             log(f"recognition: {key}")
