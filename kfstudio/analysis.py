@@ -400,8 +400,32 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
                                                                                   col])})
     curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
               for i, n in enumerate(names)}
+    idx, offsets = stroke_keyframes(library, chosen)
     return {"keyframe": chosen, "score": score, "mirrored": chosen != name,
-            "detections": found, "curves": curves}
+            "span": int(max(offsets, default=0)), "detections": found, "curves": curves}
+
+
+def merge_events(per_library: dict[str, dict]) -> list[dict]:
+    """One labelled event list from several libraries' ``detect`` results: every detection
+    labelled by its stroke's first key frame; where two strokes of different labels fire
+    within half a stroke of each other, only the more confident is kept (a frame shows one
+    stroke), ties going to the better (lower) aligned score."""
+    cands = []
+    for path, out in per_library.items():
+        label = out["keyframe"].removesuffix("_mirrored")
+        gap = max(3, int(out.get("span", 10)) // 2)
+        for d in out["detections"]:
+            cands.append({"frame": d["frame"], "label": label, "library": path,
+                          "confidence": d.get("confidence"), "speed": d.get("speed"),
+                          "score": d.get("score"), "_gap": gap})
+    order = sorted(cands, key=lambda e: (-(e["confidence"] or 0.0), e["score"] or 0.0))
+    kept: list[dict] = []
+    for e in order:
+        if all(abs(e["frame"] - k["frame"]) > max(e["_gap"], k["_gap"]) or
+               e["label"] == k["label"] for k in kept):
+            kept.append(e)
+    return [{k: v for k, v in e.items() if k != "_gap"}
+            for e in sorted(kept, key=lambda e: e["frame"])]
 
 
 def distance_matrix(video_path, analysis: Analysis, library: Library, frames: range, *,

@@ -170,16 +170,25 @@ def _cmd_library_make(args) -> int:
 
 
 def _cmd_detect(args) -> int:
-    from .analysis import detect
+    from .analysis import detect, merge_events
     from .io.atomic import write_text_atomic
     from .io.library import read_library
 
-    library = read_library(args.library)
-    library, analysis = _analyse(args, library)
-    out = detect(analysis, library, args.keyframe, score=args.score, single=args.single)
-    write_text_atomic(args.out, json.dumps(out))
-    print(f"{len(out['detections'])} detections of {out['keyframe']} -> {args.out}: "
-          + ", ".join(_detection(d) for d in out["detections"]))
+    if len(args.library) > 1 and args.keyframe:
+        raise CliError("--keyframe names one library's key frame; give one --library with it")
+    per_library = {}
+    for path in args.library:
+        library, analysis = _analyse(args, read_library(path))
+        out = detect(analysis, library, args.keyframe, score=args.score, single=args.single)
+        per_library[str(path)] = out
+        print(f"{len(out['detections'])} detections of {out['keyframe']} ({path}): "
+              + ", ".join(_detection(d) for d in out["detections"]))
+    events = merge_events(per_library)
+    result = dict(next(iter(per_library.values()))) if len(per_library) == 1 else {}
+    result.update({"events": events, "libraries": per_library if len(per_library) > 1
+                   else {k: {"keyframe": v["keyframe"]} for k, v in per_library.items()}})
+    write_text_atomic(args.out, json.dumps(result))
+    print(f"{len(events)} events -> {args.out}")
     return 0
 
 
@@ -323,7 +332,9 @@ def add_pipeline_commands(sub) -> None:
         epilog="example:\n  kfstudio detect sample_data/forehand/video.mp4 --library "
                "sample_data/forehand/library.kfl --out det.json")
     det.add_argument("video")
-    det.add_argument("--library", required=True)
+    det.add_argument("--library", required=True, action="append",
+                     help="key-frame library; repeat it (forehand, backhand, serve ...) for "
+                          "one labelled event list")
     det.add_argument("--keyframe", help="the key frame that starts the stroke (default: first)")
     det.add_argument("--score", default="own", choices=["own", "residual", "combined"],
                      help="own: the matcher's own cost (default); residual: translation "

@@ -96,3 +96,18 @@ def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
     assert all(d["confidence"] > 0.95 and 0.85 < d["speed"] < 1.15 for d in out["detections"])
     plain = detect(a, lib, "forehand_start_mirrored")
     assert plain["keyframe"] == "forehand_start_mirrored"
+
+
+def test_events_of_several_libraries_become_one_labelled_list():
+    from kfstudio.analysis import merge_events
+
+    fore = {"keyframe": "forehand_start", "span": 20, "detections": [
+        {"frame": 100, "confidence": 0.99, "speed": 1.0, "score": -5.0},
+        {"frame": 300, "confidence": 0.97, "speed": 0.5, "score": -4.0}]}
+    back = {"keyframe": "backhand_start_mirrored", "span": 20, "detections": [
+        {"frame": 104, "confidence": 0.96, "speed": 1.0, "score": -4.5},  # the same stroke
+        {"frame": 200, "confidence": 0.98, "speed": 1.0, "score": -6.0}]}
+    events = merge_events({"f.kfl": fore, "b.kfl": back})
+    assert [(e["frame"], e["label"]) for e in events] == [
+        (100, "forehand_start"), (200, "backhand_start"), (300, "forehand_start")]
+    assert events[1]["library"] == "b.kfl" and events[2]["speed"] == 0.5
