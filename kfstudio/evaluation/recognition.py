@@ -61,9 +61,21 @@ def detection_figures(case: Case, analyses: dict, label: str = "forehand_start")
                                                 single=single)["detections"]]
             row = scored(found, events, excluded)
             row["ms_per_frame"] = 1000.0 * seconds / n
+            row["on_other_events"] = on_other_events(found, case, label)
             rows[f"{matcher} {way}"] = row
     return {"label": label, "events": events, "excluded": excluded, "n_frames": n,
             "keyframes": case.note, "methods": rows}
+
+
+def on_other_events(found, case: Case, label: str, tolerance: int = TOLERANCE) -> dict:
+    """Detections within ``tolerance`` of another kind of event (a backhand reported as a
+    forehand start), per label, with the number of those events."""
+    out = {}
+    for other in sorted({lab for _, lab in case.truth.events} - {label}):
+        ev = [int(e) for e in case.truth.event_frames(other)]
+        hits = sum(any(abs(f - e) <= tolerance for f in found) for e in ev)
+        out[other] = {"fired": int(hits), "events": len(ev)}
+    return out
 
 
 def curves_for_plot(case: Case, analysis: Analysis, names: int = 4) -> dict:

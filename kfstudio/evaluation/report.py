@@ -98,11 +98,14 @@ def recognition_tables(recognition: dict) -> list[str]:
         rows = []
         for case, fig in tennis.items():
             for m, r in fig["methods"].items():
+                other = r.get("on_other_events", {})
                 rows.append([case, m, _f(r["precision"], 2), _f(r["recall"], 2),
                              _f(r["f1"], 2), f"{r['hits']}/{r['found']}/{r['truth']}",
+                             ", ".join(f"{k} {v['fired']}/{v['events']}"
+                                       for k, v in other.items()) or "-",
                              _f(r["ms_per_frame"], 0)])
-        lines += _table(["sequence", "method", "P", "R", "F1", "hits/found/true", "ms/frame"],
-                        rows)
+        lines += _table(["sequence", "method", "P", "R", "F1", "hits/found/true",
+                         "fired on other events", "ms/frame"], rows)
     frames = recognition.get("weizmann_frames", {})
     lines += ["### Weizmann, real frames (cycle or step starts, +/- 3 frames)", ""]
     if "skipped" in frames:
