@@ -24,6 +24,9 @@ from .track.pipeline import (
     score_table,
 )
 from .track.recognise import (
+    SEARCH_SLACK,
+    SLACK,
+    Z_MAX_SEARCH,
     detect_strokes,
     find_minima,
     finite_curve,
@@ -357,12 +360,14 @@ def _evidence(score: np.ndarray) -> float:
 
 
 def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
-           score: str = "own", single: bool = False) -> dict:
+           score: str = "own", single: bool = False,
+           speeds: tuple[float, float] | None = None) -> dict:
     """Detections of the start of the stroke that ``keyframe`` (default: the first) begins.
 
     With ``single`` the paper's rule: minima of that key frame's own curve; otherwise the
-    stroke's key frames together at the best time scale (``detect_strokes``), each
-    detection with its robust z, speed and confidence. When the library holds the stroke's
+    stroke's key frames together (``detect_strokes``), each detection with its score (the
+    key frames' mean robust z) and speed; ``speeds`` (slowest, fastest, e.g. (0.3, 3.0))
+    searches the stroke's speed in that range. When the library holds the stroke's
     mirror images too (``--mirror``), the stroke or its mirror is chosen per video by the
     better fit (``mirrored`` in the result); naming a mirrored key frame uses it alone.
     ``score`` "own" uses the matcher's own cost, "residual" the translation residual,
@@ -375,6 +380,13 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
     candidates = [name]
     if not library.get(name).mirrored and f"{name}_mirrored" in names:
         candidates.append(f"{name}_mirrored")
+    opts = {}
+    if speeds is not None:
+        lo, hi = speeds
+        if not 0 < lo <= hi:
+            raise ValueError(f"speeds must be 0 < slowest <= fastest, got {speeds}")
+        opts = {"scales": tuple(np.geomspace(1 / hi, 1 / lo, 25)), "slack": SEARCH_SLACK,
+                "z_max": Z_MAX_SEARCH}
     best = None
     for cand in candidates:
         idx, offsets = stroke_keyframes(library, cand)
@@ -385,12 +397,12 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
                 [library.keyframes[i].frame for i in idx]))
             found = [{"frame": int(f)} for f in frames]
         else:
-            strokes = detect_strokes(table[:, idx], offsets)
-            curve = stroke_score(table[:, idx], offsets)[0]
-            found = [{"frame": int(f), "score": round(float(z), 3),
-                      "speed": round(float(v), 3), "confidence": round(float(c), 4)}
-                     for f, z, v, c in zip(strokes.frames, strokes.score, strokes.speed,
-                                           strokes.confidence, strict=True)]
+            strokes = detect_strokes(table[:, idx], offsets, **opts)
+            curve = stroke_score(table[:, idx], offsets, opts.get("scales", (1.0,)),
+                                 opts.get("slack", SLACK))[0]
+            found = [{"frame": int(f), "score": round(float(z), 3), "speed": round(float(v), 3)}
+                     for f, z, v in zip(strokes.frames, strokes.score, strokes.speed,
+                                        strict=True)]
         fit = _evidence(curve)
         if best is None or fit < best[0]:
             best = (fit, cand, col, found)
@@ -408,17 +420,17 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
 def merge_events(per_library: dict[str, dict]) -> list[dict]:
     """One labelled event list from several libraries' ``detect`` results: every detection
     labelled by its stroke's first key frame; where two strokes of different labels fire
-    within half a stroke of each other, only the more confident is kept (a frame shows one
-    stroke), ties going to the better (lower) aligned score."""
+    within half a stroke of each other, only the one with the better (lower) score is kept
+    (a frame shows one stroke)."""
     cands = []
     for path, out in per_library.items():
         label = out["keyframe"].removesuffix("_mirrored")
         gap = max(3, int(out.get("span", 10)) // 2)
         for d in out["detections"]:
             cands.append({"frame": d["frame"], "label": label, "library": path,
-                          "confidence": d.get("confidence"), "speed": d.get("speed"),
+                          "speed": d.get("speed"),
                           "score": d.get("score"), "_gap": gap})
-    order = sorted(cands, key=lambda e: (-(e["confidence"] or 0.0), e["score"] or 0.0))
+    order = sorted(cands, key=lambda e: e["score"] if e["score"] is not None else 0.0)
     kept: list[dict] = []
     for e in order:
         if all(abs(e["frame"] - k["frame"]) > max(e["_gap"], k["_gap"]) or

@@ -179,7 +179,8 @@ def _cmd_detect(args) -> int:
     per_library = {}
     for path in args.library:
         library, analysis = _analyse(args, read_library(path))
-        out = detect(analysis, library, args.keyframe, score=args.score, single=args.single)
+        out = detect(analysis, library, args.keyframe, score=args.score, single=args.single,
+                     speeds=_speeds(args.speeds))
         per_library[str(path)] = out
         print(f"{len(out['detections'])} detections of {out['keyframe']} ({path}): "
               + ", ".join(_detection(d) for d in out["detections"]))
@@ -192,10 +193,22 @@ def _cmd_detect(args) -> int:
     return 0
 
 
+def _speeds(text: str | None):
+    if not text:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise CliError(f"--speeds takes SLOWEST:FASTEST, e.g. 0.3:3, got {text!r}") from None
+    if not 0 < lo <= hi:
+        raise CliError(f"--speeds needs 0 < SLOWEST <= FASTEST, got {text!r}")
+    return lo, hi
+
+
 def _detection(d: dict) -> str:
     if "speed" not in d:
         return str(d["frame"])
-    return f"{d['frame']} (speed x{d['speed']:.2f}, confidence {d['confidence']:.2f})"
+    return f"{d['frame']} (score {d['score']:.1f}, speed x{d['speed']:.2f})"
 
 
 def _cmd_track(args) -> int:
@@ -336,6 +349,9 @@ def add_pipeline_commands(sub) -> None:
                      help="key-frame library; repeat it (forehand, backhand, serve ...) for "
                           "one labelled event list")
     det.add_argument("--keyframe", help="the key frame that starts the stroke (default: first)")
+    det.add_argument("--speeds", metavar="SLOWEST:FASTEST",
+                     help="search the stroke's speed against the key frames', e.g. 0.3:3 "
+                          "for slow motion (default: their speed, 15%% slack)")
     det.add_argument("--score", default="own", choices=["own", "residual", "combined"],
                      help="own: the matcher's own cost (default); residual: translation "
                           "residual; combined: both, normalised")

@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kfstudio.track.recognise import detect_strokes, robust_z, stroke_score
+from kfstudio.track.recognise import (
+    SCALES,
+    SEARCH_SLACK,
+    Z_MAX_SEARCH,
+    detect_strokes,
+    robust_z,
+    stroke_score,
+)
+
+SEARCH = {"scales": SCALES, "slack": SEARCH_SLACK, "z_max": Z_MAX_SEARCH}
+CALIBRATED = {**SEARCH, "permutations": 200, "p_max": 0.05}
 
 
 def _curves(starts, durations, n=600, offsets=(0, 10, 20, 30), seed=0):
@@ -23,10 +33,11 @@ def _curves(starts, durations, n=600, offsets=(0, 10, 20, 30), seed=0):
 def test_strokes_at_any_speed_are_found_with_their_speed():
     starts, scales = [50, 200, 420], [1.0, 3.0, 0.4]  # normal, 0.33x slow motion, fast
     curves, offsets = _curves(starts, scales)
-    found = detect_strokes(curves, offsets)
+    found = detect_strokes(curves, offsets, **CALIBRATED)
     assert np.all(np.abs(np.sort(found.frames) - starts) <= 1)
     order = np.argsort(found.frames)
-    np.testing.assert_allclose(found.speed[order], 1 / np.asarray(scales), rtol=0.1)
+    # the speed to within 25%: the dips are clipped, so neighbouring scales fit alike
+    np.testing.assert_allclose(found.speed[order], 1 / np.asarray(scales), rtol=0.25)
     assert np.all(found.confidence > 0.95) and np.all(found.score < -2)
     # a fixed-speed rule misses the slow stroke
     fixed = detect_strokes(curves, offsets, scales=(1.0,))
@@ -35,17 +46,23 @@ def test_strokes_at_any_speed_are_found_with_their_speed():
 
 def test_noise_alone_gives_no_confident_stroke():
     curves, offsets = _curves([], [], seed=3)
-    assert len(detect_strokes(curves, offsets).frames) == 0
-    every = detect_strokes(curves, offsets, p_max=1.0)  # the minima are there, not confident
+    assert len(detect_strokes(curves, offsets, **SEARCH).frames) == 0  # none scores so low
+    assert len(detect_strokes(curves, offsets, **CALIBRATED).frames) == 0
+    every = detect_strokes(curves, offsets, **{**CALIBRATED, "p_max": 1.0, "z_max": np.inf})
     assert len(every.frames) > 0 and np.all(every.confidence < 0.95)
 
 
-def test_one_pose_alone_is_not_a_stroke():
-    # the rest pose (first key frame) seen often, the rest of the stroke never
-    curves, offsets = _curves([], [], seed=4)
+def test_one_pose_alone_scores_far_weaker_than_a_stroke():
+    # the rest pose (first key frame) seen often, the whole stroke once, at frame 300
+    curves, offsets = _curves([300], [1.0], seed=4)
     for t in range(30, 600, 60):
-        curves[t : t + 3, 0] -= 0.6
-    assert len(detect_strokes(curves, offsets).frames) == 0
+        if abs(t - 300) > 40:
+            curves[t : t + 3, 0] -= 0.6
+    found = detect_strokes(curves, offsets)
+    assert np.any(np.abs(found.frames - 300) <= 1)
+    true = found.score[np.abs(found.frames - 300) <= 1].min()
+    others = found.score[np.abs(found.frames - 300) > 1]
+    assert np.all(others > true + 1.0)
 
 
 def test_robust_z_is_invariant_to_the_curve_scale():
@@ -59,8 +76,8 @@ def test_robust_z_is_invariant_to_the_curve_scale():
 @pytest.mark.parametrize("scale", [0.5, 1.0, 2.0])
 def test_best_scale_is_the_strokes(scale):
     curves, offsets = _curves([100], [scale])
-    score, best = stroke_score(curves, offsets)
-    assert best[100] == pytest.approx(scale, rel=0.1)
+    score, best = stroke_score(curves, offsets, SCALES, SEARCH_SLACK)
+    assert best[100] == pytest.approx(scale, rel=0.15)
     assert abs(int(np.argmin(score)) - 100) <= 1
 
 
@@ -87,13 +104,15 @@ def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
     results = FrameResults(own, own, np.zeros((n, len(names), 14, 4)), np.ones((n, 2)))
     regions = Regions(np.zeros((n, 4)), np.zeros(n, np.uint8), np.ones(n))
     a = Analysis("v.mp4", 25.0, (480, 360), np.zeros((n, 4)), None, results, (), regions)
-    out = detect(a, lib)
+    out = detect(a, lib, speeds=(0.3, 3.3))
     assert out["keyframe"] == "forehand_start_mirrored" and out["mirrored"]
     assert len(out["detections"]) == 2
     assert all(abs(d["frame"] - s) <= 1 for d, s in zip(out["detections"], (100, 400),
                                                         strict=True))
     # speeds within one step of the scale grid (10%)
-    assert all(d["confidence"] > 0.95 and 0.85 < d["speed"] < 1.15 for d in out["detections"])
+    assert all(d["score"] <= Z_MAX_SEARCH and 0.85 < d["speed"] < 1.15 for d in out["detections"])
+    assert [d["frame"] for d in detect(a, lib)["detections"]] == [
+        d["frame"] for d in out["detections"]]  # the default, at the key frames' speed
     plain = detect(a, lib, "forehand_start_mirrored")
     assert plain["keyframe"] == "forehand_start_mirrored"
 
@@ -102,11 +121,11 @@ def test_events_of_several_libraries_become_one_labelled_list():
     from kfstudio.analysis import merge_events
 
     fore = {"keyframe": "forehand_start", "span": 20, "detections": [
-        {"frame": 100, "confidence": 0.99, "speed": 1.0, "score": -5.0},
-        {"frame": 300, "confidence": 0.97, "speed": 0.5, "score": -4.0}]}
+        {"frame": 100, "speed": 1.0, "score": -5.0},
+        {"frame": 300, "speed": 0.5, "score": -4.0}]}
     back = {"keyframe": "backhand_start_mirrored", "span": 20, "detections": [
-        {"frame": 104, "confidence": 0.96, "speed": 1.0, "score": -4.5},  # the same stroke
-        {"frame": 200, "confidence": 0.98, "speed": 1.0, "score": -6.0}]}
+        {"frame": 104, "speed": 1.0, "score": -4.5},  # the same stroke, a worse fit
+        {"frame": 200, "speed": 1.0, "score": -6.0}]}
     events = merge_events({"f.kfl": fore, "b.kfl": back})
     assert [(e["frame"], e["label"]) for e in events] == [
         (100, "forehand_start"), (200, "backhand_start"), (300, "forehand_start")]

@@ -273,8 +273,8 @@ class Studio:
             lines.append(f"mean confidence {float(conf.mean()):.2f}")
         d = self.detection_info.get(t)
         if d is not None:
-            extra = (f", speed x{d['speed']:.2f}, confidence {d['confidence']:.2f}"
-                     if "speed" in d else "")
+            extra = (f", score {d['score']:.1f} (robust z; <= -2 counts), speed "
+                     f"x{d['speed']:.2f}" if "speed" in d else "")
             lines.append(f"detected **{d['keyframe']}**{extra}")
         if self.analysis is not None:
             r = self.analysis.regions

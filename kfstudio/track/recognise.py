@@ -67,9 +67,17 @@ def score_detections(found, truth, tolerance: int = 3) -> dict:
             "truth": len(truth)}
 
 
-SLACK = 0.05  # within one time scale a key frame may come this much (x its offset) early or late
-# time scales searched: the stroke's duration over the key frames' (slow motion 0.3x -> 3.3)
+SLACK = 0.15  # a key frame may come this much (x its offset) early or late
+# time scales searched on request (``speeds``): the stroke's duration over the key frames'
+# (slow motion 0.3x -> 3.3), with a smaller slack within each. Not the default: on the
+# sample the wide search moved starts off by more than 3 frames and lowered the order
+# matcher's F1 from 0.89 to 0.56 (benchmarks: docs/results, the closing notes).
 SCALES = tuple(np.geomspace(0.3, 3.3, 25))
+SEARCH_SLACK = 0.05
+Z_MAX = -2.5  # a stroke start scores at most this (mean robust z of its key frames; set
+# on the sample, where -2.0 gave F1 0.89 and -2.5 1.00 with the order matcher)
+Z_MAX_SEARCH = -3.0  # ... when the speed is searched too (a minimum over more chances)
+Z_CLIP = 4.0  # one key frame adds at most this to the mean: a lone pose is no stroke
 P_MAX = 0.05  # a stroke start must be this unlikely to come from unaligned key frames
 PERMUTATIONS = 200  # shuffles of the key frames' curves that calibrate the score per video
 
@@ -104,7 +112,7 @@ def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK,
     n, k = curves.shape
     total = np.zeros(n)
     for c, off in zip(range(k), offsets, strict=True):
-        cur = robust_z(curves[:, c])
+        cur = np.clip(robust_z(curves[:, c]), -Z_CLIP, Z_CLIP)
         off = int(round(scale * off))
         width = int(np.ceil(slack * abs(off)))
         if width:
@@ -118,7 +126,7 @@ def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK,
     return total / max(k, 1)
 
 
-def stroke_score(curves: np.ndarray, offsets, scales=SCALES,
+def stroke_score(curves: np.ndarray, offsets, scales=(1.0,),
                  slack: float = SLACK) -> tuple[np.ndarray, np.ndarray]:
     """The aligned score at the best time scale per frame (N,) and that scale (N,): a stroke
     may run at any speed in ``scales`` (x the key frames' duration)."""
@@ -133,15 +141,17 @@ class Strokes:
     their times: lower is a better fit), the stroke's speed relative to the key frames'
     (1 / time scale) and a confidence in [0, 1]: 1 - p, where p is the share of shuffles of
     the key frames' curves (each shifted in time at random, so that they no longer line up)
-    whose best score anywhere in the video is as low. It means the same on every video."""
+    whose best score anywhere in the video is as low (None unless asked for: on videos that
+    repeat the stroke many times the shuffles line the strokes up with each other, so the
+    calibration is far too strict there; the score's fixed threshold is what decides)."""
 
     frames: np.ndarray
     score: np.ndarray
     speed: np.ndarray
-    confidence: np.ndarray
+    confidence: np.ndarray | None
 
 
-def null_minima(curves: np.ndarray, offsets, scales=SCALES, slack: float = SLACK,
+def null_minima(curves: np.ndarray, offsets, scales=(1.0,), slack: float = SLACK,
                 permutations: int = PERMUTATIONS, seed: int = 0) -> np.ndarray:
     """The lowest stroke score of each of ``permutations`` shuffles of the curves (each key
     frame's curve rolled by its own random shift): what unaligned key frames reach."""
@@ -157,25 +167,26 @@ def null_minima(curves: np.ndarray, offsets, scales=SCALES, slack: float = SLACK
 
 
 def detect_strokes(curves: np.ndarray, offsets, *, min_separation: int | None = None,
-                   prominence: float = 0.6, slack: float = SLACK, scales=SCALES,
-                   p_max: float = P_MAX, permutations: int = PERMUTATIONS) -> Strokes:
+                   prominence: float = 0.6, slack: float = SLACK, scales=(1.0,),
+                   z_max: float = Z_MAX, p_max: float = P_MAX,
+                   permutations: int = 0) -> Strokes:
     """Stroke starts (``Strokes``) of a stroke's key-frame curves; see ``aligned_score`` and
     ``stroke_score``.
 
     A start is a minimum of the best-scale aligned score, at least ``min_separation`` frames
     (default twice the key frames' span, ``stroke_length``) from a deeper one, standing out by
-    ``prominence`` x the score's spread, and with confidence at least 1 - ``p_max``
-    (``p_max`` 1 keeps every minimum; ``permutations`` 0 skips the calibration).
+    ``prominence`` x the score's spread, scoring at most ``z_max`` and, with
+    ``permutations`` shuffles, with confidence at least 1 - ``p_max``.
     """
     score, scale = stroke_score(curves, offsets, scales, slack)
     if min_separation is None:
         min_separation = stroke_length([0, *list(offsets)])
     frames = find_minima(score, min_separation=min_separation, prominence=prominence)
-    if permutations:
-        null = null_minima(curves, offsets, scales, slack, permutations)
-        p = np.array([(1 + np.sum(null <= score[f])) / (1 + len(null)) for f in frames])
-    else:
-        p = np.zeros(len(frames))
+    frames = frames[score[frames] <= z_max]
+    if not permutations:
+        return Strokes(frames, score[frames], 1.0 / scale[frames], None)
+    null = null_minima(curves, offsets, scales, slack, permutations)
+    p = np.array([(1 + np.sum(null <= score[f])) / (1 + len(null)) for f in frames])
     keep = p <= p_max
     frames = frames[keep]
     return Strokes(frames, score[frames], 1.0 / scale[frames], 1.0 - p[keep])

@@ -47,10 +47,13 @@ class FusionConfig:
         confident_sd: the smoothed sd at which confidence is 1/e.
     """
 
-    obs_sd: float = 0.04
+    # set on the tuned sequences (the sample, Pose2Sim cam01 and its panned version): a
+    # looser matched estimate (0.10 against 0.04) cut the panned clip's error 15% and cost
+    # the sample 0.3 px
+    obs_sd: float = 0.10
     anchor_sd: float = 1.0
     flow_sd: float = 0.5
-    flow_rel: float = 0.1
+    flow_rel: float = 0.05
     lost_sd: float = 0.2
     fb_max: float = 2.0
     ring: float = 0.015
