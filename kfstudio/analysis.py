@@ -366,8 +366,9 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
 
     With ``single`` the paper's rule: minima of that key frame's own curve; otherwise the
     stroke's key frames together (``detect_strokes``), each detection with its score (the
-    key frames' mean robust z) and speed; ``speeds`` (slowest, fastest, e.g. (0.3, 3.0))
-    searches the stroke's speed in that range. When the library holds the stroke's
+    key frames' mean normalised distance, lower is better) and speed; ``speeds`` (slowest,
+    fastest, e.g. (0.3, 3.0)) searches the stroke's speed in that range, with the curves in
+    robust z units and a fixed threshold. When the library holds the stroke's
     mirror images too (``--mirror``), the stroke or its mirror is chosen per video by the
     better fit (``mirrored`` in the result); naming a mirrored key frame uses it alone.
     ``score`` "own" uses the matcher's own cost, "residual" the translation residual,
@@ -386,7 +387,7 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
         if not 0 < lo <= hi:
             raise ValueError(f"speeds must be 0 < slowest <= fastest, got {speeds}")
         opts = {"scales": tuple(np.geomspace(1 / hi, 1 / lo, 25)), "slack": SEARCH_SLACK,
-                "z_max": Z_MAX_SEARCH}
+                "normalise": "z", "z_max": Z_MAX_SEARCH}
     best = None
     for cand in candidates:
         idx, offsets = stroke_keyframes(library, cand)
@@ -399,7 +400,7 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
         else:
             strokes = detect_strokes(table[:, idx], offsets, **opts)
             curve = stroke_score(table[:, idx], offsets, opts.get("scales", (1.0,)),
-                                 opts.get("slack", SLACK))[0]
+                                 opts.get("slack", SLACK), opts.get("normalise", "median"))[0]
             found = [{"frame": int(f), "score": round(float(z), 3), "speed": round(float(v), 3)}
                      for f, z, v in zip(strokes.frames, strokes.score, strokes.speed,
                                         strict=True)]

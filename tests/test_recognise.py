@@ -14,7 +14,8 @@ from kfstudio.track.recognise import (
     stroke_score,
 )
 
-SEARCH = {"scales": SCALES, "slack": SEARCH_SLACK, "z_max": Z_MAX_SEARCH}
+SEARCH = {"scales": SCALES, "slack": SEARCH_SLACK, "z_max": Z_MAX_SEARCH, "normalise": "z"}
+AT_SPEED = {"normalise": "z", "z_max": -2.5}
 CALIBRATED = {**SEARCH, "permutations": 200, "p_max": 0.05}
 
 
@@ -40,7 +41,7 @@ def test_strokes_at_any_speed_are_found_with_their_speed():
     np.testing.assert_allclose(found.speed[order], 1 / np.asarray(scales), rtol=0.25)
     assert np.all(found.confidence > 0.95) and np.all(found.score < -2)
     # a fixed-speed rule misses the slow stroke
-    fixed = detect_strokes(curves, offsets, scales=(1.0,))
+    fixed = detect_strokes(curves, offsets, **AT_SPEED)
     assert not np.any(np.abs(fixed.frames - 200) <= 1)
 
 
@@ -58,7 +59,7 @@ def test_one_pose_alone_scores_far_weaker_than_a_stroke():
     for t in range(30, 600, 60):
         if abs(t - 300) > 40:
             curves[t : t + 3, 0] -= 0.6
-    found = detect_strokes(curves, offsets)
+    found = detect_strokes(curves, offsets, **AT_SPEED)
     assert np.any(np.abs(found.frames - 300) <= 1)
     true = found.score[np.abs(found.frames - 300) <= 1].min()
     others = found.score[np.abs(found.frames - 300) > 1]
@@ -76,7 +77,7 @@ def test_robust_z_is_invariant_to_the_curve_scale():
 @pytest.mark.parametrize("scale", [0.5, 1.0, 2.0])
 def test_best_scale_is_the_strokes(scale):
     curves, offsets = _curves([100], [scale])
-    score, best = stroke_score(curves, offsets, SCALES, SEARCH_SLACK)
+    score, best = stroke_score(curves, offsets, SCALES, SEARCH_SLACK, "z")
     assert best[100] == pytest.approx(scale, rel=0.15)
     assert abs(int(np.argmin(score)) - 100) <= 1
 
@@ -111,8 +112,11 @@ def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
                                                         strict=True))
     # speeds within one step of the scale grid (10%)
     assert all(d["score"] <= Z_MAX_SEARCH and 0.85 < d["speed"] < 1.15 for d in out["detections"])
-    assert [d["frame"] for d in detect(a, lib)["detections"]] == [
-        d["frame"] for d in out["detections"]]  # the default, at the key frames' speed
+    default = detect(a, lib)  # at the key frames' speed, no absolute threshold
+    assert default["keyframe"] == "forehand_start_mirrored"
+    assert {100, 400} <= {d["frame"] for d in default["detections"]} | {
+        d["frame"] - 1 for d in default["detections"]} | {
+        d["frame"] + 1 for d in default["detections"]}
     plain = detect(a, lib, "forehand_start_mirrored")
     assert plain["keyframe"] == "forehand_start_mirrored"
 

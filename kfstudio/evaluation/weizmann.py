@@ -95,10 +95,8 @@ def _mirror(edges: EdgeSet) -> EdgeSet:
 
 
 def detect_cycles(curves: np.ndarray, offset: int) -> np.ndarray:
-    # cycles repeat at one speed: the time scale is not searched (a half-period key frame
-    # would also fit the next cycle at scale 3)
-    return detect_strokes(curves, [0, offset], min_separation=max(3, int(1.5 * offset)),
-                          scales=(1.0,), slack=0.15, p_max=1.0, permutations=0).frames
+    return detect_strokes(curves, [0, offset],
+                          min_separation=max(3, int(1.5 * offset))).frames
 
 
 def _curves(matcher, keys: list[list[EdgeSet]], frames: list[EdgeSet]) -> np.ndarray:

@@ -74,9 +74,10 @@ SLACK = 0.15  # a key frame may come this much (x its offset) early or late
 # matcher's F1 from 0.89 to 0.56 (benchmarks: docs/results, the closing notes).
 SCALES = tuple(np.geomspace(0.3, 3.3, 25))
 SEARCH_SLACK = 0.05
-Z_MAX = -2.5  # a stroke start scores at most this (mean robust z of its key frames; set
-# on the sample, where -2.0 gave F1 0.89 and -2.5 1.00 with the order matcher)
-Z_MAX_SEARCH = -3.0  # ... when the speed is searched too (a minimum over more chances)
+# With ``normalise="z"`` a threshold on the mean robust z means the same on every video, but
+# none generalised: -2.5 gave F1 1.00 on the sample and 0.00 on two of three new renders and
+# on Weizmann (stop note), so the default keeps the relative prominence rule and no threshold.
+Z_MAX_SEARCH = -3.0  # the threshold used with the speed search (a minimum over more chances)
 Z_CLIP = 4.0  # one key frame adds at most this to the mean: a lone pose is no stroke
 P_MAX = 0.05  # a stroke start must be this unlikely to come from unaligned key frames
 PERMUTATIONS = 200  # shuffles of the key frames' curves that calibrate the score per video
@@ -94,13 +95,14 @@ def robust_z(curve: np.ndarray) -> np.ndarray:
 
 
 def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK,
-                  scale: float = 1.0) -> np.ndarray:
+                  scale: float = 1.0, normalise: str = "median") -> np.ndarray:
     """How well a stroke that starts at frame t fits all its key frames, (N,).
 
     ``curves`` (N, K) are the distance curves of a stroke's key frames in order, ``offsets``
     (K,) their frames relative to the first key frame (from the key frames' source frames).
-    Each curve is put in units of its own spread (``robust_z``), the k-th is read at
-    t + scale x offset_k, taking the minimum within +/- slack x scale x offset_k frames,
+    Each curve is divided by its median (``normalise="median"``, the default) or put in
+    units of its own spread (``"z"``: ``robust_z``, clipped at +/- Z_CLIP), the k-th is read
+    at t + scale x offset_k, taking the minimum within +/- slack x scale x offset_k frames,
     and the K values are averaged. Its
     minima are stroke starts: a matched filter over the key-frame sequence, much more
     selective than one key frame's curve (the stroke's first pose is often the player's rest
@@ -112,7 +114,14 @@ def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK,
     n, k = curves.shape
     total = np.zeros(n)
     for c, off in zip(range(k), offsets, strict=True):
-        cur = np.clip(robust_z(curves[:, c]), -Z_CLIP, Z_CLIP)
+        if normalise == "z":
+            cur = np.clip(robust_z(curves[:, c]), -Z_CLIP, Z_CLIP)
+        elif normalise == "median":
+            cur = finite_curve(curves[:, c])
+            med = float(np.median(cur))
+            cur = cur / med if med > 0 else cur
+        else:
+            raise ValueError(f"normalise must be 'median' or 'z', got {normalise!r}")
         off = int(round(scale * off))
         width = int(np.ceil(slack * abs(off)))
         if width:
@@ -126,11 +135,11 @@ def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK,
     return total / max(k, 1)
 
 
-def stroke_score(curves: np.ndarray, offsets, scales=(1.0,),
-                 slack: float = SLACK) -> tuple[np.ndarray, np.ndarray]:
+def stroke_score(curves: np.ndarray, offsets, scales=(1.0,), slack: float = SLACK,
+                 normalise: str = "median") -> tuple[np.ndarray, np.ndarray]:
     """The aligned score at the best time scale per frame (N,) and that scale (N,): a stroke
     may run at any speed in ``scales`` (x the key frames' duration)."""
-    table = np.stack([aligned_score(curves, offsets, slack, s) for s in scales])
+    table = np.stack([aligned_score(curves, offsets, slack, s, normalise) for s in scales])
     best = np.argmin(table, axis=0)
     return table[best, np.arange(table.shape[1])], np.asarray(scales, np.float64)[best]
 
@@ -152,7 +161,8 @@ class Strokes:
 
 
 def null_minima(curves: np.ndarray, offsets, scales=(1.0,), slack: float = SLACK,
-                permutations: int = PERMUTATIONS, seed: int = 0) -> np.ndarray:
+                permutations: int = PERMUTATIONS, seed: int = 0,
+                normalise: str = "median") -> np.ndarray:
     """The lowest stroke score of each of ``permutations`` shuffles of the curves (each key
     frame's curve rolled by its own random shift): what unaligned key frames reach."""
     curves = np.asarray(curves, dtype=np.float64)
@@ -162,30 +172,32 @@ def null_minima(curves: np.ndarray, offsets, scales=(1.0,), slack: float = SLACK
     for i in range(permutations):
         shifts = rng.integers(0, n, k)
         rolled = np.column_stack([np.roll(curves[:, c], shifts[c]) for c in range(k)])
-        out[i] = stroke_score(rolled, offsets, scales, slack)[0].min()
+        out[i] = stroke_score(rolled, offsets, scales, slack, normalise)[0].min()
     return out
 
 
 def detect_strokes(curves: np.ndarray, offsets, *, min_separation: int | None = None,
                    prominence: float = 0.6, slack: float = SLACK, scales=(1.0,),
-                   z_max: float = Z_MAX, p_max: float = P_MAX,
+                   normalise: str = "median", z_max: float = np.inf, p_max: float = P_MAX,
                    permutations: int = 0) -> Strokes:
     """Stroke starts (``Strokes``) of a stroke's key-frame curves; see ``aligned_score`` and
     ``stroke_score``.
 
     A start is a minimum of the best-scale aligned score, at least ``min_separation`` frames
     (default twice the key frames' span, ``stroke_length``) from a deeper one, standing out by
-    ``prominence`` x the score's spread, scoring at most ``z_max`` and, with
-    ``permutations`` shuffles, with confidence at least 1 - ``p_max``.
+    ``prominence`` x the score's spread, scoring at most ``z_max`` (use with ``normalise``
+    "z", where the score is in robust sd units) and, with ``permutations`` shuffles, with
+    confidence at least 1 - ``p_max``. The defaults are the rule measured in the report
+    (median-normalised curves, the key frames' speed with 15% slack, no absolute threshold).
     """
-    score, scale = stroke_score(curves, offsets, scales, slack)
+    score, scale = stroke_score(curves, offsets, scales, slack, normalise)
     if min_separation is None:
         min_separation = stroke_length([0, *list(offsets)])
     frames = find_minima(score, min_separation=min_separation, prominence=prominence)
     frames = frames[score[frames] <= z_max]
     if not permutations:
         return Strokes(frames, score[frames], 1.0 / scale[frames], None)
-    null = null_minima(curves, offsets, scales, slack, permutations)
+    null = null_minima(curves, offsets, scales, slack, permutations, normalise=normalise)
     p = np.array([(1 + np.sum(null <= score[f])) / (1 + len(null)) for f in frames])
     keep = p <= p_max
     frames = frames[keep]
