@@ -28,17 +28,6 @@ def _config(args):
     return read_params(args.params) if getattr(args, "params", None) else LocaliseConfig()
 
 
-def _progress(desc: str, total: int):
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, desc=desc, unit="frame")
-
-    def update(_stage: str, done: int, _n: int) -> None:
-        bar.update(done - bar.n)
-
-    return bar, update
-
-
 def _analyse(args, library):
     from .analysis import analyse
     from .io.video import open_video
