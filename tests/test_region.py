@@ -243,7 +243,7 @@ def test_boxes_from_csv_and_coco(tmp_path):
     ('{"annotations": [{"image_id": 9, "bbox": [0, 0, 1, 1]}]}', "names no listed image"),
     ('{"foo": 1}', "expected COCO"),
     ('[{"frame": 1, "bbox": [0, 0]}]', "bbox must be"),
-    ("{", "not JSON"),
+    ("{", "not valid JSON"),
 ])
 def test_bad_boxes_files_are_refused_with_the_reason(tmp_path, text, message):
     p = tmp_path / "b.csv"

@@ -12,9 +12,10 @@ ambiguous; the user can filter it first).
 from __future__ import annotations
 
 import csv
-import json
 import math
 from pathlib import Path
+
+from . import safe
 
 
 class BoxesFormatError(ValueError):
@@ -102,19 +103,23 @@ def read_boxes(path, n_frames: int | None = None) -> dict[int, tuple]:
     """Person boxes by frame from a CSV or JSON file (see the module's docstring)."""
     path = Path(path)
     try:
+        if path.stat().st_size > safe.JSON_MAX:
+            raise BoxesFormatError(f"{path}: larger than the {safe.JSON_MAX} bytes allowed")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise BoxesFormatError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise BoxesFormatError(f"{path}: cannot be read ({exc})") from None
-    if path.suffix.lower() == ".json" or text.lstrip().startswith(("{", "[")):
-        try:
-            data = json.loads(text)
-        except (json.JSONDecodeError, RecursionError) as exc:
-            raise BoxesFormatError(f"{path}: not JSON ({exc})") from None
-        out = _read_json(path, data)
-    else:
-        out = _read_csv(path, text)
+    try:
+        if path.suffix.lower() == ".json" or text.lstrip().startswith(("{", "[")):
+            out = _read_json(path, safe.parse_json(text.encode("utf-8"), BoxesFormatError, path,
+                                                   expect=None))
+        else:
+            out = _read_csv(path, text)
+    except (TypeError, ValueError, OverflowError, AttributeError, csv.Error) as exc:
+        if isinstance(exc, BoxesFormatError):
+            raise
+        raise BoxesFormatError(f"{path}: malformed ({type(exc).__name__}: {exc})") from None
     if not out:
         raise BoxesFormatError(f"{path}: holds no boxes")
     if n_frames is not None:

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from ..track.config import LocaliseConfig
+from . import safe
 from .atomic import write_text_atomic
 from .header import check_header
 
@@ -24,12 +25,9 @@ def write_params(path, config: LocaliseConfig, learnt: dict | None = None) -> No
 
 
 def read_params(path) -> LocaliseConfig:
-    try:
-        doc = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ParamsFormatError(f"{path}: no such parameter file") from None
-    except json.JSONDecodeError as exc:
-        raise ParamsFormatError(f"{path}: not JSON ({exc})") from None
+    if not Path(path).exists():
+        raise ParamsFormatError(f"{path}: no such parameter file")
+    doc = safe.read_json_file(path, ParamsFormatError, limit=safe.MiB)
     check_header(doc, FORMAT, VERSION, str(path), ParamsFormatError)
     try:
         return LocaliseConfig.from_dict(doc.get("params", {}))

@@ -8,15 +8,17 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from ..model import PROVENANCE, Skeleton, Track
+from ..model import PROVENANCE, Track
+from . import safe
 from .atomic import atomic_path
 from .header import check_header
-from .library import skeleton_to_dict
+from .library import skeleton_from_dict, skeleton_to_dict
 
 FORMAT = "kfstudio-track"
 FORMAT_VERSION = 1
@@ -44,25 +46,47 @@ def write_track(path, track: Track) -> None:
 
 
 def read_track(path) -> Track:
+    """Read and validate a track; only TrackFormatError leaves this function (sizes capped
+    before inflating, array shapes checked against the metadata before any is allocated)."""
     path = Path(path)
-    try:
-        with zipfile.ZipFile(path) as zf:
-            meta = json.loads(zf.read("track.json"))
-            arrays = np.load(io.BytesIO(zf.read("arrays.npz")), allow_pickle=False)
-            data = {k: arrays[k] for k in ARRAYS}
-    except FileNotFoundError:
-        raise TrackFormatError(f"{path}: no such file") from None
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, ValueError) as exc:
-        raise TrackFormatError(f"{path}: not a kfstudio track ({exc})") from None
-    check_header(meta, FORMAT, FORMAT_VERSION, str(path), TrackFormatError)
-    skeleton = Skeleton(**{k: tuple(tuple(e) if isinstance(e, list) else e for e in v)
-                           for k, v in meta["skeleton"].items()})
-    n = meta["n_frames"]
-    shapes = {"chosen": (n, len(meta["halves"])), "distances": (n, len(meta["keyframes"])),
-              "joints": (n, len(skeleton.joints), 4), "provenance": (n, len(skeleton.joints))}
-    for k, shape in shapes.items():
-        if data[k].shape != shape:
-            raise TrackFormatError(f"{path}: {k} has shape {data[k].shape}, expected {shape}")
-    return Track(skeleton, float(meta["fps"]), meta["video"], tuple(meta["keyframes"]),
-                 tuple(meta["halves"]), data["chosen"], data["distances"], data["joints"],
-                 data["provenance"], meta.get("meta", {}))
+    err = TrackFormatError
+    with safe.open_zip(path, err, path, "kfstudio track (not a zip file)") as zf:
+        meta = safe.parse_json(safe.read_member(zf, "track.json", err, path, safe.JSON_MAX),
+                               err, f"{path}: track.json", constants=True)
+        check_header(meta, FORMAT, FORMAT_VERSION, str(path), err)
+        for key in ("fps", "video", "n_frames", "skeleton", "keyframes", "halves"):
+            if key not in meta:
+                safe.fail(err, path, f'track.json: missing "{key}"')
+        skeleton = skeleton_from_dict(meta["skeleton"], err, f"{path}: track.json")
+        n = safe.integer(meta["n_frames"], err, path, "n_frames", 0, safe.FRAMES_MAX)
+        fps = safe.number(meta["fps"], err, path, "fps", 0.0, 10_000.0, open_lo=True)
+        names = _strings(meta["keyframes"], path, "keyframes")
+        halves = _strings(meta["halves"], path, "halves")
+        video = safe.text(meta["video"], err, path, "video", empty=True)
+        extra = meta.get("meta", {})
+        if not isinstance(extra, dict):
+            safe.fail(err, path, '"meta" must be an object')
+        j = len(skeleton.joints)
+        expected = {"chosen": {"shape": (n, len(halves)), "dtype": np.int32, "kinds": "i"},
+                    "distances": {"shape": (n, len(names)), "dtype": np.float32, "kinds": "f"},
+                    "joints": {"shape": (n, j, 4), "dtype": np.float32, "kinds": "f"},
+                    "provenance": {"shape": (n, j), "dtype": np.uint8, "kinds": "u"}}
+        cap = sum(math.prod(e["shape"]) * np.dtype(e["dtype"]).itemsize
+                  for e in expected.values())
+        raw = safe.read_member(zf, "arrays.npz", err, path, cap + cap // 50 + (1 << 16))
+    data = safe.read_npz(raw, err, f"{path}: arrays.npz", expected)
+    if not np.isfinite(data["joints"]).all():
+        safe.fail(err, path, "joints hold a value that is not finite (NaN or inf)")
+    if len(names) and data["chosen"].size and not (
+            (data["chosen"] >= -1) & (data["chosen"] < len(names))).all():
+        safe.fail(err, path, "chosen names a key frame that is not in the track")
+    if data["provenance"].size and data["provenance"].max() >= len(PROVENANCE):
+        safe.fail(err, path, f"provenance codes must be below {len(PROVENANCE)}")
+    return Track(skeleton, fps, video, names, halves, data["chosen"], data["distances"],
+                 data["joints"], data["provenance"], extra)
+
+
+def _strings(value, path, field: str) -> tuple[str, ...]:
+    if not isinstance(value, list):
+        safe.fail(TrackFormatError, path, f'"{field}" must be a list of names')
+    return tuple(safe.text(v, TrackFormatError, path, f"a name in {field}") for v in value)

@@ -7,6 +7,7 @@ them to a JSON file that ``kfstudio track --params`` reads.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 LEVELS = ("transfer", "prune", "chain", "full")
@@ -23,6 +24,17 @@ def check_level(level: str) -> str:
     if level not in LEVELS:
         raise ValueError(f"unknown localisation level {level!r}; choose from {LEVELS}")
     return level
+
+
+INT_FIELDS = ("seed", "body_particles", "particles", "draws")
+INT_MAX = 100_000  # particles and draws beyond this would not fit in memory
+SEED_MAX = 2**31 - 1
+
+
+def _real(v) -> bool:
+    """A finite number >= 0 (not a bool, not a string)."""
+    return (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            and v >= 0)
 
 
 @dataclass(frozen=True)
@@ -77,8 +89,20 @@ class LocaliseConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0:
-                raise ValueError(f"{f.name} must be >= 0, got {v}")
+            if f.name in INT_FIELDS:
+                hi = SEED_MAX if f.name == "seed" else INT_MAX
+                if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+                    raise ValueError(f"{f.name} must be an integer in 0..{hi}, got {v!r}")
+            elif f.name == "body_walk":
+                if not isinstance(v, tuple) or len(v) != 3 or not all(map(_real, v)):
+                    raise ValueError(f"body_walk must be 3 numbers >= 0, got {v!r}")
+            elif f.name in ("link_sigma", "link_delta"):
+                if not isinstance(v, dict) or not all(
+                        isinstance(k, str) and _real(x) for k, x in v.items()):
+                    raise ValueError(f"{f.name} must map joint names to numbers >= 0, "
+                                     f"got {v!r}")
+            elif not _real(v):
+                raise ValueError(f"{f.name} must be a finite number >= 0, got {v!r}")
         for name in ("rho", "rho1", "search_share", "body_reinit"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
@@ -101,11 +125,13 @@ class LocaliseConfig:
 
     @staticmethod
     def from_dict(data: dict) -> LocaliseConfig:
+        if not isinstance(data, dict):
+            raise ValueError(f"the parameters must be a JSON object, got {type(data).__name__}")
         known = {f.name for f in fields(LocaliseConfig)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown localisation parameters {unknown}; known: {sorted(known)}")
         data = dict(data)
-        if "body_walk" in data:
-            data["body_walk"] = tuple(float(v) for v in data["body_walk"])
+        if isinstance(data.get("body_walk"), list):
+            data["body_walk"] = tuple(data["body_walk"])
         return replace(LocaliseConfig(), **data)
