@@ -60,7 +60,7 @@ def test_bad_edits_name_the_problem_and_change_nothing(session):
         session.edit("close_silhouette", name="x")
     with pytest.raises(ValueError, match="too small"):
         session.edit("set_box", name="x", box=[0, 0, 1, 1])
-    with pytest.raises(KeyError, match="no key frame"):
+    with pytest.raises(ValueError, match="no key frame"):
         session.edit("set_joint", name="nope", joint=0, x=1, y=1)
     assert len(session.undo_stack) == 1
 
@@ -119,7 +119,7 @@ def test_newer_or_broken_projects_are_refused(tmp_path):
     with pytest.raises(ProjectFormatError, match="newer kfstudio"):
         Session(VIDEO, tmp_path / "p")
     (tmp_path / "p" / "project.json").write_text("{")
-    with pytest.raises(ProjectFormatError, match="not JSON"):
+    with pytest.raises(ProjectFormatError, match="not valid JSON"):
         Session(VIDEO, tmp_path / "p")
 
 

@@ -17,7 +17,7 @@ from ..io.video import open_video
 from ..model import PROVENANCE
 from ..shape.edges import edges_from_image
 from ..track.pipeline import PipelineOptions, frame_edges
-from .panels import build_gui
+from .panels import build_gui, guard
 from .session import Session, as_array
 from .view import (
     FOV,
@@ -63,16 +63,23 @@ class Studio:
 
     # -- video and session ---------------------------------------------------------------------
     def open_video(self, path: str) -> None:
+        """Switch to ``path``: the new video and its project are opened first, and the old
+        ones are closed only when that worked (a bad video leaves the current one open)."""
         with self.lock:
+            reader = open_video(path)  # VideoError for a bad file: nothing has changed yet
+            project = (Path(self.project_root) / Path(path).stem if self.project_root
+                       else None)
+            try:
+                session = Session(path, project)
+                if self.library_path and not session.keyframe_specs():
+                    session.import_library(Path(self.library_path).read_bytes())
+            except Exception:
+                reader.close()
+                raise
             if getattr(self, "session", None):
                 self.session.close()
                 self.reader.close()
-            self.reader = open_video(path)
-            project = (Path(self.project_root) / Path(path).stem if self.project_root
-                       else None)
-            self.session = Session(path, project)
-            if self.library_path and not self.session.keyframe_specs():
-                self.session.import_library(Path(self.library_path).read_bytes())
+            self.reader, self.session = reader, session
             self.session.listeners.append(lambda op: self.redraw())
             w, h = self.reader.size
             self.view = View(w, h, len(self.reader))
@@ -88,6 +95,14 @@ class Studio:
         self.gui.frame.value = 0
         self.refresh_keyframe_list()
         self.redraw()
+        for line in self.session.recovery:
+            self.notify("Project recovered", line, color="yellow")
+
+    def notify(self, title: str, body: str, client=None, color: str | None = None) -> None:
+        """A notification for ``client`` (or every client connected)."""
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            c.add_notification(title, body, color=color, auto_close_seconds=8.0)
 
     def image_of(self, t: int) -> np.ndarray:
         return self.reader[int(t)]
@@ -125,17 +140,17 @@ class Studio:
         for j in range(len(self.session.skeleton.joints)):
             node = sc.add_icosphere(f"/joints/j{j}", radius=0.035, color=(255, 80, 60),
                                     position=(0, 0, Z_JOINT), visible=False)
-            node.on_drag("left")(self._drag_handler(j))
+            node.on_drag("left")(guard(self, self._drag_handler(j)))
             self.joint_nodes.append(node)
         pos, look = v.camera_pose()
         ic = self.server.initial_camera
         ic.fov, ic.look_at, ic.up, ic.position = FOV, look, (0, -1, 0), pos
         for client in self.server.get_clients().values():
             self.reset_camera(client)
-        sc.on_click()(self._on_click)
-        sc.on_click(modifier="alt")(self._on_alt_click)
-        sc.on_rect_select()(self._on_rect)
-        sc.on_rect_select(modifier="shift")(self._on_shift_rect)
+        sc.on_click()(guard(self, self._on_click))
+        sc.on_click(modifier="alt")(guard(self, self._on_alt_click))
+        sc.on_rect_select()(guard(self, self._on_rect))
+        sc.on_rect_select(modifier="shift")(guard(self, self._on_shift_rect))
 
     def reset_camera(self, client) -> None:
         pos, look = self.view.camera_pose()
@@ -431,11 +446,16 @@ class Studio:
                 op, args = "set_joint", {"name": spec["name"], "joint": j, "x": x, "y": y}
             else:
                 op, args = "correct_joint", {"frame": self.frame, "joint": j, "x": x, "y": y}
+            who = ev.client.client_id if ev.client is not None else None
             if ev.phase == "end":
-                self.session.end_drag(op, **args)
+                try:
+                    self.session.end_drag(op, client=who, **args)
+                except ValueError as exc:  # e.g. the key frame was deleted by another client
+                    self.notify("Edit refused", str(exc), ev.client, color="red")
+                    self.redraw()
             else:
                 ev.target.position = tuple(p)
-                self.session.drag(op, **args)
+                self.session.drag(op, client=who, **args)
         return on_drag
 
     def make_keyframe(self, name: str, half: str) -> None:
@@ -570,9 +590,11 @@ class Studio:
             return path.read_bytes()
 
     def close(self) -> None:
+        """Save first, then stop: the snapshot is written before anything that could wait
+        (a matcher run is cancelled and given a moment; its worker processes are stopped)."""
         self.cancel.set()
-        if self.job is not None:
-            self.job.join(timeout=30)
         self.session.close()
+        if self.job is not None:
+            self.job.join(timeout=1.0)
         self.reader.close()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,6 +20,15 @@ from ..track.keyframes import (
 )
 
 _LIBRARIES: dict[Path, object] = {}
+IMPORTED_NAME = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]*\.kfl$")
+
+
+def imported_path(project: Path, file) -> Path:
+    """The path of an imported library, confined to the project's imported/ folder."""
+    if not isinstance(file, str) or not IMPORTED_NAME.match(file):
+        raise ValueError(f"an imported library must be a plain .kfl name inside the project, "
+                         f"got {file!r}")
+    return Path(project) / "imported" / file
 
 
 def silhouette_mask(spec: dict, size: tuple[int, int]) -> np.ndarray | None:
@@ -50,7 +60,7 @@ def build_keyframe(spec: dict, image_of, skeleton: Skeleton, imported_dir: Path,
     """The Keyframe a spec describes; a ValueError names what is missing."""
     joints = np.asarray(spec["joints"], dtype=np.float64)
     if spec.get("imported"):
-        path = Path(imported_dir) / spec["imported"]["file"]
+        path = imported_path(Path(imported_dir).parent, spec["imported"]["file"])
         if path not in _LIBRARIES:
             _LIBRARIES[path] = read_library(path)
         k = _LIBRARIES[path].get(spec["imported"]["name"])

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import logging
 from types import SimpleNamespace
 
 import numpy as np
+
+LOG = logging.getLogger("kfstudio.studio")
 
 HELP = """
 **Mouse** — click: place the selected joint (on a key frame) or correct it (on a tracked
@@ -30,68 +33,111 @@ def build_gui(studio) -> SimpleNamespace:
     with tabs.add_tab("Sequence"):
         if len(studio.videos) > 1:
             g.video = gui.add_dropdown("Video", studio.videos, initial_value=studio.videos[0])
-            g.video.on_update(lambda _: studio.open_video(g.video.value))
+            g.video.on_update(guard(studio, lambda _: _switch_video(studio, g)))
         g.frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
-        g.frame.on_update(lambda _: studio.go(int(g.frame.value)))
+        g.frame.on_update(guard(studio, lambda _: studio.go(int(g.frame.value))))
         row = gui.add_button_group("Step", ["-10", "-1", "+1", "+10"])
-        row.on_click(lambda ev: studio.step(int(ev.target.value)))
+        row.on_click(guard(studio, lambda ev: studio.step(int(ev.target.value))))
         g.play = gui.add_checkbox("Play", False)
-        g.play.on_update(lambda _: _play(studio, g))
+        g.play.on_update(guard(studio, lambda _: _play(studio, g)))
         jumps = gui.add_button_group("Key frame", ["prev", "next"])
-        jumps.on_click(lambda ev: studio.jump("keyframe", 1 if ev.target.value == "next" else -1))
+        jumps.on_click(guard(studio, lambda ev: studio.jump("keyframe", _sign(ev))))
         dets = gui.add_button_group("Detection", ["prev", "next"])
-        dets.on_click(lambda ev: studio.jump("detection", 1 if ev.target.value == "next" else -1))
+        dets.on_click(guard(studio, lambda ev: studio.jump("detection", _sign(ev))))
         worst = gui.add_button_group("Worst", ["distance", "confidence"])
-        worst.on_click(lambda ev: studio.jump(f"worst-{ev.target.value}"))
+        worst.on_click(guard(studio, lambda ev: studio.jump(f"worst-{ev.target.value}")))
         g.readout = gui.add_markdown("")
         g.run = gui.add_button("Run matcher")
-        g.run.on_click(lambda ev: studio.run_matcher(ev.client))
+        g.run.on_click(guard(studio, lambda ev: studio.run_matcher(ev.client)))
         g.cancel = gui.add_button("Cancel", disabled=True)
-        g.cancel.on_click(lambda _: studio.cancel.set())
+        g.cancel.on_click(guard(studio, lambda _: studio.cancel.set()))
         g.progress = gui.add_progress_bar(0.0)
         g.show_edges = gui.add_checkbox("Edge points", True)
         g.show_field = gui.add_checkbox("Correspondence field", False)
         g.show_quads = gui.add_checkbox("Head/body quadrangles", True)
         for box in (g.show_edges, g.show_field, g.show_quads):
-            box.on_update(lambda _: studio.redraw())
+            box.on_update(guard(studio, lambda _: studio.redraw()))
         gui.add_markdown("Distance matrix (rows: key frames, columns: frames)")
         g.matrix = gui.add_image(np.zeros((8, 64, 3), np.uint8), format="png")
     with tabs.add_tab("Key frames"):
         g.keyframes = gui.add_dropdown("Key frame", ["(none)"])
-        g.keyframes.on_update(lambda _: _goto_keyframe(studio, g))
+        g.keyframes.on_update(guard(studio, lambda _: _goto_keyframe(studio, g)))
         g.name = gui.add_text("Name", "forehand_start")
         g.half = gui.add_dropdown("Body half", ["upper", "lower", "whole"])
         g.make = gui.add_button("Make key frame from this frame")
-        g.make.on_click(lambda _: studio.make_keyframe(g.name.value, g.half.value))
+        g.make.on_click(guard(studio, lambda _: studio.make_keyframe(g.name.value, g.half.value)))
         rename = gui.add_button("Rename / set half")
-        rename.on_click(lambda _: _rename(studio, g))
+        rename.on_click(guard(studio, lambda _: _rename(studio, g)))
         delete = gui.add_button("Delete key frame")
-        delete.on_click(lambda _: _delete(studio))
+        delete.on_click(guard(studio, lambda _: _delete(studio)))
         g.mode = gui.add_dropdown("Mode", ["joints", "silhouette", "erase"])
         g.joint = gui.add_dropdown("Joint", list(studio_joints()))
         toggle = gui.add_button("Toggle joint visibility")
-        toggle.on_click(lambda _: _toggle(studio, g))
+        toggle.on_click(guard(studio, lambda _: _toggle(studio, g)))
         close = gui.add_button("Close silhouette")
-        close.on_click(lambda _: _close(studio))
+        close.on_click(guard(studio, lambda _: _close(studio)))
         promote = gui.add_button("Promote frame to key frame")
-        promote.on_click(lambda _: studio.promote())
+        promote.on_click(guard(studio, lambda _: studio.promote()))
         g.undo = gui.add_button("Undo")
-        g.undo.on_click(lambda _: studio.session.undo())
+        g.undo.on_click(guard(studio, lambda _: studio.session.undo()))
         g.redo = gui.add_button("Redo")
-        g.redo.on_click(lambda _: studio.session.redo())
+        g.redo.on_click(guard(studio, lambda _: studio.session.redo()))
     with tabs.add_tab("Files"):
         lib = gui.add_button("Download library (.kfl)")
-        lib.on_click(lambda ev: _download(ev, "library.kfl", studio.library_bytes))
+        lib.on_click(guard(studio, lambda ev: _download(ev, "library.kfl", studio.library_bytes)))
         for fmt, name in (("coco", "track_coco.json"), ("cvat", "track_cvat.xml"),
                           ("csv", "track.csv")):
             b = gui.add_button(f"Download track ({fmt.upper()})")
-            b.on_click(lambda ev, f=fmt, n=name: _download(ev, n, lambda: studio.track_bytes(f)))
+            b.on_click(guard(studio, lambda ev, f=fmt, n=name: _download(
+                ev, n, lambda: studio.track_bytes(f))))
         up = gui.add_upload_button("Upload library", mime_type="*/*")
-        up.on_upload(lambda ev: _upload(studio, ev))
+        up.on_upload(guard(studio, lambda ev: _upload(studio, ev)))
     with tabs.add_tab("Help"):
         gui.add_markdown(HELP)
     _hotkeys(studio, gui, g)
     return g
+
+
+def guard(studio, fn):
+    """``fn`` as a callback whose errors reach the browser: a refused edit or bad input as a
+    notification with its message, anything unexpected also with its traceback in the log."""
+    import inspect
+
+    def report(ev, exc: Exception) -> None:
+        client = getattr(ev, "client", None)
+        if not isinstance(exc, ValueError | KeyError | FileNotFoundError):
+            LOG.exception("studio callback failed")
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+        studio.notify("Could not do that", f"{msg or type(exc).__name__}", client, color="red")
+
+    if inspect.iscoroutinefunction(fn):
+        async def handler(ev):
+            try:
+                await fn(ev)
+            except Exception as exc:
+                report(ev, exc)
+    else:
+        def handler(ev):
+            try:
+                fn(ev)
+            except Exception as exc:
+                report(ev, exc)
+    return handler
+
+
+def _sign(ev) -> int:
+    return 1 if ev.target.value == "next" else -1
+
+
+def _switch_video(studio, g) -> None:
+    current = studio.session.video
+    if g.video.value == current:
+        return
+    try:
+        studio.open_video(g.video.value)
+    except Exception:
+        g.video.value = current  # the selector shows the video that is still open
+        raise
 
 
 def studio_joints():
@@ -116,7 +162,7 @@ def _hotkeys(studio, gui, g) -> None:
             ("Redo", "Z", "cmd/ctrl+shift", lambda: studio.session.redo())]
     for label, key, mod, fn in keys:
         cmd = gui.add_command(label, hotkey=key, modifier=mod)
-        cmd.on_trigger(lambda _, f=fn: f())
+        cmd.on_trigger(guard(studio, lambda _, f=fn: f()))
 
 
 def _play(studio, g) -> None:
@@ -184,8 +230,11 @@ def _upload(studio, ev) -> None:
     f = ev.target.value
     try:
         names = studio.session.import_library(f.content)
-    except ValueError as exc:
-        ev.client.add_notification("Upload failed", f"{f.name}: {exc}", color="red")
+    except Exception as exc:  # any failure is this upload's one outcome, nothing is kept
+        if not isinstance(exc, ValueError):
+            LOG.exception("library upload failed")
+        ev.client.add_notification("Library rejected", f"{f.name}: {exc}", color="red",
+                                   auto_close_seconds=15.0)
         return
     studio.refresh_keyframe_list()
     ev.client.add_notification("Library uploaded", f"{len(names)} key frames from {f.name}",

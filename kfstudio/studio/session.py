@@ -6,6 +6,19 @@ edit (a compound drag is committed once, at its end). Autosave: every operation 
 to ``journal.jsonl`` (flushed and fsynced) and a snapshot ``project.json`` is written
 atomically every few seconds and on close; reopening loads the snapshot and replays the
 journal lines after it, so a killed process loses at most the operation in flight.
+
+Several clients may edit at once. Every edit is applied to the current state under one lock,
+so the journal is the order the edits happened in and replaying it gives the live state. An
+edit whose target no longer exists (a joint of a key frame another client deleted) is
+refused with a message and never journaled. A drag shows its preview on top of the current
+state (per client) and commits as one ordinary edit at its end; it never restores a state
+from before the drag. Undo and redo are one shared, linear history (the last edit, whoever
+made it), capped at UNDO_LIMIT steps in memory and in the snapshot alike, so a reopened
+project is the live one.
+
+A damaged journal line (cut short, not UTF-8, an unknown op, wrong arguments) is skipped
+and reported; everything that can be applied before and after it is kept, and the original
+journal is kept aside as ``journal.jsonl.rejected-<time>``.
 """
 
 from __future__ import annotations
@@ -19,20 +32,42 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.atomic import write_bytes_atomic, write_text_atomic
+from ..io import safe
+from ..io.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from ..io.cache import digest
 from ..io.header import check_header
 from ..io.library import read_library
 from ..model import Library, Skeleton
-from .keyframes import build_keyframe
+from .keyframes import build_keyframe, imported_path
 
 FORMAT, VERSION = "kfstudio-project", 1
 SNAPSHOT_SECONDS = 5.0
+UNDO_LIMIT = 500
+ORPHAN_SECONDS = 60.0  # temp files older than this are left over from a killed process
 HALVES = ("upper", "lower", "whole")
 
 
 class ProjectFormatError(ValueError):
     """A project folder whose files are not a kfstudio project (the message says why)."""
+
+
+class EditRefused(ValueError):
+    """An edit that cannot be applied to the current state (nothing changed, nothing
+    journaled); the message says why, for the user."""
+
+
+def clean_orphans(folder: Path, max_age: float = ORPHAN_SECONDS) -> list[Path]:
+    """Remove temp files of atomic writes (``.NAME.XXXX``) a killed process left behind."""
+    removed = []
+    now = time.time()
+    for p in Path(folder).glob(".*.*"):
+        try:
+            if p.is_file() and now - p.stat().st_mtime > max_age:
+                p.unlink()
+                removed.append(p)
+        except OSError:
+            pass
+    return removed
 
 
 def empty_state(video: str) -> dict:
@@ -48,6 +83,8 @@ class Session:
             ".kfstudio")
         self.project.mkdir(parents=True, exist_ok=True)
         (self.project / "imported").mkdir(exist_ok=True)
+        for folder in (self.project, self.project / "imported"):
+            clean_orphans(folder)
         self.skeleton = skeleton or Skeleton.person()
         self.lock = threading.RLock()
         self.state = empty_state(Path(self.video).name)
@@ -56,39 +93,69 @@ class Session:
         self.seq = 0
         self._last_snapshot = 0.0
         self._keyframes: dict[str, object] = {}
-        self._drag_before: dict | None = None
+        self._previews: dict[object, tuple[str, dict]] = {}
+        self._live: dict | None = None
         self.listeners: list = []
+        self.recovery: list[str] = []  # journal lines skipped when the project was opened
+        self._journal = None
         self._load()
         self._journal = open(self.project / "journal.jsonl", "a", encoding="utf-8")
+        if self.recovery:
+            self.snapshot()  # the recovered state becomes the project; the bad journal is aside
 
     # -- persistence ---------------------------------------------------------------------------
     def _load(self) -> None:
         snap = self.project / "project.json"
         if snap.exists():
-            try:
-                doc = json.loads(snap.read_text())
-            except json.JSONDecodeError as exc:
-                raise ProjectFormatError(f"{snap}: not JSON ({exc})") from None
+            doc = safe.read_json_file(snap, ProjectFormatError)
             check_header(doc, FORMAT, VERSION, str(snap), ProjectFormatError)
-            self.state, self.seq = doc["state"], int(doc["seq"])
-            self.undo_stack, self.redo_stack = doc.get("undo", []), doc.get("redo", [])
-        journal = self.project / "journal.jsonl"
-        if journal.exists():
-            for line in journal.read_text(encoding="utf-8").splitlines():
+            seq = doc.get("seq")
+            if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+                raise ProjectFormatError(f"{snap}: \"seq\" must be an integer >= 0")
+            undo, redo = doc.get("undo", []), doc.get("redo", [])
+            if not isinstance(undo, list) or not isinstance(redo, list):
+                raise ProjectFormatError(f"{snap}: \"undo\" and \"redo\" must be lists")
+            for where, st in ([("state", doc.get("state"))] + [("undo", u) for u in undo]
+                              + [("redo", r) for r in redo]):
                 try:
-                    entry = json.loads(line)
-                except json.JSONDecodeError:
-                    break  # a line cut short by a crash: everything before it is kept
-                if entry["seq"] > self.seq:
-                    self._apply(entry["op"], entry["args"], record=False)
-                    self.seq = entry["seq"]
+                    check_state(st, self.skeleton)
+                except ValueError as exc:
+                    raise ProjectFormatError(f"{snap}: {where}: {exc}") from None
+            self.state, self.seq = doc["state"], seq
+            self.undo_stack, self.redo_stack = undo[-UNDO_LIMIT:], redo[-UNDO_LIMIT:]
+        journal = self.project / "journal.jsonl"
+        if not journal.exists():
+            return
+        try:
+            raw = journal.read_bytes()
+        except OSError as exc:
+            raise ProjectFormatError(f"{journal}: cannot be read ({exc})") from None
+        lines = raw.split(b"\n")
+        for number, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
+            try:
+                entry = _journal_entry(line)
+                if entry["seq"] <= self.seq:
+                    continue  # already in the snapshot
+                self._apply(entry["op"], entry["args"], record=False, notify=False)
+                self.seq = entry["seq"]
+            except (ValueError, KeyError, TypeError, IndexError) as exc:
+                cut = number == len(lines) and not raw.endswith(b"\n")
+                why = "cut short (the edit in flight when the studio stopped)" if cut \
+                    else _message(exc)
+                self.recovery.append(f"journal line {number}: skipped, {why}")
+        if self.recovery:
+            aside = journal.with_name(
+                f"journal.jsonl.rejected-{time.strftime('%Y%m%d-%H%M%S')}")
+            write_bytes_atomic(aside, raw)
+            self.recovery.append(f"the original journal is kept as {aside.name}")
 
     def snapshot(self) -> None:
         """Write project.json atomically and start a fresh journal."""
         with self.lock:
             doc = {"format": FORMAT, "format_version": VERSION, "seq": self.seq,
-                   "state": self.state, "undo": self.undo_stack[-200:],
-                   "redo": self.redo_stack[-200:]}
+                   "state": self.state, "undo": self.undo_stack, "redo": self.redo_stack}
             write_text_atomic(self.project / "project.json", json.dumps(doc))
             self._journal.close()
             write_bytes_atomic(self.project / "journal.jsonl", b"")
@@ -108,7 +175,7 @@ class Session:
             self.snapshot()
 
     # -- applying operations -----------------------------------------------------------------
-    def _apply(self, op: str, args: dict, record: bool = True) -> None:
+    def _apply(self, op: str, args: dict, record: bool = True, notify: bool = True) -> None:
         with self.lock:
             if op == "undo":
                 if not self.undo_stack:
@@ -121,20 +188,36 @@ class Session:
                 self.undo_stack.append(self.state)
                 self.state = self.redo_stack.pop()
             else:
+                if op not in OPS:
+                    raise EditRefused(f"unknown edit {op!r}; edits are {sorted(OPS)}")
+                if not isinstance(args, dict):
+                    raise EditRefused(f"{op}: the arguments must be an object")
                 new = copy.deepcopy(self.state)
-                OPS[op](self, new, **args)
+                try:
+                    OPS[op](self, new, **args)
+                    check_state(new, self.skeleton)
+                except EditRefused:
+                    raise
+                except KeyError as exc:
+                    raise EditRefused(_message(exc)) from None
+                except (TypeError, ValueError, IndexError, OverflowError) as exc:
+                    raise EditRefused(f"{op}: {_message(exc)}") from None
                 self.undo_stack.append(self.state)
+                del self.undo_stack[:-UNDO_LIMIT]
                 self.redo_stack.clear()
                 self.state = new
+            self._live = None
             if record:
                 self._record(op, args)
-        for listener in list(self.listeners):
-            listener(op)
+        if notify:
+            for listener in list(self.listeners):
+                listener(op)
 
     def edit(self, op: str, **args) -> None:
-        """Apply one named edit (see OPS) as one undo step, journaled."""
+        """Apply one named edit (see OPS) to the current state as one undo step, journaled;
+        EditRefused (a ValueError) when it cannot apply (nothing changes then)."""
         if op not in OPS:
-            raise ValueError(f"unknown edit {op!r}; edits are {sorted(OPS)}")
+            raise EditRefused(f"unknown edit {op!r}; edits are {sorted(OPS)}")
         self._apply(op, args)
 
     def undo(self) -> None:
@@ -143,45 +226,60 @@ class Session:
     def redo(self) -> None:
         self._apply("redo", {})
 
-    # -- compound drags: live updates, one undo step at the end ------------------------------
-    def drag(self, op: str, **args) -> None:
-        """Preview an edit during a drag (not journaled, no undo step)."""
+    # -- drags: a live preview per client, one ordinary edit at the end ----------------------
+    def drag(self, op: str, client=None, **args) -> None:
+        """Preview an edit during ``client``'s drag: shown on top of the current state, not
+        journaled, no undo step. A preview that no longer applies is dropped."""
+        if op not in OPS:
+            raise EditRefused(f"unknown edit {op!r}; edits are {sorted(OPS)}")
         with self.lock:
-            if self._drag_before is None:
-                self._drag_before = copy.deepcopy(self.state)
-            OPS[op](self, self.state, **args)
+            self._previews[client] = (op, args)
+            self._live = None
         for listener in list(self.listeners):
             listener(op)
 
-    def end_drag(self, op: str, **args) -> None:
-        """Commit a drag: the state before it is its one undo step."""
+    def end_drag(self, op: str, client=None, **args) -> None:
+        """Commit ``client``'s drag as one edit on top of the current state (EditRefused
+        when its target is gone, e.g. deleted by another client meanwhile)."""
         with self.lock:
-            before, self._drag_before = self._drag_before, None
-            if before is not None:
-                self.state = before
-            new = copy.deepcopy(self.state)
-            OPS[op](self, new, **args)
-            self.undo_stack.append(self.state)
-            self.redo_stack.clear()
-            self.state = new
-            self._record(op, args)
-        for listener in list(self.listeners):
-            listener(op)
+            self._previews.pop(client, None)
+            self._live = None
+        self.edit(op, **args)
+
+    def cancel_drag(self, client=None) -> None:
+        with self.lock:
+            self._previews.pop(client, None)
+            self._live = None
+
+    def live_state(self) -> dict:
+        """The state with every client's drag preview applied (what the view shows)."""
+        with self.lock:
+            if not self._previews:
+                return self.state
+            if self._live is None:
+                live = copy.deepcopy(self.state)
+                for op, args in list(self._previews.values()):
+                    try:
+                        OPS[op](self, live, **args)
+                    except (KeyError, TypeError, ValueError, IndexError, OverflowError):
+                        pass  # its target is gone; end_drag will say so
+                self._live = live
+            return self._live
 
     # -- queries -------------------------------------------------------------------------------
     def keyframe_specs(self) -> list[dict]:
         with self.lock:
-            return copy.deepcopy(self.state["keyframes"])
+            return copy.deepcopy(self.live_state()["keyframes"])
 
     def spec(self, name: str) -> dict:
-        for k in self.state["keyframes"]:
+        for k in self.live_state()["keyframes"]:
             if k["name"] == name:
                 return k
         raise KeyError(f"no key frame named {name!r}")
 
     def keyframe_at(self, frame: int) -> dict | None:
         here = Path(self.video).name
-        for k in self.state["keyframes"]:
+        for k in self.live_state()["keyframes"]:
             if k["frame"] == frame and (not k.get("imported") or k.get("source") == here):
                 return k
         return None
@@ -189,12 +287,12 @@ class Session:
     def corrections(self) -> dict[int, dict[int, list[float]]]:
         with self.lock:
             return {int(f): {int(j): v for j, v in c.items()}
-                    for f, c in self.state["corrections"].items()}
+                    for f, c in self.live_state()["corrections"].items()}
 
     def regions(self) -> dict[int, list[float]]:
         """Regions of interest the user drew on frames that are not key frames."""
         with self.lock:
-            return {int(f): list(b) for f, b in self.state.get("regions", {}).items()}
+            return {int(f): list(b) for f, b in self.live_state().get("regions", {}).items()}
 
     def library(self, image_of) -> Library:
         """The key frames as a Library; ``image_of(frame)`` gives a frame's image (BGR)."""
@@ -208,13 +306,105 @@ class Session:
         return Library(self.skeleton, tuple(out))
 
     def import_library(self, data: bytes) -> list[str]:
-        """Add the key frames of an uploaded .kfl (kept in the project); returns their names."""
+        """Add the key frames of an uploaded .kfl; returns their names. The file is checked
+        before it is kept: a rejected upload leaves nothing in the project."""
+        from ..io.library import LibraryFormatError
+
         name = f"{digest(data)}.kfl"
-        path = self.project / "imported" / name
-        write_bytes_atomic(path, data)
-        lib = read_library(path)  # a clear LibraryFormatError for a bad file
+        path = imported_path(self.project, name)
+        with atomic_path(path) as tmp:
+            tmp.write_bytes(data)
+            try:
+                lib = read_library(tmp)
+            except LibraryFormatError as exc:  # name the upload, not the temp file
+                raise LibraryFormatError(str(exc).replace(str(tmp), "the uploaded file")
+                                         ) from None
+            if not lib.keyframes:
+                raise LibraryFormatError("the uploaded library holds no key frames")
         self.edit("import_keyframes", file=name, names=[k.name for k in lib.keyframes])
         return [k.name for k in lib.keyframes]
+
+
+def _message(exc: BaseException) -> str:
+    return str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+
+
+def _journal_entry(line: bytes) -> dict:
+    """One journal line as {"seq", "op", "args"}; ValueError says what is wrong with it."""
+    try:
+        entry = json.loads(line.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ValueError("not UTF-8 text") from None
+    except (json.JSONDecodeError, RecursionError):
+        raise ValueError("not valid JSON") from None
+    if not isinstance(entry, dict):
+        raise ValueError("not an object")
+    seq, op, args = entry.get("seq"), entry.get("op"), entry.get("args")
+    if isinstance(seq, bool) or not isinstance(seq, int):
+        raise ValueError('"seq" is missing or not an integer')
+    if op not in OPS and op not in ("undo", "redo"):
+        raise ValueError(f"unknown edit {op!r}")
+    if not isinstance(args, dict):
+        raise ValueError('"args" is missing or not an object')
+    return entry
+
+
+def check_state(st, skeleton: Skeleton) -> None:
+    """ValueError unless ``st`` is a well-formed project state (types, finite numbers,
+    joints per skeleton, imported libraries inside the project)."""
+    err = ValueError
+    if not isinstance(st, dict):
+        raise err("the state must be an object")
+    if not isinstance(st.get("keyframes"), list) or not isinstance(st.get("corrections"), dict):
+        raise err('the state needs "keyframes" (a list) and "corrections" (an object)')
+    n = len(skeleton.joints)
+    names = set()
+    for i, k in enumerate(st["keyframes"]):
+        at = f"key frame {i}"
+        if not isinstance(k, dict):
+            raise err(f"{at}: not an object")
+        name = safe.text(k.get("name"), err, at, "name")
+        if name in names:
+            raise err(f"{at}: the name {name!r} is used twice")
+        names.add(name)
+        if k.get("half") not in HALVES:
+            raise err(f"{at}: half must be one of {HALVES}")
+        safe.integer(k.get("frame"), err, at, "frame", -1, safe.FRAMES_MAX)
+        joints = safe.finite_array(k.get("joints"), err, at, "joints", tail=(3,))
+        if len(joints) != n:
+            raise err(f"{at}: {len(joints)} joints, the skeleton has {n}")
+        if k.get("box") is not None:
+            safe.box(k["box"], err, at)
+        safe.finite_array(k.get("silhouette", []) or np.zeros((0, 2)), err, at, "silhouette",
+                          tail=(2,))
+        if not isinstance(k.get("closed", False), bool):
+            raise err(f"{at}: closed must be true or false")
+        safe.finite_array(k.get("erase", []) or np.zeros((0, 4)), err, at, "erase",
+                          tail=(4,))
+        imp = k.get("imported")
+        if imp is not None:
+            if not isinstance(imp, dict):
+                raise err(f"{at}: imported must be an object")
+            imported_path(Path("."), imp.get("file"))
+            safe.text(imp.get("name"), err, at, "imported name")
+        if "source" in k:
+            safe.text(k["source"], err, at, "source", empty=True)
+    for f, c in st["corrections"].items():
+        at = f"correction of frame {f}"
+        if not (isinstance(f, str) and f.isdigit()) or not isinstance(c, dict):
+            raise err(f"{at}: must map a frame number to joints")
+        safe.integer(int(f), err, at, "frame", 0, safe.FRAMES_MAX)
+        for j, v in c.items():
+            if not (isinstance(j, str) and j.isdigit() and int(j) < n):
+                raise err(f"{at}: joint {j!r} is not one of 0..{n - 1}")
+            safe.finite_array([v], err, at, "joint", tail=(3,))
+    regions = st.get("regions", {})
+    if not isinstance(regions, dict):
+        raise err('"regions" must be an object')
+    for f, b in regions.items():
+        if not (isinstance(f, str) and f.isdigit()):
+            raise err(f"region of frame {f!r}: must be keyed by a frame number")
+        safe.box(b, err, f"region of frame {f}")
 
 
 # -- the edits: (session, state to change in place, **args) -------------------------------------
@@ -267,13 +457,17 @@ def op_set_half(s: Session, st: dict, name: str, half: str) -> None:
     _find(st, name)["half"] = half
 
 
+def _joint_index(s: Session, joint) -> int:
+    return safe.integer(joint, ValueError, "edit", "joint", 0, len(s.skeleton.joints) - 1)
+
+
 def op_set_joint(s: Session, st: dict, name: str, joint: int, x: float, y: float,
                  visible: float = 1.0) -> None:
-    _find(st, name)["joints"][int(joint)] = [float(x), float(y), float(visible)]
+    _find(st, name)["joints"][_joint_index(s, joint)] = [float(x), float(y), float(visible)]
 
 
 def op_toggle_visible(s: Session, st: dict, name: str, joint: int) -> None:
-    j = _find(st, name)["joints"][int(joint)]
+    j = _find(st, name)["joints"][_joint_index(s, joint)]
     j[2] = 0.0 if j[2] > 0 else 1.0
 
 
@@ -309,7 +503,8 @@ def op_erase_edges(s: Session, st: dict, name: str, box) -> None:
 
 def op_correct_joint(s: Session, st: dict, frame: int, joint: int, x: float, y: float,
                      visible: float = 1.0) -> None:
-    st["corrections"].setdefault(str(int(frame)), {})[str(int(joint))] = [
+    frame = safe.integer(frame, ValueError, "edit", "frame", 0, safe.FRAMES_MAX)
+    st["corrections"].setdefault(str(frame), {})[str(_joint_index(s, joint))] = [
         float(x), float(y), float(visible)]
 
 
@@ -333,7 +528,7 @@ def op_clear_region(s: Session, st: dict, frame: int) -> None:
 
 
 def op_import_keyframes(s: Session, st: dict, file: str, names: list[str]) -> None:
-    lib = read_library(s.project / "imported" / file)
+    lib = read_library(imported_path(s.project, file))
     for n in names:
         k = lib.get(n)
         st["keyframes"].append({"name": _unique(st, n), "half": k.half, "frame": int(k.frame),

@@ -47,9 +47,26 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
             out.append(fut.result())
             if done:
                 done(i, out[-1])
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    except BaseException:
+        # cancelled (done raised), interrupted or failed: stop the workers now rather than
+        # wait for the chunks they are running (which can take many seconds)
+        _stop(pool)
+        raise
+    pool.shutdown(wait=True)
     return out
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+        return
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=2.0)
 
 
 def _call(fn: Callable, chunk: tuple):
