@@ -6,6 +6,15 @@ import argparse
 import sys
 
 from . import __version__
+from .cli_common import (
+    CliError,
+    count,
+    non_negative_float,
+    port,
+    positive_float,
+    positive_int,
+    report_crash,
+)
 
 EPILOG = """examples:
   kfstudio demo                                        open the studio on the shipped sample
@@ -16,10 +25,6 @@ EPILOG = """examples:
   kfstudio export clip/track.kft --format coco --out clip/track.json
   kfstudio batch videos/ --library LIB --out results/
 """
-
-
-class CliError(Exception):
-    """An error to report to the user as one line, with exit status 2."""
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -47,10 +52,11 @@ def _add_server_options(p) -> None:
 
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only)")
-    p.add_argument("--port", type=int, default=8080, help="port (the next free one if busy)")
+    p.add_argument("--port", type=port, default=8080, help="port (the next free one if busy)")
     p.add_argument("--project", default=None,
                    help="project folder for autosave (default: VIDEO.kfstudio beside the video)")
-    p.add_argument("--workers", type=int, default=2, help="matcher processes (default 2)")
+    p.add_argument("--workers", type=positive_int, default=2,
+                   help="matcher processes (default 2)")
     p.add_argument("--localise", default="full", choices=list(LEVELS),
                    help="joint localisation level (default full)")
 
@@ -81,18 +87,21 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="example:\n  kfstudio synth --out clip --seconds 12 --seed 7 --strokes F,F,B,F",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     synth.add_argument("--out", required=True, help="output folder")
-    synth.add_argument("--seconds", type=float, default=10.0)
-    synth.add_argument("--slow", type=float, default=1.0,
+    synth.add_argument("--seconds", type=positive_float, default=10.0)
+    synth.add_argument("--slow", type=positive_float, default=1.0,
                        help="slow motion: 0.3 plays the motion at 0.3x speed (default 1)")
-    synth.add_argument("--seed", type=int, default=0)
+    synth.add_argument("--seed", type=count, default=0)
     synth.add_argument("--motion", default="procedural",
                        help="procedural, or penn:ID for a Penn Action stroke (needs shared data)")
     synth.add_argument("--size", default="480x360", help="WxH in px")
     synth.add_argument("--strokes", default=None,
                        help="procedural strokes in order, F (forehand) and B (backhand), e.g. F,B")
-    synth.add_argument("--pan", type=float, default=30.0, help="camera pan amplitude, px")
-    synth.add_argument("--jitter", type=float, default=0.5, help="camera shake, px")
-    synth.add_argument("--noise", type=float, default=3.0, help="sensor noise, grey levels")
+    synth.add_argument("--pan", type=non_negative_float, default=30.0,
+                       help="camera pan amplitude, px")
+    synth.add_argument("--jitter", type=non_negative_float, default=0.5,
+                       help="camera shake, px")
+    synth.add_argument("--noise", type=non_negative_float, default=3.0,
+                       help="sensor noise, grey levels")
     synth.set_defaults(func=_cmd_synth)
     from .cli_pipeline import add_pipeline_commands
 
@@ -147,15 +156,25 @@ def main(argv: list[str] | None = None) -> int:
     from .io.track import TrackFormatError
     from .io.truth import TruthFormatError
     from .io.video import VideoError
+    from .studio.session import ProjectFormatError
 
     try:
         return int(args.func(args) or 0)
     except (CliError, VideoError, LibraryFormatError, TrackFormatError, TruthFormatError,
-            ParamsFormatError, BoxesFormatError,
+            ParamsFormatError, BoxesFormatError, ProjectFormatError,
             KeyError, FileNotFoundError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"kfstudio {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"kfstudio {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug or the machine: one line here, the traceback in a log
+        log = report_crash(args.command, exc)
+        where = f"; the details are in {log}" if log else ""
+        print(f"kfstudio {args.command}: unexpected error: {type(exc).__name__}: {exc}{where}",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

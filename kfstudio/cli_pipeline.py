@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import CliError
+from .cli_common import CliError, count, positive_int
 from .track.config import LEVEL_HELP, LEVELS
 
 MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
@@ -99,7 +99,8 @@ def _add_run_options(p) -> None:
                    help=MATCH_HELP)
     p.add_argument("--mode", default="fast", choices=["fast", "exact"],
                    help="order-structure mode (default fast)")
-    p.add_argument("--workers", type=int, default=2, help="processes across frames (default 2)")
+    p.add_argument("--workers", type=positive_int, default=2,
+                   help="processes across frames (default 2)")
     p.add_argument("--cache", default=None,
                    help="cache folder (default: .kfstudio-cache beside the video)")
     p.add_argument("--no-cache", action="store_true", help="recompute everything")
@@ -388,10 +389,10 @@ def add_pipeline_commands(sub) -> None:
     lrn.add_argument("folders", nargs="*",
                      help="ground-truth folders (video.mp4, truth.json, masks.npz and "
                           "library.kfl, or key frames at four phases of the stroke)")
-    lrn.add_argument("--penn", type=int, default=0,
+    lrn.add_argument("--penn", type=count, default=0,
                      help="also learn the links from this many Penn Action forehands")
     lrn.add_argument("--params", default=None, help="start from these parameters")
-    lrn.add_argument("--workers", type=int, default=2)
+    lrn.add_argument("--workers", type=positive_int, default=2)
     lrn.add_argument("--out", required=True, help="parameter file (.json)")
     lrn.set_defaults(func=_cmd_learn)
 
@@ -417,5 +418,6 @@ def add_pipeline_commands(sub) -> None:
     ev.add_argument("--quick", action="store_true",
                     help="shorter sequences and fewer cases (a few minutes)")
     ev.add_argument("--out", default="eval-results", help="output folder (default eval-results)")
-    ev.add_argument("--workers", type=int, default=2, help="matcher processes (default 2)")
+    ev.add_argument("--workers", type=positive_int, default=2,
+                    help="matcher processes (default 2)")
     ev.set_defaults(func=_cmd_eval)

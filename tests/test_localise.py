@@ -34,7 +34,7 @@ def sample():
 def test_config_checks_its_values_and_round_trips(tmp_path):
     with pytest.raises(ValueError, match="rho must be in"):
         LocaliseConfig(rho=1.5)
-    with pytest.raises(ValueError, match="particles must be an integer in 0..100000"):
+    with pytest.raises(ValueError, match=r"particles must be an integer in 0\.\.100000"):
         LocaliseConfig(particles=-1)
     for bad in ({"gamma": float("nan")}, {"gamma": "0.1"}, {"draws": 2.5}, {"seed": True},
                 {"body_walk": (0.1, float("inf"), 0.1)}, {"link_sigma": {"r_wrist": -1}}):

@@ -74,8 +74,12 @@ def read_member(zf: zipfile.ZipFile, name: str, error: type[Exception], where,
         fail(error, where, f"member {name} declares {info.file_size} bytes, more than the "
                            f"{limit} allowed")
     try:
-        with zf.open(info) as fh:
-            data = fh.read(limit + 1)
+        with zf.open(info) as fh:  # in small reads: one big read inflates it all at once
+            parts, total = [], 0
+            while total <= limit and (part := fh.read(min(1 << 20, limit + 1 - total))):
+                parts.append(part)
+                total += len(part)
+            data = b"".join(parts)
     except Exception as exc:  # BadZipFile (CRC), zlib.error, EOFError, NotImplementedError...
         fail(error, where, f"member {name} is corrupt ({type(exc).__name__}: {exc})")
     if len(data) > limit:

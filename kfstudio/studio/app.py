@@ -17,7 +17,7 @@ from ..io.video import open_video
 from ..model import PROVENANCE
 from ..shape.edges import edges_from_image
 from ..track.pipeline import PipelineOptions, frame_edges
-from .panels import build_gui, guard
+from .panels import LOG, build_gui, guard
 from .session import Session, as_array
 from .view import (
     FOV,
@@ -549,9 +549,11 @@ class Studio:
             if note:
                 note.title, note.body = "Matching cancelled", "results so far are kept"
         except Exception as exc:  # shown to the user, never lost silently
+            if self.cancel.is_set():  # stopped under it (the studio is closing): not a failure
+                return
             if note:
                 note.title, note.body, note.color = "Matching failed", str(exc), "red"
-            raise
+            LOG.exception("matching failed")
         finally:
             gui.run.disabled = False
             gui.cancel.disabled = True

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -47,12 +51,35 @@ def serve_forever(videos, **kwargs) -> int:
         print(f"port {wanted} is busy; the studio took port {port}")
     print(f"kfstudio studio: http://{host}:{port}  (ctrl+C to stop; work is autosaved to "
           f"{studio.session.project})", flush=True)
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)  # a plain kill saves too, like ctrl+C
     try:
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
         pass
     finally:
-        studio.close()
-        server.stop()
+        stop(server, studio)
     return 0
+
+
+def stop(server, studio, limit: float = 2.0) -> None:
+    """Save, then stop within ``limit`` seconds: the snapshot is written first; the server is
+    stopped in the background; if anything still holds the process after that (a worker
+    pool's exit handler), the process leaves anyway, its work saved."""
+    t0 = time.monotonic()
+    try:
+        studio.close()
+    finally:
+        stopper = threading.Thread(target=server.stop, daemon=True)
+        stopper.start()
+        stopper.join(timeout=max(0.1, limit - 0.5 - (time.monotonic() - t0)))
+        print("kfstudio studio: stopped; work saved", flush=True)
+        busy = [t for t in threading.enumerate()
+                if t is not threading.current_thread() and not t.daemon and t.is_alive()]
+        if busy:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(0)

@@ -1,0 +1,95 @@
+"""What both halves of the command line share: the user-facing error, argument types that
+refuse bad values while parsing, and the report of an unexpected failure."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+
+class CliError(Exception):
+    """An error to report to the user as one line, with exit status 2."""
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def count(text: str) -> int:
+    """A whole number >= 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {v}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    v = finite_float(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be greater than 0, got {text}")
+    return v
+
+
+def non_negative_float(text: str) -> float:
+    v = finite_float(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
+    return v
+
+
+def finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return v
+
+
+def port(text: str) -> int:
+    v = count(text)
+    if not 0 < v < 65536:
+        raise argparse.ArgumentTypeError(f"must be a port number 1..65535, got {v}")
+    return v
+
+
+def log_dir() -> Path:
+    """Where crash reports go: the per-user cache folder (XDG_CACHE_HOME on Linux,
+    ~/Library/Caches on macOS, LOCALAPPDATA on Windows) under kfstudio/logs."""
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "kfstudio" / "logs"
+
+
+def report_crash(command: str, exc: BaseException) -> Path | None:
+    """Write the traceback of an unexpected error to a log file; its path (None when no log
+    could be written)."""
+    text = "".join(traceback.format_exception(exc))
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    try:
+        folder = log_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"crash-{stamp}-{os.getpid()}.log"
+        path.write_text(f"kfstudio {command}\nargv: {sys.argv!r}\n\n{text}", encoding="utf-8")
+        return path
+    except OSError:
+        return None
