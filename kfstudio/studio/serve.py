@@ -37,8 +37,14 @@ def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: 
     server.gui.configure_theme(control_width="large", show_share_button=False)
     studio = Studio(server, videos, library=library, project=project, workers=workers,
                     level=level)
-    server.on_client_connect(lambda client: studio.reset_camera(client))
+    server.on_client_connect(lambda client: _welcome(studio, client))
     return server, studio
+
+
+def _welcome(studio, client) -> None:
+    studio.reset_camera(client)
+    for line in studio.session.recovery:  # what opening the project had to skip
+        studio.notify("Project recovered", line, client, color="yellow")
 
 
 def serve_forever(videos, **kwargs) -> int:
@@ -49,6 +55,8 @@ def serve_forever(videos, **kwargs) -> int:
     port = server.get_port()
     if busy:
         print(f"port {wanted} is busy; the studio took port {port}")
+    for line in studio.session.recovery:
+        print(f"kfstudio studio: project recovered: {line}", flush=True)
     print(f"kfstudio studio: http://{host}:{port}  (ctrl+C to stop; work is autosaved to "
           f"{studio.session.project})", flush=True)
     def interrupt(signum, frame):

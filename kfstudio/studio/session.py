@@ -195,7 +195,9 @@ class Session:
                 new = copy.deepcopy(self.state)
                 try:
                     OPS[op](self, new, **args)
-                    check_state(new, self.skeleton)
+                    # the key frames, and the one frame the edit names (not every frame's
+                    # corrections again: an edit stays cheap in a long-corrected video)
+                    check_state(new, self.skeleton, frames=[args.get("frame")])
                 except EditRefused:
                     raise
                 except KeyError as exc:
@@ -349,9 +351,10 @@ def _journal_entry(line: bytes) -> dict:
     return entry
 
 
-def check_state(st, skeleton: Skeleton) -> None:
+def check_state(st, skeleton: Skeleton, frames=None) -> None:
     """ValueError unless ``st`` is a well-formed project state (types, finite numbers,
-    joints per skeleton, imported libraries inside the project)."""
+    joints per skeleton, imported libraries inside the project). With ``frames``, only those
+    frames' corrections and regions are checked (besides every key frame)."""
     err = ValueError
     if not isinstance(st, dict):
         raise err("the state must be an object")
@@ -389,7 +392,11 @@ def check_state(st, skeleton: Skeleton) -> None:
             safe.text(imp.get("name"), err, at, "imported name")
         if "source" in k:
             safe.text(k["source"], err, at, "source", empty=True)
-    for f, c in st["corrections"].items():
+    corrections = st["corrections"]
+    if frames is not None:
+        corrections = {str(f): corrections[str(f)] for f in frames
+                       if isinstance(f, int) and str(f) in corrections}
+    for f, c in corrections.items():
         at = f"correction of frame {f}"
         if not (isinstance(f, str) and f.isdigit()) or not isinstance(c, dict):
             raise err(f"{at}: must map a frame number to joints")
@@ -401,6 +408,9 @@ def check_state(st, skeleton: Skeleton) -> None:
     regions = st.get("regions", {})
     if not isinstance(regions, dict):
         raise err('"regions" must be an object')
+    if frames is not None:
+        regions = {str(f): regions[str(f)] for f in frames
+                   if isinstance(f, int) and str(f) in regions}
     for f, b in regions.items():
         if not (isinstance(f, str) and f.isdigit()):
             raise err(f"region of frame {f!r}: must be keyed by a frame number")

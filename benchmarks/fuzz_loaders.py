@@ -1,0 +1,99 @@
+"""The long fuzz run over every loader, and the bomb figures.
+
+    .venv/bin/python benchmarks/fuzz_loaders.py [--cases 10000] [--seed 0]
+
+For each loader (library, track, truth, masks, params, boxes, project) it feeds ``--cases``
+mutated inputs (byte, zip, array-header and JSON-value mutations of valid files; see
+tests/fuzzing.py) and prints how many ended in an exception other than the format's own
+error (target 0), with the most common ones. Then a 2 GiB zip bomb (honest and lying
+headers) is given to read_library, read_track and the studio's upload path, printing the
+time and the peak of traced memory for each (targets: under 1 s, under 100 MB).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+import tracemalloc
+import zipfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tests.fuzzing import FIXTURE, fuzz, loaders, write_bomb
+
+GiB = 1 << 30
+
+
+def measure(fn) -> tuple[float, float, str]:
+    tracemalloc.start()
+    t = time.perf_counter()
+    try:
+        fn()
+        outcome = "ACCEPTED"
+    except Exception as exc:
+        outcome = f"{type(exc).__name__}: {str(exc)[-70:]}"
+    dt = time.perf_counter() - t
+    peak = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
+    return dt, peak, outcome
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=10_000)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    import cv2
+
+    # OpenCV's complaints about broken crops are expected here
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    from kfstudio.io.library import read_library
+    from kfstudio.io.track import read_track
+    from kfstudio.studio.session import Session
+
+    total = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        everything = loaders(tmp / "seeds")
+        for loader in everything:
+            t = time.perf_counter()
+            bad = fuzz(loader, args.cases, tmp, args.seed)
+            total += sum(bad.values())
+            print(f"{loader.name:8s} {args.cases} inputs: {sum(bad.values())} unexpected "
+                  f"exceptions ({time.perf_counter() - t:.0f} s)", flush=True)
+            for problem, n in bad.most_common(5):
+                print(f"           {n} x {problem}")
+        with zipfile.ZipFile(FIXTURE) as zf:
+            members = {i.filename: zf.read(i) for i in zf.infolist()
+                       if i.filename != "manifest.json"}
+        session = Session(tmp / "clip.mp4", tmp / "project")
+        for declare, label in ((None, "honest"), (1000, "lying")):
+            bomb = tmp / f"bomb-{label}.kfl"
+            write_bomb(bomb, members, "manifest.json", 2 * GiB, declare)
+            data = bomb.read_bytes()
+            for what, fn in (("read_library", lambda b=bomb: read_library(b)),
+                             ("studio upload", lambda d=data: session.import_library(d))):
+                dt, peak, outcome = measure(fn)
+                print(f"2 GiB bomb ({label} header, {len(data) >> 20} MB file), {what}: "
+                      f"{dt * 1000:.0f} ms, peak {peak:.1f} MB traced; {outcome}")
+        left = sorted(p.name for p in (tmp / "project" / "imported").iterdir())
+        print(f"files kept from rejected uploads: {len(left)}")
+        session.close()
+        track_bomb = tmp / "bomb.kft"
+        seed = tmp / "seed.kft"
+        seed.write_bytes(next(L for L in everything if L.name == "track").seeds[0])
+        with zipfile.ZipFile(seed) as zf:
+            meta = zf.read("track.json")
+        write_bomb(track_bomb, {"track.json": meta}, "arrays.npz", 2 * GiB)
+        dt, peak, outcome = measure(lambda: read_track(track_bomb))
+        print(f"2 GiB bomb in a track, read_track: {dt * 1000:.0f} ms, peak {peak:.1f} MB; "
+              f"{outcome}")
+    print(f"unexpected exceptions in all: {total}")
+    return 0 if total == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
