@@ -54,6 +54,7 @@ class Analysis:
     results: FrameResults
     recomputed: tuple[str, ...]  # key frames whose matches were computed (not cached)
     regions: Regions  # the region per frame with its source and confidence
+    cache_dir: str | None = None  # where track() caches its stages too (None: no cache)
 
     def empty_frames(self) -> np.ndarray:
         """Frames whose region held no edge points in any tracked half (no distance)."""
@@ -186,7 +187,8 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     results, recomputed = _match(video_path, library, options, regions.boxes, quads, cache,
                                  workers, config, progress, partial)
     return Analysis(str(video_path), fps, size, regions.boxes, quads, results,
-                    tuple(library.keyframes[i].name for i in recomputed), regions)
+                    tuple(library.keyframes[i].name for i in recomputed), regions,
+                    None if cache_dir is None else str(cache_dir))
 
 
 def _counted(video, stage: str, progress):
@@ -309,22 +311,30 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     """The track of an analysed video; ``level`` chain or full smooths the transferred
     joints with the chain prior (full: with colour) across ``workers`` processes; ``fuse``
     then fuses each joint over time with its optical flow (``track.temporal``).
-    ``progress(stage, done, total)`` reports the stages "chain" and "fuse"."""
+    ``progress(stage, done, total)`` reports the stages "chain" and "fuse" (total: the
+    frames recomputed, 0 when the cache held them all). With ``analysis.cache_dir`` both
+    stages are cached: the chain pass per frame, the fusion as a whole."""
     check_level(level)
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
                     score=score)
+    cache = ResultCache(analysis.cache_dir, analysis.video) if analysis.cache_dir else None
     if level in ("chain", "full"):
         tick = (lambda done, total: progress("chain", done, total)) if progress else None
-        smoothed = refine_track_joints(functools.partial(open_video, analysis.video), t.joints,
-                                       t.chosen, t.halves, t.provenance, library,
-                                       analysis.boxes, config or LocaliseConfig(),
-                                       colour=level == "full", workers=workers, progress=tick)
+        smoothed = _chain_pass(analysis, t, library, config or LocaliseConfig(), level,
+                               workers, tick, cache)
         t = replace(t, joints=smoothed.astype(np.float32), meta=dict(t.meta))
     if fuse:
-        fused, _ = fuse_joints(lambda: _frames(analysis.video, "fuse", progress), t.joints,
-                               t.provenance, analysis.boxes, fusion)
-        t = replace(t, joints=fused.astype(np.float32), meta=dict(t.meta))
+        key = digest("fuse", t.joints, t.provenance, analysis.boxes, repr(fusion))
+        hit = cache.load_array("fuse", key) if cache else None
+        if hit is None or hit.shape != t.joints.shape:
+            hit, _ = fuse_joints(lambda: _frames(analysis.video, "fuse", progress), t.joints,
+                                 t.provenance, analysis.boxes, fusion)
+            if cache:
+                cache.save_array("fuse", key, hit.astype(np.float32))
+        elif progress:
+            progress("fuse", 0, 0)  # nothing to recompute
+        t = replace(t, joints=hit.astype(np.float32), meta=dict(t.meta))
     regions = analysis.regions
     t.meta.update({"width": analysis.size[0], "height": analysis.size[1], "localise": level,
                    "fused": bool(fuse), "boxes": np.round(analysis.boxes, 2).tolist(),
@@ -334,6 +344,40 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     if analysis.quads is not None:
         t.meta["quads"] = np.round(analysis.quads, 2).tolist()
     return t
+
+
+def _chain_pass(analysis: Analysis, t: Track, library: Library, config: LocaliseConfig,
+                level: str, workers: int, tick, cache) -> np.ndarray:
+    """The chain pass, cached per frame: a frame is recomputed only when its inputs (its
+    transferred joints, chosen key frames, provenance, region) or anything shared (the key
+    frames, parameters, level) changed; frames are independent and seeded by index, so a
+    cached frame is exactly what a fresh run gives."""
+    n = len(t.joints)
+    shared = digest("chain", level, repr(config), t.halves, library.skeleton)
+    kf = [digest(keyframe_digest(k, ""), k.patches if k.patches is not None else np.zeros(0))
+          for k in library.keyframes]
+    frame_keys = np.array([bytes.fromhex(digest(
+        t.joints[f], t.provenance[f], analysis.boxes[f],
+        *[kf[c] if c >= 0 else "" for c in t.chosen[f].tolist()])) for f in range(n)])
+    hit = cache.load_arrays("chain", shared) if cache else None
+    out = np.array(t.joints, dtype=np.float64)
+    todo = np.arange(n)
+    if hit is not None and hit.get("keys", np.zeros(0)).shape == frame_keys.shape and \
+            hit["joints"].shape == out.shape:
+        same = hit["keys"] == frame_keys
+        out[same] = hit["joints"][same]
+        todo = np.flatnonzero(~same)
+    if len(todo):
+        fresh = refine_track_joints(functools.partial(open_video, analysis.video), t.joints,
+                                    t.chosen, t.halves, t.provenance, library, analysis.boxes,
+                                    config, colour=level == "full", workers=workers,
+                                    progress=tick, frames=todo)
+        out[todo] = fresh[todo]
+        if cache:
+            cache.save_arrays("chain", shared, keys=frame_keys, joints=out)
+    elif tick:
+        tick(0, 0)  # nothing to recompute
+    return out
 
 
 def _frames(path, stage: str, progress):

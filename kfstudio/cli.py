@@ -54,7 +54,8 @@ def _add_server_options(p) -> None:
                    help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=port, default=8080, help="port (the next free one if busy)")
     p.add_argument("--project", default=None,
-                   help="project folder for autosave (default: VIDEO.kfstudio beside the video)")
+                   help="project folder for autosave (default: the per-user data folder, "
+                        "~/.local/share/kfstudio/projects/ on Linux)")
     p.add_argument("--workers", type=positive_int, default=2,
                    help="matcher processes (default 2)")
     p.add_argument("--localise", default="full", choices=list(LEVELS),

@@ -69,15 +69,10 @@ def port(text: str) -> int:
 
 
 def log_dir() -> Path:
-    """Where crash reports go: the per-user cache folder (XDG_CACHE_HOME on Linux,
-    ~/Library/Caches on macOS, LOCALAPPDATA on Windows) under kfstudio/logs."""
-    if sys.platform == "win32":
-        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
-    elif sys.platform == "darwin":
-        base = Path.home() / "Library" / "Caches"
-    else:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "kfstudio" / "logs"
+    """Where crash reports go: logs/ in the per-user cache folder."""
+    from .io.cache import user_cache_dir
+
+    return user_cache_dir() / "logs"
 
 
 def report_crash(command: str, exc: BaseException) -> Path | None:

@@ -37,7 +37,7 @@ def _analyse(args, library):
         library = with_mirrors(library)
     with open_video(args.video) as v:
         n = len(v)
-    cache = None if args.no_cache else (args.cache or Path(args.video).parent / ".kfstudio-cache")
+    cache = _cache(args)
     user = _user_boxes(args, n)
     update, close = _stages(Path(args.video).name)
     try:
@@ -48,6 +48,13 @@ def _analyse(args, library):
         close()
     print(region_summary(analysis))
     return library, analysis
+
+
+def _cache(args):
+    """The cache folder: --cache, else the per-user cache (never beside the input)."""
+    from .io.cache import results_cache_dir
+
+    return None if args.no_cache else Path(args.cache or results_cache_dir())
 
 
 def _user_boxes(args, n_frames: int):
@@ -102,7 +109,8 @@ def _add_run_options(p) -> None:
     p.add_argument("--workers", type=positive_int, default=2,
                    help="processes across frames (default 2)")
     p.add_argument("--cache", default=None,
-                   help="cache folder (default: .kfstudio-cache beside the video)")
+                   help="cache folder (default: the per-user cache, ~/.cache/kfstudio/results "
+                        "on Linux)")
     p.add_argument("--no-cache", action="store_true", help="recompute everything")
     p.add_argument("--mirror", action="store_true",
                    help="also match every key frame's mirror image (left-handed players, the "
@@ -264,7 +272,8 @@ def _cmd_batch(args) -> int:
 
     done = run_batch(args.folder, args.library, args.out, _options(args), workers=args.workers,
                      scheduler=args.scheduler, level=args.localise, config=_config(args),
-                     boxes_dir=args.boxes, region=_region(args), fuse=not args.no_fuse)
+                     boxes_dir=args.boxes, region=_region(args), fuse=not args.no_fuse,
+                     cache_dir=_cache(args), stages=_stages, say=print)
     print(f"{len(done)} videos done -> {args.out}")
     return 0
 

@@ -15,6 +15,23 @@ def shared_data_dir() -> Path | None:
     return path if path.is_dir() else None
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _user_folders(tmp_path_factory):
+    """Caches, projects and crash logs of everything the tests run go to a temporary
+    folder, never into the user's home or the checkout."""
+    root = tmp_path_factory.mktemp("user")
+    old = {k: os.environ.get(k) for k in ("KFSTUDIO_CACHE", "KFSTUDIO_DATA", "XDG_CACHE_HOME")}
+    os.environ["KFSTUDIO_CACHE"] = str(root / "cache")
+    os.environ["KFSTUDIO_DATA"] = str(root / "data")
+    os.environ["XDG_CACHE_HOME"] = str(root / "xdg-cache")
+    yield root
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
 @pytest.fixture
 def shared_data() -> Path:
     path = shared_data_dir()

@@ -110,7 +110,10 @@ def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analys
 
 
 def test_the_chain_pass_in_processes_equals_one_process(clip, analysed):
+    from dataclasses import replace
+
     library, result = analysed
+    result = replace(result, cache_dir=None)  # computed, not read from the cache
     stages = []
     one = track(result, library, level="full", fuse=False)
     two = track(result, library, level="full", fuse=False, workers=2,
@@ -249,3 +252,46 @@ def test_a_key_frame_of_another_video_with_the_same_name_is_not_taken_as_own(cli
     assert main(["synth", "--out", str(other), "--seconds", "4", "--seed", "6",
                  "--size", "400x300"]) == 0
     assert own_keyframes(library, other / "video.mp4") == {}
+
+
+def test_track_stages_are_cached_and_keyed_by_what_changes_them(clip, analysed, tmp_path):
+    """A run with nothing changed recomputes nothing and equals a fresh one; each input
+    alone (parameters, level, fusion options, an edited key frame) recomputes its part."""
+    from dataclasses import replace
+
+    from kfstudio.model import Library
+    from kfstudio.track.config import LocaliseConfig
+    from kfstudio.track.temporal import FusionConfig
+
+    library, result = analysed
+    cached = replace(result, cache_dir=str(tmp_path / "c"))
+
+    def run(analysis, lib=library, **kw):
+        totals = {}
+        t = track(analysis, lib, workers=2, progress=lambda s, d, n: totals.__setitem__(s, n),
+                  **kw)
+        return t, totals
+
+    first, totals = run(cached)
+    matched = totals["chain"]
+    assert matched > 100 and totals["fuse"] == len(first.joints)
+    again, totals = run(cached)
+    assert totals == {"chain": 0, "fuse": 0}
+    np.testing.assert_array_equal(again.joints, first.joints)
+    fresh, _ = run(replace(result, cache_dir=None))
+    np.testing.assert_array_equal(fresh.joints, first.joints)
+    _, totals = run(cached, fusion=FusionConfig(obs_sd=0.2))
+    assert totals == {"chain": 0, "fuse": len(first.joints)}
+    _, totals = run(cached, config=LocaliseConfig(seed=3))
+    assert totals["chain"] == matched
+    _, totals = run(cached, level="chain")
+    assert totals["chain"] == matched
+    k = library.keyframes[2]  # an upper key frame: only frames that chose it change
+    joints = k.joints.copy()
+    joints[:, 0] += 2.0
+    edited = Library(library.skeleton, (*library.keyframes[:2], replace(k, joints=joints),
+                                        *library.keyframes[3:]))
+    moved = analyse(clip / "video.mp4", edited, PipelineOptions(), cache_dir=clip / "cache")
+    chose = int((first.chosen == 2).any(axis=1).sum())
+    _, totals = run(replace(moved, cache_dir=str(tmp_path / "c")), lib=edited)
+    assert 0 < totals["chain"] <= chose + 5 < matched

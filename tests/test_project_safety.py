@@ -254,7 +254,7 @@ def test_a_rejected_upload_leaves_nothing_behind(tmp_path):
 def test_cli_reports_an_unexpected_error_in_one_line_and_a_log(tmp_path, monkeypatch, capsys):
     from kfstudio import cli
 
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setenv("KFSTUDIO_CACHE", str(tmp_path / "cache"))
 
     def broken(args):
         raise RuntimeError("something inside broke")

@@ -1,22 +1,62 @@
 """On-disk cache of per-video results, so a re-run recomputes only what changed.
 
-Layout: ``<cache dir>/<video key>/`` holds ``boxes-<hash>.npy`` (localisation) and
-``kf-<hash>.npz`` (one key frame against every frame: distances, own costs, joints, and the
-regions the frames were matched in). The
-video key covers the path, size and modification time; a key frame's hash covers its
-content and the matcher's options, so editing one key frame invalidates only its file.
+Layout: ``<cache dir>/<video key>/`` holds, per stage, ``regions-<hash>.npz`` (the region
+per frame), ``quads-<hash>.npz`` (head and body quadrangles), ``kf-<hash>.npz`` (one key
+frame against every frame: distances, own costs, joints, and the regions the frames were
+matched in), ``chain-<hash>.npz`` (the chain pass: per frame its output and a digest of
+its inputs) and ``fuse-<hash>.npz`` (the fused joints). The video key covers the path, size
+and modification time; every stage's hash covers what changes its result, so editing one
+key frame invalidates only its file and the frames whose inputs it changed.
+The default folder is the per-user cache (``results_cache_dir``), never beside the input.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from ..model import Keyframe
 from .atomic import write_bytes_atomic
+
+
+def user_cache_dir() -> Path:
+    """kfstudio's per-user cache folder, by the platform's convention: $XDG_CACHE_HOME (or
+    ~/.cache) on Linux, ~/Library/Caches on macOS, %LOCALAPPDATA% on Windows; then kfstudio/.
+    ``KFSTUDIO_CACHE`` overrides it."""
+    if os.environ.get("KFSTUDIO_CACHE"):
+        return Path(os.environ["KFSTUDIO_CACHE"])
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "kfstudio"
+
+
+def user_data_dir() -> Path:
+    """kfstudio's per-user data folder (studio projects): $XDG_DATA_HOME (or
+    ~/.local/share) on Linux, ~/Library/Application Support on macOS, %APPDATA% on Windows;
+    then kfstudio/. ``KFSTUDIO_DATA`` overrides it."""
+    if os.environ.get("KFSTUDIO_DATA"):
+        return Path(os.environ["KFSTUDIO_DATA"])
+    if sys.platform == "win32":
+        base = Path(os.environ.get("APPDATA") or Path.home() / "AppData" / "Roaming")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Application Support"
+    else:
+        base = Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share")
+    return base / "kfstudio"
+
+
+def results_cache_dir() -> Path:
+    """Where analysis results are cached unless ``--cache`` says otherwise."""
+    return user_cache_dir() / "results"
 
 
 def digest(*parts) -> str:
@@ -53,25 +93,34 @@ class ResultCache:
 
     def load_array(self, kind: str, key: str) -> np.ndarray | None:
         """A per-frame array (boxes, quadrangles) saved under ``kind`` and ``key``."""
-        p = self.dir / f"{kind}-{key}.npz"
-        if not p.exists():
-            return None
-        with np.load(p) as d:
-            return d["array"]
+        hit = self.load_arrays(kind, key)
+        return None if hit is None or "array" not in hit else hit["array"]
 
     def save_array(self, kind: str, key: str, array: np.ndarray) -> None:
         self._save(f"{kind}-{key}.npz", array=array)
 
-    def load_keyframe(self, key: str, n_frames: int):
-        p = self.dir / f"kf-{key}.npz"
+    def load_arrays(self, kind: str, key: str) -> dict[str, np.ndarray] | None:
+        """Several arrays saved together under ``kind`` and ``key``; None when absent or
+        unreadable (a damaged cache entry is recomputed, never an error)."""
+        p = self.dir / f"{kind}-{key}.npz"
         if not p.exists():
             return None
-        with np.load(p) as d:
-            if len(d["distances"]) != n_frames or "boxes" not in d:
-                return None
-            quads = d["quads"] if d["quads"].size else None
-            return (d["distances"], d["own_costs"], d["joints"], d["n_edges"], d["boxes"],
-                    quads)
+        try:
+            with np.load(p, allow_pickle=False) as d:
+                return {k: d[k] for k in d.files}
+        except Exception:  # BadZipFile, zlib.error, a truncated file: the cache is disposable
+            return None
+
+    def save_arrays(self, kind: str, key: str, **arrays: np.ndarray) -> None:
+        self._save(f"{kind}-{key}.npz", **arrays)
+
+    def load_keyframe(self, key: str, n_frames: int):
+        d = self.load_arrays("kf", key)
+        need = ("distances", "own_costs", "joints", "n_edges", "boxes", "quads")
+        if d is None or any(k not in d for k in need) or len(d["distances"]) != n_frames:
+            return None
+        quads = d["quads"] if d["quads"].size else None
+        return (d["distances"], d["own_costs"], d["joints"], d["n_edges"], d["boxes"], quads)
 
     def save_keyframe(self, key: str, distances, own_costs, joints, n_edges, boxes,
                       quads=None) -> None:

@@ -11,6 +11,7 @@ import numpy as np
 import viser
 
 from ..analysis import analyse, detect, track
+from ..io.cache import results_cache_dir
 from ..io.export import export_track
 from ..io.library import write_library
 from ..io.video import open_video
@@ -522,7 +523,7 @@ class Studio:
 
             options = PipelineOptions(prune=self.level != "transfer")
             analysis = analyse(self.session.video, library, options, workers=self.workers,
-                               cache_dir=self.session.project / "cache", progress=progress,
+                               cache_dir=results_cache_dir(), progress=progress,
                                partial=partial, user_regions=self.session.regions())
             if note:
                 note.body = "locating joints"

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..io import safe
 from ..io.atomic import atomic_path, write_bytes_atomic, write_text_atomic
-from ..io.cache import digest
+from ..io.cache import digest, user_data_dir
 from ..io.header import check_header
 from ..io.library import read_library
 from ..model import Library, Skeleton
@@ -54,6 +54,16 @@ class ProjectFormatError(ValueError):
 class EditRefused(ValueError):
     """An edit that cannot be applied to the current state (nothing changed, nothing
     journaled); the message says why, for the user."""
+
+
+def default_project_dir(video) -> Path:
+    """A video's project folder when none is given: ``projects/STEM-HASH`` in the per-user
+    data folder (never beside the video); a ``VIDEO.kfstudio`` folder that an earlier
+    kfstudio made beside the video is still used."""
+    legacy = Path(video).with_suffix(".kfstudio")
+    if (legacy / "project.json").exists() or (legacy / "journal.jsonl").exists():
+        return legacy
+    return user_data_dir() / "projects" / f"{Path(video).stem}-{digest(str(Path(video).resolve()))}"
 
 
 def clean_orphans(folder: Path, max_age: float = ORPHAN_SECONDS) -> list[Path]:
@@ -79,8 +89,7 @@ class Session:
 
     def __init__(self, video, project_dir=None, skeleton: Skeleton | None = None):
         self.video = str(video)
-        self.project = Path(project_dir) if project_dir else Path(video).with_suffix(
-            ".kfstudio")
+        self.project = Path(project_dir) if project_dir else default_project_dir(video)
         self.project.mkdir(parents=True, exist_ok=True)
         (self.project / "imported").mkdir(exist_ok=True)
         for folder in (self.project, self.project / "imported"):

@@ -168,18 +168,21 @@ def refine_joints(image: np.ndarray, keyframe: Keyframe, skeleton: Skeleton, ids
 def refine_track_joints(open_frames: Callable, joints: np.ndarray, chosen: np.ndarray,
                         halves, provenance: np.ndarray, library: Library, boxes: np.ndarray,
                         cfg: LocaliseConfig, *, colour: bool, workers: int = 1,
-                        progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+                        progress: Callable[[int, int], None] | None = None,
+                        frames=None) -> np.ndarray:
     """(N, J, 4) joints after the chain prior: every matched frame and half is smoothed with
     its chosen key frame; key frames' and users' joints are kept as they are.
 
     ``open_frames()`` returns a random-access reader of the video (picklable). Frames are
     independent (frame t uses the generator seeded (cfg.seed, t)), so they run in chunks
     across ``workers`` processes with the same result as one; ``progress(done, total)``.
+    ``frames``: only these frames (the others are returned as given).
     """
     out = np.array(joints, dtype=np.float64)
     n = len(out)
     matched = PROVENANCE.index("matched")
-    todo = [t for t in range(n) if (provenance[t] == matched).any()
+    candidates = range(n) if frames is None else sorted({int(f) for f in frames})
+    todo = [t for t in candidates if (provenance[t] == matched).any()
             and (np.asarray(chosen[t]) >= 0).any()]
     size = 16
     chunks = [todo[s : s + size] for s in range(0, len(todo), size)]

@@ -1,0 +1,72 @@
+"""What a re-run costs at the default level: cold, cached with nothing edited, after editing
+one key frame, and after switching level, as ratios to the cold run in the same process.
+
+    .venv/bin/python benchmarks/cache_speed.py [--frames 750] [--workers 2]
+
+The sample (trimmed to --frames), its library, a temporary cache. "Edit" moves every joint
+of one upper-body key frame by 2 px (what dragging its joints in the studio does): that key
+frame's matches are recomputed on every frame, the chain pass on the frames that chose it,
+and the fusion. Targets (the speed issue): cached <= 3 s, edit <= 1/6 of cold.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from kfstudio.analysis import analyse, track
+from kfstudio.evaluation.cases import trimmed
+from kfstudio.io.library import read_library
+from kfstudio.model import Library
+from kfstudio.track.pipeline import PipelineOptions
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
+
+
+def run(video, library, cache, workers, level="full") -> tuple[float, dict]:
+    totals: dict[str, int] = {}
+
+    def note(stage, done, total):
+        totals[stage] = total
+
+    t0 = time.perf_counter()
+    a = analyse(video, library, PipelineOptions(prune=level != "transfer"), workers=workers,
+                cache_dir=cache, progress=note)
+    track(a, library, level=level, workers=workers, progress=note)
+    return time.perf_counter() - t0, {**totals, "key frames matched": len(a.recomputed)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--frames", type=int, default=750)
+    args = parser.parse_args()
+    library = read_library(SAMPLE / "library.kfl")
+    k = next(i for i, kf in enumerate(library.keyframes) if kf.half == "upper")
+    kf = library.keyframes[k]
+    joints = kf.joints.copy()
+    joints[:, :2] += 2.0
+    edited = Library(library.skeleton, tuple(replace(kf, joints=joints) if i == k else x
+                                             for i, x in enumerate(library.keyframes)))
+    with tempfile.TemporaryDirectory() as tmp:
+        video, _ = trimmed(SAMPLE, Path(tmp) / "clip", args.frames)
+        cache = Path(tmp) / "cache"
+        cold, c_tot = run(video, library, cache, args.workers)
+        again, a_tot = run(video, library, cache, args.workers)
+        edit, e_tot = run(video, edited, cache, args.workers)
+        back, b_tot = run(video, library, cache, args.workers)
+        level, l_tot = run(video, library, cache, args.workers, level="chain")
+    print(f"{args.frames} frames of the sample, {args.workers} workers, default level (full)")
+    for label, secs, tot in (("cold", cold, c_tot), ("cached, nothing edited", again, a_tot),
+                             (f"one key frame edited ({kf.name})", edit, e_tot),
+                             ("edit undone", back, b_tot), ("level full -> chain", level, l_tot)):
+        parts = ", ".join(f"{s} {n}" for s, n in tot.items())
+        print(f"  {label:34s} {secs:7.1f} s  ratio to cold {secs / cold:5.3f}  (frames "
+              f"recomputed: {parts})")
+
+
+if __name__ == "__main__":
+    main()
