@@ -4,9 +4,10 @@ one key frame, and after switching level, as ratios to the cold run in the same 
     .venv/bin/python benchmarks/cache_speed.py [--frames 750] [--workers 2]
 
 The sample (trimmed to --frames), its library, a temporary cache. "Edit" moves every joint
-of one upper-body key frame by 2 px (what dragging its joints in the studio does): that key
-frame's matches are recomputed on every frame, the chain pass on the frames that chose it,
-and the fusion. Targets (the speed issue): cached <= 3 s, edit <= 1/6 of cold.
+of one upper-body key frame (not the head/body trackers' reference) by 2 px, what dragging
+its joints in the studio does: that key frame's matches are recomputed on every frame, the
+chain pass on the frames that chose it, and the fusion. Targets (the speed issue): cached
+<= 3 s, edit <= 1/6 of cold.
 """
 
 from __future__ import annotations
@@ -45,7 +46,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=750)
     args = parser.parse_args()
     library = read_library(SAMPLE / "library.kfl")
-    k = next(i for i, kf in enumerate(library.keyframes) if kf.half == "upper")
+    from kfstudio.track.bodytrack import reference_keyframe
+
+    # not the head/body trackers' reference: editing that one re-tracks the quadrangles and so
+    # rematches every key frame (what the pruning depends on)
+    ref, _ = reference_keyframe(library.keyframes, library.skeleton)
+    k = next(i for i, kf in enumerate(library.keyframes) if kf.half == "upper" and kf is not ref)
     kf = library.keyframes[k]
     joints = kf.joints.copy()
     joints[:, :2] += 2.0

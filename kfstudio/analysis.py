@@ -20,6 +20,7 @@ from .track.pipeline import (
     FrameResults,
     PipelineOptions,
     build_track,
+    group_settings,
     match_frames,
     score_table,
 )
@@ -137,6 +138,8 @@ def _shows_crop(image: np.ndarray, k: Keyframe) -> bool:
     return float(np.mean(np.abs(seen.astype(np.int16) - k.crop.astype(np.int16)))) < OWN_PIXELS
 
 
+CHAIN_VERSIONS = 4  # chain-pass results kept per frame in the cache (undo finds them)
+
 # Regions and quadrangles are rounded to 1/100 px, and a cached match is reused only where
 # they are exactly as they were: a cached run gives exactly what a fresh one does, and an
 # anchor's far reach below 0.005 px recomputes nothing.
@@ -253,7 +256,9 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
     if quads is not None:
         ref, _ = reference_keyframe(library.keyframes, library.skeleton)
         quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
-    keys = [digest(keyframe_digest(k, options), quad_digest) for k in library.keyframes]
+    shared = group_settings(library, options)  # a key frame matches as its half's group does
+    keys = [digest(keyframe_digest(k, options), quad_digest, repr(shared[k.half]))
+            for k in library.keyframes]
     stale: dict[int, np.ndarray] = {}
     for i, key in enumerate(keys):
         hit = cache.load_keyframe(key, n) if cache else None
@@ -282,16 +287,16 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
 
     for ids in groups.values():
         frames = stale[ids[0]]
-        sub = Library(library.skeleton, tuple(library.keyframes[i] for i in ids))
 
         def chunk(fr, res, ids=ids) -> None:
             if partial:
                 partial(fr, np.stack([r[0] for r in res]), ids)
 
-        res = match_frames(functools.partial(open_video, str(video_path)), sub, boxes, options,
-                           frames=frames.tolist(),
-                           workers=workers, quads=quads, progress=tick, partial=chunk)
-        n_edges[frames] = res.n_edges
+        res = match_frames(functools.partial(open_video, str(video_path)), library, boxes,
+                           options, frames=frames.tolist(), workers=workers, quads=quads,
+                           progress=tick, partial=chunk, only=ids)
+        cols = sorted({1 if library.keyframes[i].half == "lower" else 0 for i in ids})
+        n_edges[np.ix_(frames, cols)] = res.n_edges[:, cols]  # only the halves matched here
         for col, i in enumerate(ids):
             dist[frames, i] = res.distances[:, col]
             own[frames, i] = res.own_costs[:, col]
@@ -351,30 +356,41 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
     """The chain pass, cached per frame: a frame is recomputed only when its inputs (its
     transferred joints, chosen key frames, provenance, region) or anything shared (the key
     frames, parameters, level) changed; frames are independent and seeded by index, so a
-    cached frame is exactly what a fresh run gives."""
+    cached frame is exactly what a fresh run gives. Results are stored by the digest of their
+    inputs, several versions per frame, so undoing an edit recomputes nothing."""
     n = len(t.joints)
     shared = digest("chain", level, repr(config), t.halves, library.skeleton)
     kf = [digest(keyframe_digest(k, ""), k.patches if k.patches is not None else np.zeros(0))
           for k in library.keyframes]
-    frame_keys = np.array([bytes.fromhex(digest(
-        t.joints[f], t.provenance[f], analysis.boxes[f],
-        *[kf[c] if c >= 0 else "" for c in t.chosen[f].tolist()])) for f in range(n)])
+    frame_keys = [bytes.fromhex(digest(
+        f, t.joints[f], t.provenance[f], analysis.boxes[f],
+        *[kf[c] if c >= 0 else "" for c in t.chosen[f].tolist()])) for f in range(n)]
+    # content-addressed: every frame's result under the digest of its inputs, earlier
+    # versions kept (up to CHAIN_VERSIONS per frame), so undoing an edit finds its frames
     hit = cache.load_arrays("chain", shared) if cache else None
+    store: dict[bytes, np.ndarray] = {}
+    if hit is not None and "keys" in hit and hit["joints"].shape[1:] == t.joints.shape[1:]:
+        store = {k.tobytes(): j for k, j in zip(hit["keys"], hit["joints"], strict=True)}
     out = np.array(t.joints, dtype=np.float64)
-    todo = np.arange(n)
-    if hit is not None and hit.get("keys", np.zeros(0)).shape == frame_keys.shape and \
-            hit["joints"].shape == out.shape:
-        same = hit["keys"] == frame_keys
-        out[same] = hit["joints"][same]
-        todo = np.flatnonzero(~same)
-    if len(todo):
+    todo = []
+    for f, key in enumerate(frame_keys):
+        if key in store:
+            out[f] = store[key]
+        else:
+            todo.append(f)
+    if todo:
         fresh = refine_track_joints(functools.partial(open_video, analysis.video), t.joints,
                                     t.chosen, t.halves, t.provenance, library, analysis.boxes,
                                     config, colour=level == "full", workers=workers,
                                     progress=tick, frames=todo)
         out[todo] = fresh[todo]
         if cache:
-            cache.save_arrays("chain", shared, keys=frame_keys, joints=out)
+            for f in todo:
+                store[frame_keys[f]] = out[f]
+            keep = list(store)[-CHAIN_VERSIONS * n:]  # dicts keep insertion order: newest last
+            cache.save_arrays("chain", shared,
+                              keys=np.frombuffer(b"".join(keep), np.uint8).reshape(len(keep), -1),
+                              joints=np.stack([store[k] for k in keep]))
     elif tick:
         tick(0, 0)  # nothing to recompute
     return out

@@ -292,6 +292,6 @@ def test_track_stages_are_cached_and_keyed_by_what_changes_them(clip, analysed, 
     edited = Library(library.skeleton, (*library.keyframes[:2], replace(k, joints=joints),
                                         *library.keyframes[3:]))
     moved = analyse(clip / "video.mp4", edited, PipelineOptions(), cache_dir=clip / "cache")
-    chose = int((first.chosen == 2).any(axis=1).sum())
-    _, totals = run(replace(moved, cache_dir=str(tmp_path / "c")), lib=edited)
-    assert 0 < totals["chain"] <= chose + 5 < matched
+    after, totals = run(replace(moved, cache_dir=str(tmp_path / "c")), lib=edited)
+    chose = int(((first.chosen == 2) | (after.chosen == 2)).any(axis=1).sum())
+    assert 0 < totals["chain"] <= chose < matched

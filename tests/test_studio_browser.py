@@ -217,3 +217,30 @@ def test_library_download_and_upload(browser, studio, clip):
     names = [k["name"] for k in st.session.keyframe_specs()]
     assert "start_2" in names and "mid_2" in names
     shot(page, "files")
+
+
+def test_a_rejected_upload_says_why_once_and_keeps_nothing(browser, studio):
+    server, st = studio
+    page = connect(browser, server.get_port(), server, st)
+    page.get_by_role("tab", name="Files").click()
+    n = len(st.session.keyframe_specs())
+    before = sorted(p.name for p in (st.session.project / "imported").iterdir())
+    page.locator("input[type=file]").set_input_files(files=[{
+        "name": "broken.kfl", "mimeType": "application/zip", "buffer": b"PK\x03\x04 broken"}])
+    note = page.locator(".mantine-Notification-root", has_text="Library rejected")
+    note.wait_for(timeout=20_000)
+    assert "broken.kfl" in note.inner_text() and note.count() == 1
+    assert len(st.session.keyframe_specs()) == n
+    assert sorted(p.name for p in (st.session.project / "imported").iterdir()) == before
+    shot(page, "upload-rejected")
+
+
+def test_an_error_in_a_button_reaches_the_browser(browser, studio):
+    server, st = studio
+    page = connect(browser, server.get_port(), server, st)
+    st.go(20)  # the key frame "start": its silhouette has no vertices yet
+    page.get_by_role("tab", name="Key frames").click()
+    page.get_by_role("button", name="Close silhouette").click()
+    note = page.locator(".mantine-Notification-root", has_text="at least 3 vertices")
+    note.wait_for(timeout=20_000)
+    assert note.count() == 1

@@ -53,15 +53,20 @@ class VideoReader:
         path: a video file or a folder of images (sorted by name).
         grey: return (H, W) grey frames instead of BGR.
         max_side: downscale frames whose longer side exceeds this many px (None: never).
-        cache: number of decoded frames kept.
+        cache: number of decoded frames kept, and at most ``cache_bytes`` of them (a 4K
+            frame is 25 MB: the byte budget keeps the memory of a reader bounded for any
+            input, while small videos keep ``cache`` frames).
     """
 
-    def __init__(self, path, *, grey: bool = False, max_side: int | None = None, cache: int = 32):
+    def __init__(self, path, *, grey: bool = False, max_side: int | None = None, cache: int = 32,
+                 cache_bytes: int = 96 << 20):
         self.path = Path(path)
         self.grey = grey
         self.max_side = max_side
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._cache_size = cache
+        self._cache_bytes = cache_bytes
+        self._cached_bytes = 0
         self._cap = None
         self._next = 0
         if self.path.is_dir():
@@ -145,8 +150,10 @@ class VideoReader:
         frame = self._convert(frame)
         frame.setflags(write=False)
         self._cache[index] = frame
-        if len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
+        self._cached_bytes += frame.nbytes
+        while len(self._cache) > 1 and (len(self._cache) > self._cache_size
+                                        or self._cached_bytes > self._cache_bytes):
+            self._cached_bytes -= self._cache.popitem(last=False)[1].nbytes
         return frame
 
     def __iter__(self):

@@ -89,7 +89,10 @@ class ChamferMatcher:
         scores[pairs[:, 0], pairs[:, 1]] = 1.0 / (1.0 + d[keep])
         return Match(pairs, residual, scores, transform, cost)
 
-    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
+    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
+        return {}
+
+    def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:
         return [self.prepare(e) for e in edge_sets]
 
     def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:

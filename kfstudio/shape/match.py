@@ -75,8 +75,13 @@ class Matcher(Protocol):
         """Match a prepared key frame against a frame's edges; ``allowed`` (n_A, n_B) bool,
         if given, forbids the pairs where it is False (pruning V)."""
 
-    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
-        """Prepare several key frames (they may share settings, e.g. a locality radius)."""
+    def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:
+        """Prepare several key frames (they may share settings, e.g. a locality radius;
+        ``shared``, from ``shared_settings`` of a larger group, fixes them)."""
+
+    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
+        """The settings key frames prepared together share (none unless a matcher says)."""
+        return {}
 
     def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
         """Match one frame against several prepared key frames (``allowed``: None or one
@@ -171,13 +176,20 @@ class OrderStructureMatcher:
         radius = radius if radius is not None else self._radius_for(edges)
         return type_histogram(edges, radius=radius, parts=self.parts)
 
-    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
-        """Prepare key frames with one common locality radius (from their median size), so
-        that a frame's histogram is computed once for all of them."""
+    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
+        """One common locality radius for key frames matched together (from their median
+        size), so that a frame's histogram is computed once for all of them."""
         radius = self.radius
         if radius is None and self.mode == "fast":
             sizes = [shape_height(e) for e in edge_sets if len(e) >= 4]
             radius = FAST_RADIUS_FRACTION * float(np.median(sizes)) if sizes else None
+        return {"radius": radius}
+
+    def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:
+        """Prepare key frames with their common radius (``shared_settings`` of these, or of
+        the larger group given as ``shared``: a subset prepared alone matches as it would
+        in the whole group)."""
+        radius = (shared if shared is not None else self.shared_settings(edge_sets))["radius"]
         return [self.prepare(e, radius) for e in edge_sets]
 
     def frame_histogram(self, edges: EdgeSet, radius: float | None) -> TypeHistogram:

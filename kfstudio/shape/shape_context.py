@@ -101,7 +101,10 @@ class ShapeContextMatcher:
             lambda pairs: float(np.mean(cost[pairs[:, 0], pairs[:, 1]])), allowed=allowed,
         )
 
-    def prepare_many(self, edge_sets: list[EdgeSet]) -> list:
+    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
+        return {}
+
+    def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:
         return [self.prepare(e) for e in edge_sets]
 
     def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:

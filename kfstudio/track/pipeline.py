@@ -89,24 +89,42 @@ class FrameResults:
     n_edges: np.ndarray
 
 
-class PreparedLibrary:
-    """A library with its key frames prepared once for one matcher."""
+def group_settings(library: Library, options: PipelineOptions) -> dict[str, tuple]:
+    """Per body half, what its key frames share when matched: the frames' edge sampling step
+    (the median of theirs) and the matcher's shared settings (a common radius). A key
+    frame's matches depend on these as much as on itself (they key its cache)."""
+    matcher = options.make_matcher()
+    out = {}
+    for half in HALVES:
+        ks = [k for k in library.keyframes if k.half == half]
+        if ks:
+            out[half] = (int(np.median([k.step for k in ks])),
+                         matcher.shared_settings([k.edges for k in ks]))
+    return out
 
-    def __init__(self, library: Library, options: PipelineOptions):
+
+class PreparedLibrary:
+    """A library with its key frames prepared once for one matcher; with ``only`` just those
+    key frames (by index), prepared with the settings of their whole half, so that they
+    match exactly as in a run of the whole library."""
+
+    def __init__(self, library: Library, options: PipelineOptions, only=None):
         self.library = library
         self.options = options
         self.matcher = options.make_matcher()
         self.groups: dict[str, list[int]] = {}
         self.prepared: dict[int, object] = {}
         self.steps: dict[str, int] = {}
-        for half in HALVES:
-            idx = [i for i, k in enumerate(library.keyframes) if k.half == half]
+        wanted = None if only is None else {int(i) for i in only}
+        for half, (step, shared) in group_settings(library, options).items():
+            idx = [i for i, k in enumerate(library.keyframes) if k.half == half
+                   and (wanted is None or i in wanted)]
             if not idx:
                 continue
             self.groups[half] = idx
             edges = [library.keyframes[i].edges for i in idx]
-            self.prepared.update(zip(idx, self.matcher.prepare_many(edges), strict=True))
-            self.steps[half] = int(np.median([library.keyframes[i].step for i in idx]))
+            self.prepared.update(zip(idx, self.matcher.prepare_many(edges, shared), strict=True))
+            self.steps[half] = step
         # per key frame of the upper body: the quadrangle side of each of its edge points
         self.sides: dict[int, np.ndarray] = {}
         if options.prune:
@@ -154,22 +172,28 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
 
 
 # -- process pool ---------------------------------------------------------------------------
-def _prepare(worker: dict, library: Library, options: PipelineOptions) -> None:
-    worker["prep"] = PreparedLibrary(library, options)
+def _prepare(worker: dict, library: Library, options: PipelineOptions, only=None) -> None:
+    worker["prep"] = PreparedLibrary(library, options, only)
 
 
-def _run_chunk(worker: dict, frames: Sequence[int], boxes: np.ndarray, quads):
+def _run_chunk(worker: dict, frames: Sequence[int], boxes: np.ndarray, quads, only=None):
     video, prep = worker["frames"], worker["prep"]
     quads = [None] * len(frames) if quads is None else quads
-    return [process_frame(video[int(f)], b, prep, q)
-            for f, b, q in zip(frames, boxes, quads, strict=True)]
+    out = [process_frame(video[int(f)], b, prep, q)
+           for f, b, q in zip(frames, boxes, quads, strict=True)]
+    if only is None:
+        return out
+    cols = list(only)
+    return [(d[cols], o[cols], j[cols], c) for d, o, j, c in out]
 
 
 def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
                  options: PipelineOptions, *, frames: Sequence[int] | None = None,
                  workers: int = 1, quads=None, progress: Callable[[int], None] | None = None,
-                 partial: Callable[[list, list], None] | None = None) -> FrameResults:
-    """Match ``frames`` (default: all) of a video to every key frame, in a process pool.
+                 partial: Callable[[list, list], None] | None = None,
+                 only: Sequence[int] | None = None) -> FrameResults:
+    """Match ``frames`` (default: all) of a video to every key frame (or the key frames
+    ``only``, whose columns come back in that order), in a process pool.
 
     ``open_frames()`` returns a random-access reader of the video (picklable: each worker
     opens its own). ``quads`` (N, 2, 4, 2): head/body quadrangles per frame for pruning
@@ -181,7 +205,8 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
     quads = None if quads is None or not options.prune else np.asarray(quads)
     chunk = 16
     chunks = [frames[s : s + chunk] for s in range(0, len(frames), chunk)]
-    args = [(c, boxes[c], None if quads is None else quads[c]) for c in chunks]
+    only = None if only is None else [int(i) for i in only]
+    args = [(c, boxes[c], None if quads is None else quads[c], only) for c in chunks]
     out = []
 
     def done(i: int, res) -> None:
@@ -192,7 +217,7 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
             progress(len(chunks[i]))
 
     map_chunks(open_frames, _run_chunk, args, workers=workers, init=_prepare,
-               init_args=(library, options), done=done)
+               init_args=(library, options, only), done=done)
     return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)))
 
 

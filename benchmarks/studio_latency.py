@@ -1,0 +1,89 @@
+"""The studio's frame change as the browser sees it: key press to the new image rendered.
+
+    .venv/bin/python benchmarks/studio_latency.py [--presses 40]
+
+Opens the studio on the shipped sample (480x360, its library, matched once so that the
+skeleton, region, quadrangles and edge points are all drawn), connects Debian's chromium
+through Playwright at 1600x1000, and presses L (next frame) repeatedly. Each latency runs
+in the browser's own clock from the keydown event to the first animation frame after the
+new frame's image arrived in the client's scene (plus one more frame, so it was drawn).
+The baseline in the same run is the server-side redraw alone (``Studio.redraw``).
+Target (the speed issue): 100 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
+WAIT = """async () => {
+  const tree = window.__viserSceneTree;
+  const data = () => tree.getState()['/frame'].message.props._data;
+  const before = data();
+  const t0 = await new Promise(resolve => window.__kfKey = resolve);
+  await new Promise(resolve => { const check = () => data() !== before ? resolve()
+                                   : requestAnimationFrame(check); check(); });
+  await new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)));
+  return performance.now() - t0;
+}"""
+LISTEN = """() => window.addEventListener('keydown', () => window.__kfKey &&
+  window.__kfKey(performance.now()), true)"""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presses", type=int, default=40)
+    args = parser.parse_args()
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        raise SystemExit("no chromium on this machine (apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+
+    from kfstudio.studio.serve import start
+
+    with tempfile.TemporaryDirectory() as tmp:
+        server, st = start([str(SAMPLE / "video.mp4")], library=str(SAMPLE / "library.kfl"),
+                           project=Path(tmp) / "p", port=0, workers=2, level="transfer")
+        try:
+            st.run_matcher().join()
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=chromium,
+                                            args=["--no-sandbox", "--disable-gpu"])
+                page = browser.new_page(viewport={"width": 1600, "height": 1000})
+                page.goto(f"http://127.0.0.1:{server.get_port()}/")
+                page.wait_for_function(
+                    "() => window.__viserSceneTree && window.__viserSceneTree.getState()"
+                    "['/frame']", timeout=60_000)
+                time.sleep(2.0)
+                page.evaluate(LISTEN)
+                page.mouse.click(800, 500, button="middle")  # focus the page, no tool action
+                st.go(100)
+                time.sleep(1.0)
+                browser_ms = []
+                for _ in range(args.presses):
+                    pending = page.evaluate_handle(f"({WAIT})()")
+                    time.sleep(0.05)
+                    page.keyboard.press("l")
+                    browser_ms.append(float(pending.json_value()))
+                    time.sleep(0.2)
+                browser.close()
+            server_ms = [1000 * st.redraw() for _ in range(20)]
+        finally:
+            st.close()
+            server.stop()
+    b, s = np.array(browser_ms), np.array(server_ms)
+    print(f"key press -> new frame drawn in the browser, {len(b)} presses: median "
+          f"{np.median(b):.0f} ms, 90th percentile {np.percentile(b, 90):.0f} ms, max "
+          f"{b.max():.0f} ms")
+    print(f"server-side redraw alone: median {np.median(s):.1f} ms; browser / server = "
+          f"{np.median(b) / np.median(s):.1f}x")
+
+
+if __name__ == "__main__":
+    main()
