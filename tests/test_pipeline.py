@@ -85,6 +85,11 @@ def test_cache_recomputes_only_the_edited_key_frame(clip, analysed):
                                         *library.keyframes[2:]))
     third = analyse(clip / "video.mp4", edited, PipelineOptions(), cache_dir=clip / "cache")
     assert third.recomputed == (k.name,)
+    # the edited key frame matched alone gives what a run of the whole library gives
+    fresh = analyse(clip / "video.mp4", edited, PipelineOptions(), workers=2)
+    np.testing.assert_array_equal(third.results.distances, fresh.results.distances)
+    np.testing.assert_array_equal(third.results.joints, fresh.results.joints)
+    np.testing.assert_array_equal(third.results.n_edges, fresh.results.n_edges)
 
 
 def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analysed):
