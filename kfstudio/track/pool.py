@@ -7,7 +7,9 @@ client, the studio's server) can deadlock the children.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
@@ -42,7 +44,8 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
     pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
                                initargs=(open_frames, init, init_args))
     try:
-        futures = [pool.submit(_call, fn, c) for c in chunks]
+        with _main_not_rerun():
+            futures = [pool.submit(_call, fn, c) for c in chunks]
         for i, fut in enumerate(futures):
             out.append(fut.result())
             if done:
@@ -67,6 +70,26 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         proc.terminate()
     for proc in procs:
         proc.join(timeout=2.0)
+
+
+@contextlib.contextmanager
+def _main_not_rerun():
+    """While workers start, hide the main script from them: a spawned worker re-runs the
+    main script to rebuild its namespace, so a plain script calling ``analyse(...,
+    workers=2)`` without ``if __name__ == "__main__":`` would start workers from every
+    worker (multiprocessing's bootstrapping error). Everything the workers run lives in
+    kfstudio's modules; they never need the user's script."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    spec = getattr(main, "__spec__", None)
+    if main is None or path is None or spec is not None:
+        yield  # run as a module (python -m ...) or interactively: re-importing is harmless
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
 
 
 def _call(fn: Callable, chunk: tuple):
