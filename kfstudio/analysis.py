@@ -62,29 +62,62 @@ class Analysis:
         return np.flatnonzero(self.results.n_edges.max(axis=1) == 0)
 
 
-def library_from_truth(video_path, truth_path, masks_path, specs) -> Library:
-    """Key frames (name, frame, half) of a video whose joints are known (truth.json), with
-    only the person's edges when ``masks_path`` (masks.npz) is given."""
+def library_from_truth(video_path, truth_path, masks_path, specs, *, skeleton=None,
+                       joint_map: dict[str, str] | None = None, notes: list | None = None
+                       ) -> Library:
+    """Key frames (name, frame, half) of a video whose joints are known, with only the
+    person's edges when ``masks_path`` (masks.npz) is given.
+
+    ``truth_path``: a truth.json, or labels or predictions another tool wrote (COCO
+    keypoints, CVAT XML, DeepLabCut CSV, an OpenPose folder; ``io.poses``). Its joints are
+    matched to ``skeleton`` (default the person) by name, ``joint_map`` (skeleton joint ->
+    file joint) first; joints the file lacks are not visible, extra ones are ignored, and
+    ``notes`` (a list) hears both."""
+    from .io.poses import Poses, map_joints, read_poses
     from .io.truth import read_masks, read_truth
     from .model import Skeleton
     from .track.keyframes import make_keyframe
 
-    truth = read_truth(truth_path)
+    skeleton = skeleton or Skeleton.person()
+    path = Path(truth_path)
+    if path.suffix == ".json" and not path.is_dir() and _is_truth(path):
+        truth = read_truth(path)
+        poses = Poses(tuple(truth.joint_names), np.concatenate(  # v as the truth has it
+            [truth.joints, (truth.joints[..., 2:] > 0).astype(float)], axis=2))
+    else:
+        poses = read_poses(path)
+    idx, mapping_notes = map_joints(skeleton.joints, poses.names, joint_map)
+    if notes is not None:
+        notes.extend(mapping_notes)
+    if all(i < 0 for i in idx):
+        raise ValueError(f"{truth_path}: none of its joints {list(poses.names)} match the "
+                         f"skeleton's {list(skeleton.joints)}; give --joint-map")
     masks = read_masks(masks_path) if masks_path else None
-    skeleton = Skeleton.person()
-    if tuple(truth.joint_names) != skeleton.joints:
-        raise ValueError(f"{truth_path}: joints {list(truth.joint_names)} are not kfstudio's "
-                         f"{list(skeleton.joints)}")
     keyframes = []
     with open_video(video_path) as video:
         for name, frame, half in specs:
             if not 0 <= frame < len(video):
                 raise ValueError(f"key frame {name}: frame {frame} outside 0..{len(video) - 1}")
+            if frame >= poses.n_frames:
+                raise ValueError(f"key frame {name}: {truth_path} has no joints for frame "
+                                 f"{frame}")
+            joints = np.zeros((len(idx), 3))
+            for k, i in enumerate(idx):
+                if i >= 0:
+                    joints[k] = poses.joints[frame, i, :3]
             keyframes.append(make_keyframe(
-                video[frame], truth.joints[frame], name=name, half=half, skeleton=skeleton,
+                video[frame], joints, name=name, half=half, skeleton=skeleton,
                 source=Path(video_path).name, frame=frame,
                 mask=None if masks is None else masks[frame]))
     return Library(skeleton, tuple(keyframes))
+
+
+def _is_truth(path: Path) -> bool:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return '"kfstudio-truth"' in fh.read(4096)
+    except (OSError, UnicodeDecodeError):
+        return False
 
 
 def phase_library(video_path, truth_path, masks_path=None, phases=(0, 1 / 3, 2 / 3, 1)):

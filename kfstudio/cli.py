@@ -154,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     from .io.boxes import BoxesFormatError
     from .io.library import LibraryFormatError
     from .io.params import ParamsFormatError
+    from .io.poses import PosesFormatError
+    from .io.skeleton import SkeletonFormatError
     from .io.track import TrackFormatError
     from .io.truth import TruthFormatError
     from .io.video import VideoError
@@ -162,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (CliError, VideoError, LibraryFormatError, TrackFormatError, TruthFormatError,
-            ParamsFormatError, BoxesFormatError, ProjectFormatError,
+            ParamsFormatError, BoxesFormatError, ProjectFormatError, PosesFormatError,
+            SkeletonFormatError,
             KeyError, FileNotFoundError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"kfstudio {args.command}: error: {message}", file=sys.stderr)

@@ -158,12 +158,46 @@ def _cmd_library_make(args) -> int:
             specs.append((name, int(frame), half))
         except ValueError:
             raise CliError(f"--keyframe takes NAME:FRAME:HALF, got {spec!r}") from None
+    from .io.poses import parse_joint_map
+    from .io.skeleton import skeleton_file_or_person
+
+    notes: list[str] = []
     try:
-        library = library_from_truth(args.video, args.truth, args.masks, specs)
+        library = library_from_truth(args.video, args.truth, args.masks, specs,
+                                     skeleton=skeleton_file_or_person(args.skeleton),
+                                     joint_map=parse_joint_map(args.joint_map), notes=notes)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    for note in notes:
+        print(f"note: {note}")
     write_library(args.out, library)
     print(f"wrote {len(library.keyframes)} key frames to {args.out}")
+    return 0
+
+
+def _cmd_import(args) -> int:
+    from .io.library import read_library
+    from .io.poses import parse_joint_map, read_poses, to_track
+    from .io.skeleton import skeleton_file_or_person
+    from .io.track import write_track
+    from .io.video import open_video
+
+    with open_video(args.video) as v:
+        n, fps, (w, h) = len(v), v.fps, v.size
+    skeleton = (read_library(args.library).skeleton if args.library
+                else skeleton_file_or_person(args.skeleton))
+    poses = read_poses(args.poses, args.format, n_frames=n, openpose_model=args.openpose_model)
+    try:
+        track = to_track(poses, skeleton, parse_joint_map(args.joint_map), fps=fps,
+                         video=str(Path(args.video).resolve()))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    track.meta.update({"width": w, "height": h})
+    for note in track.meta["import_notes"]:
+        print(f"note: {note}")
+    write_track(args.out, track)
+    seen = int((track.provenance > 0).any(axis=1).sum())
+    print(f"imported {poses.source}: {seen} of {n} frames with joints -> {args.out}")
     return 0
 
 
@@ -331,7 +365,14 @@ def add_pipeline_commands(sub) -> None:
                "sample_data/forehand/truth.json \\\n    --masks sample_data/forehand/masks.npz "
                "--keyframe forehand_start:38:upper --out lib.kfl")
     make.add_argument("video")
-    make.add_argument("--truth", required=True, help="truth.json with the joints")
+    make.add_argument("--truth", required=True,
+                      help="the joints: truth.json, or COCO keypoints JSON, CVAT XML, "
+                           "DeepLabCut CSV, an OpenPose JSON folder")
+    make.add_argument("--skeleton", default=None,
+                      help="your own skeleton (kfstudio-skeleton JSON; default the person)")
+    make.add_argument("--joint-map", default=None, metavar="JOINT=NAME,...",
+                      help="skeleton joint = the file's joint, where names differ "
+                           "(e.g. head=nose); other names are matched as they are")
     make.add_argument("--masks", help="masks.npz: keep only edges on the person")
     make.add_argument("--keyframe", action="append", required=True, metavar="NAME:FRAME:HALF",
                       help="a key frame (half: upper, lower or whole); repeat, in stroke order")
@@ -374,11 +415,31 @@ def add_pipeline_commands(sub) -> None:
     _add_run_options(trk)
     trk.set_defaults(func=_cmd_track)
 
-    exp = sub.add_parser("export", help="export a track to COCO keypoints, CVAT XML or CSV")
+    exp = sub.add_parser("export", help="export a track to COCO keypoints, CVAT XML, CSV or "
+                                        "DeepLabCut's CSV")
     exp.add_argument("track")
-    exp.add_argument("--format", required=True, choices=["coco", "cvat", "csv"])
+    exp.add_argument("--format", required=True, choices=["coco", "cvat", "csv", "dlc"])
     exp.add_argument("--out", required=True)
     exp.set_defaults(func=_cmd_export)
+
+    imp = sub.add_parser(
+        "import", formatter_class=fmt,
+        help="import labels or predictions (COCO, CVAT, DeepLabCut, OpenPose) as a track",
+        epilog="example:\n  kfstudio import CollectedData_me.csv --video clip.mp4 --out "
+               "clip.kft\n  kfstudio studio clip.mp4 --track clip.kft   # review, correct")
+    imp.add_argument("poses", help="COCO keypoints .json, CVAT for video 1.1 .xml, "
+                                   "DeepLabCut .csv or a folder of OpenPose .json")
+    imp.add_argument("--video", required=True, help="the video the poses belong to")
+    imp.add_argument("--out", required=True, help="track file (.kft)")
+    imp.add_argument("--format", default="auto",
+                     choices=["auto", "coco", "cvat", "dlc", "openpose"])
+    imp.add_argument("--skeleton", default=None, help="kfstudio-skeleton JSON (default person)")
+    imp.add_argument("--library", default=None, help="take the skeleton from this library")
+    imp.add_argument("--joint-map", default=None, metavar="JOINT=NAME,...",
+                     help="skeleton joint = the file's joint, where names differ")
+    imp.add_argument("--openpose-model", default="body25",
+                     choices=["body25", "body25b", "coco18"])
+    imp.set_defaults(func=_cmd_import)
 
     mat = sub.add_parser("matrix", help="distance matrix of a frame range (the paper's fig. 4-6)")
     mat.add_argument("video")

@@ -222,7 +222,7 @@ class Library:
         raise KeyError(f"no key frame named {name!r}; the library has {self.names()}")
 
 
-PROVENANCE = ("none", "keyframe", "matched", "user")
+PROVENANCE = ("none", "keyframe", "matched", "user", "imported")
 
 
 @dataclass(frozen=True, eq=False)

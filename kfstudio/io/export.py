@@ -1,4 +1,5 @@
-"""Track exports: COCO keypoints (JSON), CVAT for video 1.1 (XML) and CSV."""
+"""Track exports: COCO keypoints (JSON), CVAT for video 1.1 (XML), CSV and DeepLabCut's
+CSV layout (``poses.track_to_dlc``)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import numpy as np
 from ..model import PROVENANCE, Track
 from .atomic import write_text_atomic
 
-FORMATS = ("coco", "cvat", "csv")
+FORMATS = ("coco", "cvat", "csv", "dlc")
 CATEGORY = "person"
 
 
@@ -142,6 +143,10 @@ def export_track(track: Track, fmt: str, path, width: int, height: int) -> None:
         text = track_to_cvat(track, width, height)
     elif fmt == "csv":
         text = track_to_csv(track)
+    elif fmt == "dlc":
+        from .poses import track_to_dlc
+
+        text = track_to_dlc(track)
     else:
         raise ValueError(f"unknown export format {fmt!r}; choose from {FORMATS}")
     write_text_atomic(path, text)

@@ -37,7 +37,7 @@ from .view import (
 REGION_COLOURS = {"keyframe": (40, 220, 40), "user": (60, 140, 255), "detected": (255, 160, 0),
                   "tracked": (255, 255, 0), "template": (160, 160, 160), "none": (160, 160, 160)}
 PROV_COLOURS = {"none": (128, 128, 128), "keyframe": (40, 220, 40), "matched": (255, 80, 60),
-                "user": (60, 160, 255)}
+                "user": (60, 160, 255), "imported": (255, 170, 0)}
 CURVE_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
                  (145, 30, 180), (70, 240, 240), (240, 50, 230)]
 
@@ -586,7 +586,7 @@ class Studio:
 
     def track_bytes(self, fmt: str) -> bytes:
         w, h = self.reader.size
-        suffix = {"coco": ".json", "cvat": ".xml", "csv": ".csv"}[fmt]
+        suffix = {"coco": ".json", "cvat": ".xml", "csv": ".csv", "dlc": ".csv"}[fmt]
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / f"track{suffix}"
             export_track(self.track_with_corrections(), fmt, path, w, h)

@@ -37,12 +37,22 @@ def pad_box(box, pad: float, size: tuple[int, int] | None = None):
 BOX_SIDE, BOX_TOP, BOX_BOTTOM = 1.3, 1.3, 1.75
 
 
+TORSO = ("neck", "r_hip", "l_hip", "r_shoulder", "l_shoulder")
+JOINTS_PAD = 0.15  # a skeleton without a torso: its visible joints' box, padded by this share
+
+
 def body_box(joints: np.ndarray, skeleton: Skeleton) -> tuple[float, float, float, float]:
-    """The region of interest of a person from their joints (J, 3)."""
-    idx = {n: skeleton.index(n) for n in ("neck", "r_hip", "l_hip", "r_shoulder", "l_shoulder")
-           if n in skeleton.joints}
+    """The region of interest of a person from their joints (J, 3); for a skeleton without
+    neck, shoulders and hips (your own: an animal, an object) the box of its visible joints
+    padded by JOINTS_PAD of its larger side."""
+    idx = {n: skeleton.index(n) for n in TORSO if n in skeleton.joints}
     if len(idx) < 5:
-        raise ValueError("body_box needs neck, shoulders and hips in the skeleton")
+        seen = joints[joints[:, 2] > 0, :2]
+        if len(seen) < 2:
+            raise ValueError("the region of interest needs at least two visible joints")
+        lo, hi = seen.min(axis=0), seen.max(axis=0)
+        pad = max(JOINTS_PAD * float((hi - lo).max()), 8.0)
+        return (lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
     neck = joints[idx["neck"], :2]
     hip = 0.5 * (joints[idx["r_hip"], :2] + joints[idx["l_hip"], :2])
     s = max(float(np.hypot(*(hip - neck))), 1.0)
