@@ -44,7 +44,7 @@ def _cmd_studio(args: argparse.Namespace) -> int:
         raise CliError("give at least one video to open (or run kfstudio demo)")
     return serve_forever(args.videos, library=args.library, project=args.project,
                          host=args.host, port=args.port, workers=args.workers,
-                         level=args.localise)
+                         level=args.localise, track=args.track)
 
 
 def _add_server_options(p) -> None:
@@ -80,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     studio.add_argument("videos", nargs="*", metavar="VIDEO")
     studio.add_argument("--library", default=None, help="key-frame library to start from")
+    studio.add_argument("--track", default=None,
+                        help="a track to review and correct (kfstudio import makes one from "
+                             "COCO, CVAT, DeepLabCut or OpenPose files)")
     _add_server_options(studio)
     studio.set_defaults(func=_cmd_studio)
     synth = sub.add_parser(

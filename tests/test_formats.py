@@ -247,3 +247,45 @@ def test_cli_import_then_review_provenance(tmp_path, capsys):
     back = read_track(tmp_path / "i.kft")
     assert (back.provenance == PROVENANCE.index("imported")).all()
     np.testing.assert_allclose(back.joints[..., :2], j[..., :2], atol=1e-3)
+
+
+def test_an_imported_track_is_reviewed_corrected_and_promoted_in_the_studio(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.evaluation.cases import trimmed
+    from kfstudio.io.track import write_track
+    from kfstudio.model import Track
+    from kfstudio.studio.serve import start
+
+    sk = Skeleton.person()
+    truth = read_truth(SAMPLE / "truth.json")
+    video, _ = trimmed(SAMPLE, tmp_path / "clip", 30)
+    j = np.concatenate([truth.joints[:30, :, :2], np.ones((30, 14, 2))], axis=2)
+    poses_track = to_track(read_poses(_coco_of(tmp_path, Track(
+        sk, 25.0, "v", (), (), np.zeros((30, 0), np.int32), np.zeros((30, 0)),
+        j.astype(np.float32), np.full((30, 14), 3, np.uint8))), "coco"), sk)
+    write_track(tmp_path / "i.kft", poses_track)
+    server, st = start([str(video)], project=tmp_path / "p", port=0, workers=1,
+                       track=str(tmp_path / "i.kft"))
+    try:
+        joints, prov = st.frame_joints(12)
+        assert set(prov) == {"imported"}
+        np.testing.assert_allclose(joints[:, :2], truth.joints[12, :, :2], atol=1e-3)
+        st.go(12)
+        st.gui.joint.value = "r_wrist"
+        st.click_pixel((40.0, 50.0))  # a correction of the imported joint
+        assert st.frame_joints(12)[1][6] == "user"
+        st.promote()  # the reviewed frame becomes a key frame
+        spec = st.session.keyframe_at(12)
+        assert spec is not None and spec["joints"][6][:2] == [40.0, 50.0]
+    finally:
+        st.close()
+        if st.job is not None:
+            st.job.join(timeout=60)  # promoting started a matcher run; let it wind down
+        server.stop()
+
+
+def _coco_of(tmp_path, track) -> Path:
+    from kfstudio.io.export import track_to_coco
+
+    (tmp_path / "coco.json").write_text(json.dumps(track_to_coco(track, 480, 360)))
+    return tmp_path / "coco.json"

@@ -13,9 +13,10 @@ import viser
 from ..analysis import analyse, detect, track
 from ..io.cache import results_cache_dir
 from ..io.export import export_track
-from ..io.library import write_library
+from ..io.library import read_library, write_library
+from ..io.track import read_track
 from ..io.video import open_video
-from ..model import PROVENANCE
+from ..model import PROVENANCE, Skeleton
 from ..shape.edges import edges_from_image
 from ..track.pipeline import PipelineOptions, frame_edges
 from .panels import LOG, build_gui, guard
@@ -50,10 +51,16 @@ class Studio:
     """One server, one video's Session at a time (``videos`` can be switched)."""
 
     def __init__(self, server: viser.ViserServer, videos, *, library=None, project=None,
-                 workers: int = 1, level: str = "full"):
+                 workers: int = 1, level: str = "full", track=None):
         self.server = server
         self.videos = [str(v) for v in videos]
         self.library_path, self.project_root = library, project
+        # a track to review (imported from another tool, or an earlier run): shown with its
+        # provenance, corrected and promoted like a matched one
+        self.track_path = track
+        self.imported = read_track(track) if track else None
+        self.skeleton = (read_library(library).skeleton if library else
+                         self.imported.skeleton if self.imported else Skeleton.person())
         self.workers, self.level = workers, level
         self.lock = threading.RLock()
         self.job: threading.Thread | None = None
@@ -71,7 +78,7 @@ class Studio:
             project = (Path(self.project_root) / Path(path).stem if self.project_root
                        else None)
             try:
-                session = Session(path, project)
+                session = Session(path, project, skeleton=self.skeleton)
                 if self.library_path and not session.keyframe_specs():
                     session.import_library(Path(self.library_path).read_bytes())
             except Exception:
@@ -87,6 +94,8 @@ class Studio:
             self.frame = 0
             self.analysis = None
             self.result = None
+            if self.imported is not None and self.imported.n_frames == len(reader):
+                self.result = self.imported
             self.detections: list[int] = []
             self.detection_info: dict[int, dict] = {}
             self.curves = np.full((len(self.reader), 0), np.nan)

@@ -22,7 +22,8 @@ right-drag pans.
 B / N: previous / next key frame; F / G: previous / next detection; V: worst frame by
 distance; C: worst frame by confidence; ctrl+Z / ctrl+shift+Z: undo / redo.
 
-Joint colours: green key frame, red matched, blue corrected by you, grey none.
+Joint colours: green key frame, red matched, blue corrected by you, orange imported from
+another tool (`kfstudio studio VIDEO --track T.kft`), grey none.
 """
 
 
@@ -71,7 +72,7 @@ def build_gui(studio) -> SimpleNamespace:
         delete = gui.add_button("Delete key frame")
         delete.on_click(guard(studio, lambda _: _delete(studio)))
         g.mode = gui.add_dropdown("Mode", ["joints", "silhouette", "erase"])
-        g.joint = gui.add_dropdown("Joint", list(studio_joints()))
+        g.joint = gui.add_dropdown("Joint", list(studio.skeleton.joints))
         toggle = gui.add_button("Toggle joint visibility")
         toggle.on_click(guard(studio, lambda _: _toggle(studio, g)))
         close = gui.add_button("Close silhouette")
@@ -138,12 +139,6 @@ def _switch_video(studio, g) -> None:
     except Exception:
         g.video.value = current  # the selector shows the video that is still open
         raise
-
-
-def studio_joints():
-    from ..model import Skeleton
-
-    return Skeleton.person().joints
 
 
 def _hotkeys(studio, gui, g) -> None:

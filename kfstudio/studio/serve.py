@@ -23,7 +23,7 @@ def port_is_free(host: str, port: int) -> bool:
 
 
 def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: int = 8080,
-          workers: int = 1, level: str = "full"):
+          workers: int = 1, level: str = "full", track=None):
     """(server, studio) running in the background; viser moves to the next free port when
     ``port`` is busy, and the port taken is ``server.get_port()``."""
     import viser
@@ -36,7 +36,7 @@ def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: 
     server = viser.ViserServer(host=host, port=port, verbose=False)
     server.gui.configure_theme(control_width="large", show_share_button=False)
     studio = Studio(server, videos, library=library, project=project, workers=workers,
-                    level=level)
+                    level=level, track=track)
     server.on_client_connect(lambda client: _welcome(studio, client))
     return server, studio
 
