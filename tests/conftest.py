@@ -9,6 +9,23 @@ from kfstudio.model import EdgeSet
 REPO = Path(__file__).resolve().parents[1]
 
 
+def pytest_addoption(parser):
+    parser.addoption("--slow", action="store_true",
+                     help="also run the slow set (tests marked slow; CI runs them)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The slow set (end-to-end runs of the accuracy report and the sample, a kill -9
+    trial; about 7 minutes on 2 cores) runs with --slow or KFSTUDIO_SLOW_TESTS=1, as CI
+    does; otherwise each is skipped with that reason."""
+    if config.getoption("--slow") or os.environ.get("KFSTUDIO_SLOW_TESTS") == "1":
+        return
+    skip = pytest.mark.skip(reason="the slow set: run with --slow (CI runs it)")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
 def shared_data_dir() -> Path | None:
     env = os.environ.get("KFSTUDIO_SHARED_DATA")
     path = Path(env) if env else REPO.parent / "shared" / "data"
