@@ -26,9 +26,14 @@ WAIT = """async () => {
   const tree = window.__viserSceneTree;
   const data = () => tree.getState()['/frame'].message.props._data;
   const before = data();
-  const t0 = await new Promise(resolve => window.__kfKey = resolve);
-  await new Promise(resolve => { const check = () => data() !== before ? resolve()
-                                   : requestAnimationFrame(check); check(); });
+  const give_up = performance.now() + 5000;
+  const t0 = await new Promise(resolve => { window.__kfKey = resolve;
+                                            setTimeout(() => resolve(null), 5000); });
+  if (t0 === null) return -1;  // no key press reached the page
+  const ok = await new Promise(resolve => { const check = () => data() !== before
+      ? resolve(true) : performance.now() > give_up ? resolve(false)
+      : requestAnimationFrame(check); check(); });
+  if (!ok) return -2;  // the key did not change the frame
   await new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)));
   return performance.now() - t0;
 }"""
@@ -67,17 +72,24 @@ def main() -> None:
                 time.sleep(1.0)
                 browser_ms = []
                 for _ in range(args.presses):
-                    pending = page.evaluate_handle(f"({WAIT})()")
+                    # start waiting in the page (not awaited here), press, then collect
+                    page.evaluate(f"() => {{ window.__kfWait = ({WAIT})(); }}")
                     time.sleep(0.05)
                     page.keyboard.press("l")
-                    browser_ms.append(float(pending.json_value()))
+                    browser_ms.append(float(page.evaluate("() => window.__kfWait")))
                     time.sleep(0.2)
                 browser.close()
             server_ms = [1000 * st.redraw() for _ in range(20)]
         finally:
             st.close()
             server.stop()
-    b, s = np.array(browser_ms), np.array(server_ms)
+    missed = {-1: "key press not seen", -2: "frame not changed"}
+    for code, why in missed.items():
+        if browser_ms.count(code):
+            print(f"{browser_ms.count(code)} presses missed: {why}")
+    b, s = np.array([m for m in browser_ms if m >= 0]), np.array(server_ms)
+    if not len(b):
+        raise SystemExit("no frame change was measured")
     print(f"key press -> new frame drawn in the browser, {len(b)} presses: median "
           f"{np.median(b):.0f} ms, 90th percentile {np.percentile(b, 90):.0f} ms, max "
           f"{b.max():.0f} ms")

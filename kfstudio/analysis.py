@@ -24,6 +24,7 @@ from .track.pipeline import (
     match_frames,
     score_table,
 )
+from .track.pool import memory_workers
 from .track.recognise import (
     SEARCH_SLACK,
     SLACK,
@@ -204,6 +205,7 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     config = config or LocaliseConfig()
     with open_video(video_path) as video:
         fps, size = video.fps, video.size
+        workers = memory_workers(workers, size)  # large frames: fewer processes
         cache = ResultCache(cache_dir, video_path) if cache_dir else None
         anchors = {int(f): (person_to_region(b)[0], "user") for f, b in (user_boxes or {}).items()}
         anchors.update({int(f): (np.asarray(b, np.float64), "user")
@@ -353,6 +355,7 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     frames recomputed, 0 when the cache held them all). With ``analysis.cache_dir`` both
     stages are cached: the chain pass per frame, the fusion as a whole."""
     check_level(level)
+    workers = memory_workers(workers, analysis.size)
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
                     score=score)

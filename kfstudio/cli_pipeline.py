@@ -35,8 +35,14 @@ def _analyse(args, library):
 
     if args.mirror:
         library = with_mirrors(library)
+    from .track.pool import memory_workers
+
     with open_video(args.video) as v:
-        n = len(v)
+        n, size = len(v), v.size
+    fit = memory_workers(args.workers, size)
+    if fit < args.workers:
+        print(f"note: {size[0]}x{size[1]} frames: {fit} process instead of {args.workers}, "
+              "to stay under 1 GB of memory")
     cache = _cache(args)
     user = _user_boxes(args, n)
     update, close = _stages(Path(args.video).name)

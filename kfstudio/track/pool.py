@@ -15,6 +15,21 @@ from concurrent.futures import ProcessPoolExecutor
 
 WORKER: dict = {}  # per process: "frames" (the reader) and what the job's init put there
 
+# Memory per process, measured on 2 cores (benchmarks/memory_peak.py): the main process
+# holds about 200 MB + 20 frames at its peak, each worker about 180 MB + 10 frames. A run
+# stays under MEMORY_BUDGET by starting fewer workers for large frames (4K: none).
+MEMORY_BUDGET = 1 << 30
+MAIN_BASE, MAIN_FRAMES = 200 << 20, 20
+WORKER_BASE, WORKER_FRAMES = 180 << 20, 10
+
+
+def memory_workers(workers: int, size: tuple[int, int], budget: int = MEMORY_BUDGET) -> int:
+    """How many of ``workers`` fit in ``budget`` bytes for frames of ``size`` (W, H)."""
+    frame = int(size[0]) * int(size[1]) * 3
+    spare = budget - MAIN_BASE - MAIN_FRAMES * frame
+    fit = max(1, spare // (WORKER_BASE + WORKER_FRAMES * frame))
+    return int(min(workers, fit)) if workers > 1 else 1
+
 
 def _init(open_frames: Callable, init: Callable | None, init_args: tuple) -> None:
     WORKER.clear()
