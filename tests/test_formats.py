@@ -289,3 +289,38 @@ def _coco_of(tmp_path, track) -> Path:
 
     (tmp_path / "coco.json").write_text(json.dumps(track_to_coco(track, 480, 360)))
     return tmp_path / "coco.json"
+
+
+def test_points_added_in_the_studio_reach_the_library_and_the_track(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.evaluation.cases import trimmed
+    from kfstudio.io.library import read_library
+    from kfstudio.studio.serve import start
+
+    video, _ = trimmed(SAMPLE, tmp_path / "clip", 40)
+    truth = read_truth(SAMPLE / "truth.json")
+    server, st = start([str(video)], project=tmp_path / "p", port=0, workers=1,
+                       level="transfer")
+    try:
+        st.session.edit("add_keyframe", frame=20, name="a", half="upper",
+                        joints=truth.joints[20].tolist())
+        st.go(20)
+        st.gui.joint.value = "r_wrist"
+        st.gui.point_name.value = "racket_head"
+        st.session.edit("add_joint", name="racket_head", parent="r_wrist")
+        assert len(st.joint_nodes) == 15 and "racket_head" in st.gui.joint.options
+        st.gui.joint.value = "racket_head"
+        st.click_pixel((250.0, 60.0))  # place the new point on the key frame
+        assert st.session.spec("a")["joints"][14][:2] == [250.0, 60.0]
+        (tmp_path / "lib.kfl").write_bytes(st.library_bytes())
+        lib = read_library(tmp_path / "lib.kfl")
+        assert lib.skeleton.joints[-1] == "racket_head" and lib.keyframes[0].joints[14, 2] > 0
+        st.run_matcher().join()
+        assert st.result is not None and st.result.joints.shape == (40, 15, 4)
+        out = tmp_path / "t.csv"
+        out.write_bytes(st.track_bytes("dlc"))
+        back = read_poses(out, "dlc")
+        assert back.names[-1] == "racket_head"
+    finally:
+        st.close()
+        server.stop()

@@ -159,3 +159,42 @@ def test_an_uploaded_library_becomes_editable_key_frames(session):
     np.testing.assert_allclose(lib.get("forehand_start").joints[0], [200, 100, 1])
     with pytest.raises(ValueError, match="not a kfstudio library"):
         session.import_library(b"not a zip")
+
+
+def test_the_skeleton_is_edited_in_the_project_and_joints_follow(tmp_path):
+    s = Session(VIDEO, tmp_path / "p")
+    s.edit("add_keyframe", frame=5, name="k", half="upper")
+    s.edit("set_joint", name="k", joint=6, x=10.0, y=20.0)  # r_wrist
+    s.edit("correct_joint", frame=9, joint=7, x=1.0, y=2.0)  # l_wrist
+    s.edit("add_joint", name="racket_head", parent="r_wrist")
+    sk = s.skeleton
+    assert sk.joints[-1] == "racket_head" and sk.parents[-1] == sk.index("r_wrist")
+    assert len(s.spec("k")["joints"]) == 15 and s.spec("k")["joints"][14] == [0.0, 0.0, 0.0]
+    s.edit("set_joint", name="k", joint=14, x=30.0, y=5.0)
+    s.edit("remove_joint", name="r_elbow")  # r_wrist's parent: the wrist hangs on the shoulder
+    sk = s.skeleton
+    assert "r_elbow" not in sk.joints and sk.parents[sk.index("r_wrist")] == sk.index(
+        "r_shoulder")
+    assert s.spec("k")["joints"][sk.index("r_wrist")][:2] == [10.0, 20.0]
+    assert s.spec("k")["joints"][sk.index("racket_head")][:2] == [30.0, 5.0]
+    assert s.corrections() == {9: {sk.index("l_wrist"): [1.0, 2.0, 1.0]}}
+    s.edit("rename_joint", name="racket_head", new_name="racket tip")
+    s.edit("link_joints", a="racket tip", b="l_wrist")
+    assert ("racket tip" in s.skeleton.joints and
+            (s.skeleton.index("racket tip"), s.skeleton.index("l_wrist")) in s.skeleton.edges)
+    with pytest.raises(ValueError, match="already a joint"):
+        s.edit("add_joint", name="head")
+    with pytest.raises(ValueError, match="no joint named"):
+        s.edit("remove_joint", name="tail")
+    live = s.state
+    s._journal.close()  # killed: the journal replays the skeleton edits too
+    again = Session(VIDEO, s.project)
+    assert again.state == live and again.skeleton == s.skeleton
+    for _ in range(3):
+        again.undo()
+    assert "racket_head" in again.skeleton.joints and "r_elbow" in again.skeleton.joints
+    again.edit("set_box", name="k", box=[100.0, 40.0, 300.0, 340.0])
+    with open_video(VIDEO) as video:
+        lib = again.library(lambda t: video[t])  # key frames are built on the new skeleton
+    assert lib.skeleton == again.skeleton and lib.keyframes[0].joints.shape == (15, 3)
+    again.close()

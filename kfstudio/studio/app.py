@@ -88,7 +88,8 @@ class Studio:
                 self.session.close()
                 self.reader.close()
             self.reader, self.session = reader, session
-            self.session.listeners.append(lambda op: self.redraw())
+            self.session.listeners.append(self._on_edit)
+            self.skeleton = self.session.skeleton
             w, h = self.reader.size
             self.view = View(w, h, len(self.reader))
             self.frame = 0
@@ -103,6 +104,9 @@ class Studio:
             self._build_scene()
         self.gui.frame.max = len(self.reader) - 1
         self.gui.frame.value = 0
+        if list(self.gui.joint.options) != list(self.skeleton.joints):
+            self.gui.joint.options = list(self.skeleton.joints)
+            self.gui.other_joint.options = list(self.skeleton.joints)
         self.refresh_keyframe_list()
         self.redraw()
         for line in self.session.recovery:
@@ -147,11 +151,7 @@ class Studio:
             v, (0, v.h + STRIP_GAP * SCALE, v.w, v.h + (STRIP_GAP + STRIP_HEIGHT) * SCALE)),
             colors=(90, 90, 90), thickness=1.0, thickness_units="screen")
         self.joint_nodes = []
-        for j in range(len(self.session.skeleton.joints)):
-            node = sc.add_icosphere(f"/joints/j{j}", radius=0.035, color=(255, 80, 60),
-                                    position=(0, 0, Z_JOINT), visible=False)
-            node.on_drag("left")(guard(self, self._drag_handler(j)))
-            self.joint_nodes.append(node)
+        self._build_joint_nodes()
         pos, look = v.camera_pose()
         ic = self.server.initial_camera
         ic.fov, ic.look_at, ic.up, ic.position = FOV, look, (0, -1, 0), pos
@@ -161,6 +161,36 @@ class Studio:
         sc.on_click(modifier="alt")(guard(self, self._on_alt_click))
         sc.on_rect_select()(guard(self, self._on_rect))
         sc.on_rect_select(modifier="shift")(guard(self, self._on_shift_rect))
+
+    def _build_joint_nodes(self) -> None:
+        """One draggable marker per joint of the session's skeleton (again after the
+        skeleton is edited)."""
+        for node in self.joint_nodes:
+            node.remove()
+        self.joint_nodes = []
+        for j in range(len(self.session.skeleton.joints)):
+            node = self.server.scene.add_icosphere(f"/joints/j{j}", radius=0.035,
+                                                   color=(255, 80, 60),
+                                                   position=(0, 0, Z_JOINT), visible=False)
+            node.on_drag("left")(guard(self, self._drag_handler(j)))
+            self.joint_nodes.append(node)
+
+    def _on_edit(self, op: str) -> None:
+        """After any edit: follow a changed skeleton (markers, joint list; a track made on
+        the old skeleton no longer applies), then redraw."""
+        sk = self.session.skeleton
+        if sk != self.skeleton:
+            with self.lock:
+                self.skeleton = sk
+                self._build_joint_nodes()
+                self.result = self.analysis = None
+                self.curves = np.full((len(self.reader), 0), np.nan)
+            self.gui.joint.options = list(sk.joints)
+            if hasattr(self.gui, "other_joint"):
+                self.gui.other_joint.options = list(sk.joints)
+            self.notify("Skeleton changed", f"{len(sk.joints)} points; run the matcher again "
+                        "to track them")
+        self.redraw()
 
     def reset_camera(self, client) -> None:
         pos, look = self.view.camera_pose()

@@ -83,6 +83,27 @@ def build_gui(studio) -> SimpleNamespace:
         g.undo.on_click(guard(studio, lambda _: studio.session.undo()))
         g.redo = gui.add_button("Redo")
         g.redo.on_click(guard(studio, lambda _: studio.session.redo()))
+    with tabs.add_tab("Skeleton"):
+        gui.add_markdown("Your own points: the selected point is the **Joint** of the Key "
+                         "frames tab. A new point is linked to it and starts unplaced on "
+                         "every key frame; removing a point drops it everywhere.")
+        g.point_name = gui.add_text("Point name", "")
+        g.point_group = gui.add_dropdown("Group", ["upper", "lower"])
+        add = gui.add_button("Add point (linked to the selected joint)")
+        add.on_click(guard(studio, lambda _: studio.session.edit(
+            "add_joint", name=g.point_name.value, parent=g.joint.value,
+            group=g.point_group.value)))
+        ren = gui.add_button("Rename the selected joint")
+        ren.on_click(guard(studio, lambda _: studio.session.edit(
+            "rename_joint", name=g.joint.value, new_name=g.point_name.value)))
+        rem = gui.add_button("Remove the selected joint")
+        rem.on_click(guard(studio, lambda _: studio.session.edit("remove_joint",
+                                                                 name=g.joint.value)))
+        g.other_joint = gui.add_dropdown("Other point", list(studio.skeleton.joints))
+        links = gui.add_button_group("Line to the other point", ["link", "unlink"])
+        links.on_click(guard(studio, lambda ev: studio.session.edit(
+            "link_joints", a=g.joint.value, b=g.other_joint.value,
+            linked=ev.target.value == "link")))
     with tabs.add_tab("Files"):
         lib = gui.add_button("Download library (.kfl)")
         lib.on_click(guard(studio, lambda ev: _download(ev, "library.kfl", studio.library_bytes)))

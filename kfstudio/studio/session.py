@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import re
 import threading
 import time
 from pathlib import Path
@@ -37,6 +38,7 @@ from ..io.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from ..io.cache import digest, user_data_dir
 from ..io.header import check_header
 from ..io.library import read_library
+from ..io.skeleton import skeleton_from_spec, skeleton_to_spec
 from ..model import Library, Skeleton
 from .keyframes import build_keyframe, imported_path
 
@@ -94,7 +96,8 @@ class Session:
         (self.project / "imported").mkdir(exist_ok=True)
         for folder in (self.project, self.project / "imported"):
             clean_orphans(folder)
-        self.skeleton = skeleton or Skeleton.person()
+        self.base_skeleton = skeleton or Skeleton.person()
+        self._skeletons: dict[str, Skeleton] = {}
         self.lock = threading.RLock()
         self.state = empty_state(Path(self.video).name)
         self.undo_stack: list[dict] = []
@@ -112,6 +115,22 @@ class Session:
         if self.recovery:
             self.snapshot()  # the recovered state becomes the project; the bad journal is aside
 
+    # -- the skeleton: the project's own when the user edited it, else the one it opened with
+    def skeleton_in(self, state: dict) -> Skeleton:
+        spec = state.get("skeleton") if isinstance(state, dict) else None
+        if spec is None:
+            return self.base_skeleton
+        if not isinstance(spec, dict):
+            raise ValueError('"skeleton" must be an object')
+        key = json.dumps(spec, sort_keys=True)
+        if key not in self._skeletons:
+            self._skeletons[key] = skeleton_from_spec(spec)
+        return self._skeletons[key]
+
+    @property
+    def skeleton(self) -> Skeleton:
+        return self.skeleton_in(self.live_state())
+
     # -- persistence ---------------------------------------------------------------------------
     def _load(self) -> None:
         snap = self.project / "project.json"
@@ -127,7 +146,7 @@ class Session:
             for where, st in ([("state", doc.get("state"))] + [("undo", u) for u in undo]
                               + [("redo", r) for r in redo]):
                 try:
-                    check_state(st, self.skeleton)
+                    check_state(st, self.skeleton_in(st))
                 except ValueError as exc:
                     raise ProjectFormatError(f"{snap}: {where}: {exc}") from None
             self.state, self.seq = doc["state"], seq
@@ -206,7 +225,7 @@ class Session:
                     OPS[op](self, new, **args)
                     # the key frames, and the one frame the edit names (not every frame's
                     # corrections again: an edit stays cheap in a long-corrected video)
-                    check_state(new, self.skeleton, frames=[args.get("frame")])
+                    check_state(new, self.skeleton_in(new), frames=[args.get("frame")])
                 except EditRefused:
                     raise
                 except KeyError as exc:
@@ -446,7 +465,7 @@ def op_add_keyframe(s: Session, st: dict, frame: int, name: str, half: str = "up
     if half not in HALVES:
         raise ValueError(f"half must be one of {HALVES}, got {half!r}")
     st["keyframes"].append({"name": _unique(st, name), "half": half, "frame": int(frame),
-                            "joints": joints or _joints(s.skeleton), "box": None,
+                            "joints": joints or _joints(s.skeleton_in(st)), "box": None,
                             "silhouette": [], "closed": False, "erase": [], "imported": None})
 
 
@@ -478,6 +497,112 @@ def op_set_half(s: Session, st: dict, name: str, half: str) -> None:
 
 def _joint_index(s: Session, joint) -> int:
     return safe.integer(joint, ValueError, "edit", "joint", 0, len(s.skeleton.joints) - 1)
+
+
+# -- editing the skeleton: the points, their links and groups; joints of every key frame and
+# correction follow (a new point starts unplaced, a removed one is dropped everywhere)
+def _spec_of(s: Session, st: dict) -> dict:
+    spec = skeleton_to_spec(s.skeleton_in(st))
+    spec.pop("format"), spec.pop("format_version")
+    return spec
+
+
+def _remap(st: dict, keep: list[int], added: int = 0) -> None:
+    """Key frames' joints and corrections after the skeleton's joints became ``keep`` (old
+    indices, in order) plus ``added`` new ones at the end."""
+    for k in st["keyframes"]:
+        k["joints"] = [k["joints"][i] for i in keep] + [[0.0, 0.0, 0.0]] * added
+    new_of = {old: new for new, old in enumerate(keep)}
+    for f, c in list(st["corrections"].items()):
+        moved = {str(new_of[int(j)]): v for j, v in c.items() if int(j) in new_of}
+        if moved:
+            st["corrections"][f] = moved
+        else:
+            del st["corrections"][f]
+
+
+def _name(value) -> str:
+    if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z0-9_.\- ]{1,40}", value.strip()):
+        raise ValueError(f"a joint name must be 1-40 letters, digits, spaces, _ . or -, got "
+                         f"{value!r}")
+    return value.strip()
+
+
+def op_add_joint(s: Session, st: dict, name: str, parent: str | None = None,
+                 group: str = "upper") -> None:
+    spec = _spec_of(s, st)
+    name = _name(name)
+    if name in spec["joints"]:
+        raise ValueError(f"there is already a joint named {name!r}")
+    if parent is not None and parent not in spec["joints"]:
+        raise ValueError(f"no joint named {parent!r} to link to")
+    if group not in ("upper", "lower"):
+        raise ValueError(f"group must be upper or lower, got {group!r}")
+    n = len(spec["joints"])
+    spec["joints"].append(name)
+    spec[group].append(name)
+    if parent is not None:
+        spec["edges"].append([parent, name])
+        spec["parents"][name] = parent
+    st["skeleton"] = skeleton_spec_checked(spec)
+    _remap(st, list(range(n)), added=1)
+
+
+def op_rename_joint(s: Session, st: dict, name: str, new_name: str) -> None:
+    spec = _spec_of(s, st)
+    new_name = _name(new_name)
+    if name not in spec["joints"]:
+        raise ValueError(f"no joint named {name!r}")
+    if new_name != name and new_name in spec["joints"]:
+        raise ValueError(f"there is already a joint named {new_name!r}")
+    def r(n):
+        return new_name if n == name else n
+
+    spec["joints"] = [r(n) for n in spec["joints"]]
+    spec["edges"] = [[r(a), r(b)] for a, b in spec["edges"]]
+    spec["parents"] = {r(c): r(p) for c, p in spec["parents"].items()}
+    spec["upper"], spec["lower"] = [r(n) for n in spec["upper"]], [r(n) for n in spec["lower"]]
+    spec["mirror"] = {r(a): r(b) for a, b in spec["mirror"].items()}
+    st["skeleton"] = skeleton_spec_checked(spec)
+
+
+def op_remove_joint(s: Session, st: dict, name: str) -> None:
+    spec = _spec_of(s, st)
+    if name not in spec["joints"]:
+        raise ValueError(f"no joint named {name!r}")
+    if len(spec["joints"]) <= 2:
+        raise ValueError("a skeleton needs at least two joints")
+    keep = [i for i, n in enumerate(spec["joints"]) if n != name]
+    parent = spec["parents"].get(name)
+    spec["joints"] = [n for n in spec["joints"] if n != name]
+    spec["edges"] = [e for e in spec["edges"] if name not in e]
+    spec["parents"] = {c: (parent if p == name else p) for c, p in spec["parents"].items()
+                       if c != name and (p != name or parent is not None)}
+    for g in ("upper", "lower"):
+        spec[g] = [n for n in spec[g] if n != name]
+    spec["mirror"] = {a: b for a, b in spec["mirror"].items() if name not in (a, b)}
+    st["skeleton"] = skeleton_spec_checked(spec)
+    _remap(st, keep)
+
+
+def op_link_joints(s: Session, st: dict, a: str, b: str, linked: bool = True) -> None:
+    """Draw (or, with ``linked`` False, remove) the line between joints a and b."""
+    spec = _spec_of(s, st)
+    for n in (a, b):
+        if n not in spec["joints"]:
+            raise ValueError(f"no joint named {n!r}")
+    if a == b:
+        raise ValueError("a joint cannot be linked to itself")
+    edges = [e for e in spec["edges"] if set(e) != {a, b}]
+    if linked:
+        edges.append([a, b])
+    spec["edges"] = edges
+    st["skeleton"] = skeleton_spec_checked(spec)
+
+
+def skeleton_spec_checked(spec: dict) -> dict:
+    skeleton_from_spec(spec)  # a ValueError names what is wrong
+    return spec
 
 
 def op_set_joint(s: Session, st: dict, name: str, joint: int, x: float, y: float,
