@@ -31,11 +31,14 @@ def test_batch_tracks_every_video_and_skips_finished_ones(folder, capsys):
     args = ["batch", str(folder / "videos"), "--library", str(folder / "lib.kfl"),
             "--out", str(out), "--workers", "1"]
     assert main(args) == 0
-    assert sorted(p.name for p in out.glob("*.kft")) == ["clip1.kft", "clip2.kft"]
+    # only the tracks: the cache lives in the per-user folder, not in --out or the videos'
+    assert sorted(p.name for p in out.iterdir()) == ["clip1.kft", "clip2.kft"]
+    assert sorted(p.name for p in (folder / "videos").iterdir()) == ["clip1.mp4", "clip2.mp4"]
     assert read_track(out / "clip2.kft").n_frames == 75
     capsys.readouterr()
     assert main(args) == 0
-    assert "0 videos done" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "0 videos done" in said and "skipped 2 videos already tracked" in said
 
 
 def test_batch_on_a_local_dask_cluster(folder):
