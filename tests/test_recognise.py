@@ -134,3 +134,22 @@ def test_events_of_several_libraries_become_one_labelled_list():
     assert [(e["frame"], e["label"]) for e in events] == [
         (100, "forehand_start"), (200, "backhand_start"), (300, "forehand_start")]
     assert events[1]["library"] == "b.kfl" and events[2]["speed"] == 0.5
+
+
+def test_the_frame_to_check_is_uncertain_or_jumpy_and_far_from_fixed_frames():
+    from kfstudio.track.suggest import GAP, suggest_frame
+
+    rng = np.random.default_rng(0)
+    n = 100
+    joints = np.zeros((n, 14, 4))
+    joints[:, :, 0] = np.linspace(0, 50, n)[:, None] + rng.normal(0, 0.1, (n, 14))
+    joints[:, :, 1] = 100.0
+    joints[:, :, 2], joints[:, :, 3] = 1.0, 0.9
+    boxes = np.tile([0.0, 0.0, 100.0, 200.0], (n, 1))
+    joints[70, :, 0] += 30.0  # a jump: the joints left their neighbours
+    assert suggest_frame(joints, boxes, {0, 99}) == 70
+    assert suggest_frame(joints, boxes, {0, 69, 99}) != 70  # fixed nearby: not again
+    joints[70, :, 0] -= 30.0
+    joints[30, :, 3] = 0.1  # unsure
+    assert suggest_frame(joints, boxes, {0, 99}) == 30
+    assert suggest_frame(joints, boxes, set(range(0, n, GAP))) is None

@@ -19,6 +19,7 @@ from ..io.video import open_video
 from ..model import PROVENANCE, Skeleton
 from ..shape.edges import edges_from_image
 from ..track.pipeline import PipelineOptions, frame_edges
+from ..track.suggest import suggest_frame
 from .panels import LOG, build_gui, guard
 from .session import Session, as_array
 from .view import (
@@ -372,19 +373,23 @@ class Studio:
         self.go(self.frame + n)
 
     def jump(self, what: str, direction: int = 1) -> None:
+        """Go to the next/previous key frame or detection, the worst frame, or the frame to
+        check next; says so when there is nothing to go to."""
         t = self.frame
-        if what == "keyframe":
-            frames = sorted(k["frame"] for k in self.session.keyframe_specs() if k["frame"] >= 0)
-        elif what == "detection":
-            frames = sorted(self.detections)
-        else:
-            frames = []
         if what in ("keyframe", "detection"):
+            frames = (sorted(k["frame"] for k in self.session.keyframe_specs()
+                             if k["frame"] >= 0) if what == "keyframe"
+                      else sorted(self.detections))
             nxt = [f for f in frames if (f - t) * direction > 0]
             if nxt:
                 self.go(min(nxt) if direction > 0 else max(nxt))
+            else:
+                where = "after" if direction > 0 else "before"
+                self.notify("Nothing to go to", f"no {what.replace('keyframe', 'key frame')} "
+                            f"{where} frame {t}" + ("" if frames else " (none yet)"))
             return
         if self.result is None:
+            self.notify("Nothing to go to", "run the matcher (or open a track) first")
             return
         if what == "worst-distance":
             d = self.result.distances
@@ -393,6 +398,30 @@ class Studio:
             self.go(int(np.argmax(best)))
         elif what == "worst-confidence":
             self.go(int(np.argmin(self.result.joints[:, :, 3].mean(axis=1))))
+        elif what == "suggest":
+            f = self.suggestion()
+            if f is None:
+                self.notify("Nothing to check", "every frame is next to a key frame or a "
+                            "correction")
+            else:
+                self.go(f)
+
+    def suggestion(self) -> int | None:
+        """The frame whose correction is expected to help most (``track.suggest``): low
+        confidence or a jump from its neighbours, far from the frames already fixed."""
+        joints = self.result.joints.astype(np.float64).copy()
+        fixed = {k["frame"] for k in self.session.keyframe_specs() if k["frame"] >= 0}
+        for f, c in self.session.corrections().items():
+            fixed.add(f)
+            for j, v in c.items():
+                joints[f, j, :3], joints[f, j, 3] = v, 1.0
+        if self.analysis is not None:
+            boxes = self.analysis.boxes
+        elif "boxes" in self.result.meta and len(self.result.meta["boxes"]) == len(joints):
+            boxes = np.asarray(self.result.meta["boxes"], np.float64)
+        else:
+            boxes = np.tile([0.0, 0.0, *self.reader.size], (len(joints), 1)).astype(float)
+        return suggest_frame(joints, boxes, fixed)
 
     # -- editing -------------------------------------------------------------------------------
     def pixel_of_event(self, origin, direction):

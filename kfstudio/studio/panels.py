@@ -20,7 +20,9 @@ right-drag pans.
 
 **Keys** — J / L: previous / next frame; page up / page down: 10 frames; K: play / pause;
 B / N: previous / next key frame; F / G: previous / next detection; V: worst frame by
-distance; C: worst frame by confidence; ctrl+Z / ctrl+shift+Z: undo / redo.
+distance; C: worst frame by confidence; X: the next frame to check (where a correction is
+expected to help most: uncertain, jumpy, far from what you fixed); ctrl+Z / ctrl+shift+Z:
+undo / redo.
 
 Joint colours: green key frame, red matched, blue corrected by you, orange imported from
 another tool (`kfstudio studio VIDEO --track T.kft`), grey none.
@@ -45,6 +47,8 @@ def build_gui(studio) -> SimpleNamespace:
         jumps.on_click(guard(studio, lambda ev: studio.jump("keyframe", _sign(ev))))
         dets = gui.add_button_group("Detection", ["prev", "next"])
         dets.on_click(guard(studio, lambda ev: studio.jump("detection", _sign(ev))))
+        check = gui.add_button("Next frame to check (X)")
+        check.on_click(guard(studio, lambda _: studio.jump("suggest")))
         worst = gui.add_button_group("Worst", ["distance", "confidence"])
         worst.on_click(guard(studio, lambda ev: studio.jump(f"worst-{ev.target.value}")))
         g.readout = gui.add_markdown("")
@@ -174,6 +178,7 @@ def _hotkeys(studio, gui, g) -> None:
             ("Next detection", "G", None, lambda: studio.jump("detection", 1)),
             ("Worst frame by distance", "V", None, lambda: studio.jump("worst-distance")),
             ("Worst frame by confidence", "C", None, lambda: studio.jump("worst-confidence")),
+            ("Next frame to check", "X", None, lambda: studio.jump("suggest")),
             ("Undo", "Z", "cmd/ctrl", lambda: studio.session.undo()),
             ("Redo", "Z", "cmd/ctrl+shift", lambda: studio.session.redo())]
     for label, key, mod, fn in keys:
