@@ -198,3 +198,34 @@ def test_the_skeleton_is_edited_in_the_project_and_joints_follow(tmp_path):
         lib = again.library(lambda t: video[t])  # key frames are built on the new skeleton
     assert lib.skeleton == again.skeleton and lib.keyframes[0].joints.shape == (15, 3)
     again.close()
+
+
+def test_key_frame_editing_cannot_be_mistaken(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.io import write_video
+    from kfstudio.studio.serve import start
+
+    short = tmp_path / "short.mp4"
+    with open_video(VIDEO) as v:
+        write_video(short, (v[i] for i in range(40)), v.fps, v.size)
+    server, st = start([str(short)], project=tmp_path / "p", port=0, workers=1)
+    try:
+        st.go(10)
+        assert st.gui.name.value == ""
+        st.make_keyframe(st.gui.name.value, "upper")  # a neutral default name
+        st.make_keyframe(st.gui.name.value, "lower")  # the other half at the same frame
+        names = [k["name"] for k in st.session.keyframes_at(10)]
+        assert names == ["upper_10", "lower_10"]
+        st.go(20)
+        assert st.gui.keyframes.value == "(none)" and st.current_keyframe() is None
+        st.go(10)
+        assert st.gui.keyframes.value == "upper_10"  # the selector follows the frame
+        st.gui.keyframes.value = "lower_10"  # pick the other key frame of this frame
+        assert st.current_keyframe()["name"] == "lower_10"
+        st.gui.joint.value = "r_knee"
+        st.click_pixel((55.0, 66.0))
+        assert st.session.spec("lower_10")["joints"][10][:2] == [55.0, 66.0]
+        assert st.session.spec("upper_10")["joints"][10][:2] == [0.0, 0.0]
+    finally:
+        st.close()
+        server.stop()

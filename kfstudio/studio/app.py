@@ -207,8 +207,21 @@ class Studio:
 
     # -- what is shown for the current frame ---------------------------------------------------
     def current_keyframe(self) -> dict | None:
-        """The key frame being edited: the one made from the current frame."""
-        return self.session.keyframe_at(self.frame)
+        """The key frame being edited: the one made from the current frame (of two there,
+        the one the Key frame selector names)."""
+        return self.session.keyframe_at(self.frame, self.gui.keyframes.value)
+
+    def _follow_keyframe(self) -> None:
+        """The Key frame selector and name field show the key frame being edited, or
+        "(none)" on a frame that has none (never a key frame of another frame)."""
+        spec = self.current_keyframe()
+        want = spec["name"] if spec else "(none)"
+        if want not in self.gui.keyframes.options:
+            self.refresh_keyframe_list()
+        if self.gui.keyframes.value != want:
+            self.gui.keyframes.value = want
+        if spec:
+            self.gui.name.value, self.gui.half.value = spec["name"], spec["half"] or "upper"
 
     def frame_joints(self, t: int) -> tuple[np.ndarray, list[str]]:
         """(J, 3) joints shown at frame t and each joint's provenance."""
@@ -254,6 +267,7 @@ class Studio:
                 self.n_field.points = self._field(t, image)
                 self.n_marker.points = v.marker(t)
             self.gui.readout.content = self._readout(t, prov)
+        self._follow_keyframe()
         return time.perf_counter() - t0
 
     def _box(self, t, spec):
@@ -529,7 +543,11 @@ class Studio:
 
     def make_keyframe(self, name: str, half: str) -> None:
         joints, _ = self.frame_joints(self.frame)
-        self.session.edit("add_keyframe", frame=self.frame, name=name or f"key_{self.frame}",
+        # a neutral name unless one is typed (the field shows the frame's own key frame: a
+        # second one here, for the other half, gets its own name rather than "NAME_2")
+        taken = {k["name"] for k in self.session.keyframes_at(self.frame)}
+        name = name.strip() if name and name.strip() not in taken else ""
+        self.session.edit("add_keyframe", frame=self.frame, name=name or f"{half}_{self.frame}",
                           half=half, joints=joints.tolist())
         self.refresh_keyframe_list()
 
@@ -544,8 +562,8 @@ class Studio:
         self.run_matcher()
 
     def refresh_keyframe_list(self) -> None:
-        names = [k["name"] for k in self.session.keyframe_specs()] or ["(none)"]
-        self.gui.keyframes.options = names
+        self.gui.keyframes.options = ["(none)"] + [k["name"] for k in
+                                                   self.session.keyframe_specs()]
 
     # -- running the matcher in the background -------------------------------------------------
     @property

@@ -67,7 +67,7 @@ def build_gui(studio) -> SimpleNamespace:
     with tabs.add_tab("Key frames"):
         g.keyframes = gui.add_dropdown("Key frame", ["(none)"])
         g.keyframes.on_update(guard(studio, lambda _: _goto_keyframe(studio, g)))
-        g.name = gui.add_text("Name", "forehand_start")
+        g.name = gui.add_text("Name", "")  # empty: key_FRAME
         g.half = gui.add_dropdown("Body half", ["upper", "lower", "whole"])
         g.make = gui.add_button("Make key frame from this frame")
         g.make.on_click(guard(studio, lambda _: studio.make_keyframe(g.name.value, g.half.value)))
@@ -205,8 +205,10 @@ def _goto_keyframe(studio, g) -> None:
     for k in studio.session.keyframe_specs():
         if k["name"] == name:
             g.name.value, g.half.value = k["name"], k["half"] or "upper"
-            if k["frame"] >= 0:
+            if k["frame"] >= 0 and k["frame"] != studio.frame:
                 studio.go(k["frame"])
+            else:
+                studio.redraw()  # the other key frame of this frame: edit that one
 
 
 def _rename(studio, g) -> None:

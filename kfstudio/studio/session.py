@@ -307,12 +307,16 @@ class Session:
                 return k
         raise KeyError(f"no key frame named {name!r}")
 
-    def keyframe_at(self, frame: int) -> dict | None:
+    def keyframe_at(self, frame: int, name: str | None = None) -> dict | None:
+        """The key frame made from ``frame`` of this video (``name`` picks one where an
+        upper and a lower key frame share the frame)."""
+        found = self.keyframes_at(frame)
+        return next((k for k in found if k["name"] == name), found[0] if found else None)
+
+    def keyframes_at(self, frame: int) -> list[dict]:
         here = Path(self.video).name
-        for k in self.live_state()["keyframes"]:
-            if k["frame"] == frame and (not k.get("imported") or k.get("source") == here):
-                return k
-        return None
+        return [k for k in self.live_state()["keyframes"] if k["frame"] == frame
+                and (not k.get("imported") or k.get("source") == here)]
 
     def corrections(self) -> dict[int, dict[int, list[float]]]:
         with self.lock:
