@@ -499,8 +499,11 @@ def op_set_half(s: Session, st: dict, name: str, half: str) -> None:
     _find(st, name)["half"] = half
 
 
-def _joint_index(s: Session, joint) -> int:
-    return safe.integer(joint, ValueError, "edit", "joint", 0, len(s.skeleton.joints) - 1)
+def _joint_index(s: Session, st: dict, joint) -> int:
+    """``joint`` checked against the skeleton of the state being edited (``st``: not the
+    session's live state, which applies drag previews through these very ops)."""
+    return safe.integer(joint, ValueError, "edit", "joint", 0,
+                        len(s.skeleton_in(st).joints) - 1)
 
 
 # -- editing the skeleton: the points, their links and groups; joints of every key frame and
@@ -611,11 +614,11 @@ def skeleton_spec_checked(spec: dict) -> dict:
 
 def op_set_joint(s: Session, st: dict, name: str, joint: int, x: float, y: float,
                  visible: float = 1.0) -> None:
-    _find(st, name)["joints"][_joint_index(s, joint)] = [float(x), float(y), float(visible)]
+    _find(st, name)["joints"][_joint_index(s, st, joint)] = [float(x), float(y), float(visible)]
 
 
 def op_toggle_visible(s: Session, st: dict, name: str, joint: int) -> None:
-    j = _find(st, name)["joints"][_joint_index(s, joint)]
+    j = _find(st, name)["joints"][_joint_index(s, st, joint)]
     j[2] = 0.0 if j[2] > 0 else 1.0
 
 
@@ -652,7 +655,7 @@ def op_erase_edges(s: Session, st: dict, name: str, box) -> None:
 def op_correct_joint(s: Session, st: dict, frame: int, joint: int, x: float, y: float,
                      visible: float = 1.0) -> None:
     frame = safe.integer(frame, ValueError, "edit", "frame", 0, safe.FRAMES_MAX)
-    st["corrections"].setdefault(str(frame), {})[str(_joint_index(s, joint))] = [
+    st["corrections"].setdefault(str(frame), {})[str(_joint_index(s, st, joint))] = [
         float(x), float(y), float(visible)]
 
 
