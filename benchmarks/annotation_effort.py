@@ -94,8 +94,8 @@ def start_keys(truth) -> dict[int, np.ndarray]:
 
 
 def oracle_loop(predict, truth, rounds: int, pick) -> Run:
-    """Interpolation or anchored LK: ``predict(keys)`` gives the joints; ``pick(pred, keys)``
-    the next key frame."""
+    """The annotator's rounds: ``predict(keys)`` gives the tool's joints from the key frames
+    (frame -> joints), ``pick(pred, keys)`` the frame to check next (None: none left)."""
     size = box_size(truth.boxes)
     keys = start_keys(truth)
     run = Run()
@@ -138,11 +138,10 @@ def middle_of_longest_gap(pred, keys):
 
 def kfstudio_loop(video: Path, truth, rounds: int, level: str, workers: int, cache: Path,
                   ) -> Run:
-    size = box_size(truth.boxes)
+    """kfstudio in the annotator's rounds: every key frame (upper and lower) re-runs analyse
+    and track with the cache; the next frame is ``suggest_frame``'s."""
     sk = Skeleton.person()
-    keys = start_keys(truth)
-    run = Run()
-    clicks = sum(int((truth.joints[f, :, 2] > 0).sum()) for f in keys)
+    boxes = {}
     with open_video(video) as v:
         images = {}
 
@@ -152,23 +151,14 @@ def kfstudio_loop(video: Path, truth, rounds: int, level: str, workers: int, cac
                                   skeleton=sk, source=video.name, frame=f)
                     for half in ("upper", "lower")]
 
-        for _ in range(rounds + 1):
+        def predict(keys):
             lib = Library(sk, tuple(k for f in sorted(keys) for k in keyframes(f, keys[f])))
             a = analyse(video, lib, workers=workers, cache_dir=cache)
-            t = track(a, lib, level=level, workers=workers)
-            pred = t.joints.astype(np.float64)
-            ok, overall = good(pred, truth.joints, size)
-            run.clicks.append(clicks)
-            run.pck.append(overall)
-            if ok:
-                run.done = True
-                break
-            f = suggest_frame(pred, a.boxes, keys)
-            if f is None:
-                break
-            keys[f], dragged = correct(pred[f], truth.joints[f], size[f])
-            clicks += dragged + 1
-    return run
+            boxes["now"] = a.boxes
+            return track(a, lib, level=level, workers=workers).joints.astype(np.float64)
+
+        return oracle_loop(predict, truth, rounds,
+                           lambda pred, keys: suggest_frame(pred, boxes["now"], keys))
 
 
 def sequences(work: Path, quick: bool) -> list[tuple[str, Path]]:

@@ -16,25 +16,23 @@ class CliError(Exception):
     """An error to report to the user as one line, with exit status 2."""
 
 
-def positive_int(text: str) -> int:
+def _whole(text: str, lo: int, say: str) -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    if v < lo:
+        raise argparse.ArgumentTypeError(f"must be {say}, got {v}")
     return v
+
+
+def positive_int(text: str) -> int:
+    return _whole(text, 1, "at least 1")
 
 
 def count(text: str) -> int:
     """A whole number >= 0."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {v}")
-    return v
+    return _whole(text, 0, "0 or more")
 
 
 def positive_float(text: str) -> float:

@@ -316,17 +316,13 @@ def run_case(loader: Loader, data: bytes, path: Path) -> str | None:
     exception's name and the last frame of its traceback."""
     path.write_bytes(data)
     try:
-        _load(loader, path)
+        loader.load(path)
     except loader.error:
         return None
     except Exception as exc:  # the defect the fuzzer looks for
         tb = traceback.extract_tb(exc.__traceback__)[-1]
         return f"{type(exc).__name__}: {str(exc)[:80]} at {Path(tb.filename).name}:{tb.lineno}"
     return None
-
-
-def _load(loader: Loader, path: Path):
-    return loader.load(path)
 
 
 def fuzz(loader: Loader, cases: int, tmp: Path, seed: int = 0) -> Counter:

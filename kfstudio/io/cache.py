@@ -24,34 +24,31 @@ from ..model import Keyframe
 from .atomic import write_bytes_atomic
 
 
+def _user_dir(override: str, windows: tuple[str, str], mac: str, xdg: tuple[str, str]) -> Path:
+    """``$override``, else the platform's folder: (env, default under home) on Windows and
+    Linux (XDG), a folder under ~/Library on macOS; then kfstudio/."""
+    if os.environ.get(override):
+        return Path(os.environ[override])
+    env, default = windows if sys.platform == "win32" else xdg
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / mac / "kfstudio"
+    return Path(os.environ.get(env) or Path.home() / default) / "kfstudio"
+
+
 def user_cache_dir() -> Path:
     """kfstudio's per-user cache folder, by the platform's convention: $XDG_CACHE_HOME (or
     ~/.cache) on Linux, ~/Library/Caches on macOS, %LOCALAPPDATA% on Windows; then kfstudio/.
     ``KFSTUDIO_CACHE`` overrides it."""
-    if os.environ.get("KFSTUDIO_CACHE"):
-        return Path(os.environ["KFSTUDIO_CACHE"])
-    if sys.platform == "win32":
-        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
-    elif sys.platform == "darwin":
-        base = Path.home() / "Library" / "Caches"
-    else:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "kfstudio"
+    return _user_dir("KFSTUDIO_CACHE", ("LOCALAPPDATA", "AppData/Local"), "Caches",
+                     ("XDG_CACHE_HOME", ".cache"))
 
 
 def user_data_dir() -> Path:
     """kfstudio's per-user data folder (studio projects): $XDG_DATA_HOME (or
     ~/.local/share) on Linux, ~/Library/Application Support on macOS, %APPDATA% on Windows;
     then kfstudio/. ``KFSTUDIO_DATA`` overrides it."""
-    if os.environ.get("KFSTUDIO_DATA"):
-        return Path(os.environ["KFSTUDIO_DATA"])
-    if sys.platform == "win32":
-        base = Path(os.environ.get("APPDATA") or Path.home() / "AppData" / "Roaming")
-    elif sys.platform == "darwin":
-        base = Path.home() / "Library" / "Application Support"
-    else:
-        base = Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share")
-    return base / "kfstudio"
+    return _user_dir("KFSTUDIO_DATA", ("APPDATA", "AppData/Roaming"), "Application Support",
+                     ("XDG_DATA_HOME", ".local/share"))
 
 
 def results_cache_dir() -> Path:
