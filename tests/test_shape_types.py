@@ -15,6 +15,7 @@ from kfstudio.shape.reference import (
     typed_subsets_reference,
     vote_matrix_reference,
 )
+from kfstudio.shape.votes import vote_matrix_scipy
 
 from .conftest import random_edges
 
@@ -98,6 +99,22 @@ def test_dense_and_sparse_forms_agree(rho, radius):
     expected = vote_matrix(da, db)
     for ha, hb in ((sa, sb), (da, sb), (sa, db)):
         np.testing.assert_array_equal(vote_matrix(ha, hb), expected)
+        np.testing.assert_array_equal(vote_matrix_scipy(ha, hb), expected)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sparse_vote_kernel_equals_scipy_product(seed):
+    # random sizes, radii and sampling: the kernel against scipy's product of the same H
+    rng = np.random.default_rng(100 + seed)
+    a = random_edges(rng, int(rng.integers(8, 90)), grid=bool(seed % 2))
+    b = random_edges(rng, int(rng.integers(8, 120)), grid=bool(seed % 3 == 0))
+    radius = float(rng.uniform(20, 80))
+    ha = type_histogram(a, radius=radius, representation="sparse")
+    hb = type_histogram(b, radius=radius, rho=float(rng.uniform(0.2, 1.0)), seed=seed,
+                        representation="sparse")
+    np.testing.assert_array_equal(vote_matrix(ha, hb), vote_matrix_scipy(ha, hb))
+    norms = np.sqrt(np.asarray(hb.sparse.multiply(hb.sparse).sum(axis=1)).ravel())
+    np.testing.assert_allclose(hb.row_norms(), norms)
 
 
 def test_histogram_rows_and_total():
@@ -126,20 +143,12 @@ def test_two_workers_equal_one():
 
 
 def _kernel_args(e, i_values):
-    from kfstudio.shape import _kernel, histogram
-    from kfstudio.shape.definition import EPS_ANGLE, digit_weights, tangent_lines, wrap_angle
+    from kfstudio.shape import histogram
 
-    n = len(e)
-    order = np.lexsort((np.arange(n), e.points[:, 1], e.points[:, 0]))
-    pts, ang = e.points[order], e.angles[order]
-    ph = np.column_stack([pts, np.ones(n)])
-    q = np.ascontiguousarray(tangent_lines(pts, ang))
-    w = digit_weights(None)
-    nbr, n_nbr, adj = histogram._neighbours(pts, None)
-    return (ph, q, _kernel.pair_tables(wrap_angle(ang), ph, q, w, EPS_ANGLE),
-            _kernel.triple_table_cached(histogram.normalise_parts(None)), order.astype(np.int64),
-            i_values, nbr, n_nbr, adj, False, histogram._seed_mix(0),
-            histogram.sample_threshold(1.0), False, 64, False, 0)
+    order, ph, q, pd, pw, ttable = histogram.kernel_inputs(e, histogram.normalise_parts(None))
+    nbr, n_nbr, adj = histogram._neighbours(ph[:, :2], None)
+    return (ph, q, pd, pw, ttable, order, i_values, nbr, n_nbr, adj, False,
+            histogram._seed_mix(0), histogram.sample_threshold(1.0), False, 64, False, 0)
 
 
 def _equal_type_pairs(a, b):

@@ -70,28 +70,53 @@ for _n, (_a, _b) in enumerate(ORDERED_PAIRS):
     OPIDX[_a, _b] = _n
 
 
+def pair_weights(weights) -> np.ndarray:
+    """(12, 27) int64: the code contribution of a pair from its three digits.
+
+    ``pair_weights(w)[OPIDX[a, b], pair_digits[x, y]]`` is the contribution when point x
+    has canonical label a and point y label b (direction digit plus both side digits).
+    """
+    w_dir, w_side = weights["directions"], weights["sides"]
+    table = np.zeros((12, 27), np.int64)
+    for p, (a, b) in enumerate(PAIRS):
+        w_ab = w_side[ORDERED_PAIRS.index((a, b))]
+        w_ba = w_side[ORDERED_PAIRS.index((b, a))]
+        for code in range(27):
+            dd, s_xy, s_yx = code // 9, code // 3 % 3, code % 3
+            # x labelled a, y labelled b: direction psi_x - psi_y, sides q_y.p_x and q_x.p_y
+            table[OPIDX[a, b], code] = dd * w_dir[p] + s_xy * w_ab + s_yx * w_ba
+            # x labelled b, y labelled a: the direction digit flips (2 - d), sides swap roles
+            table[OPIDX[b, a], code] = (2 - dd) * w_dir[p] + s_yx * w_ab + s_xy * w_ba
+    return table
+
+
+@njit(cache=True)
+def pair_digits(psi, ph, q, eps_angle):
+    """(n, n) int8: 9 d_dir + 3 d_side(x on y's line) + d_side(y on x's line) per pair.
+
+    d_dir = sign(psi_x - psi_y) + 1, d_side(x on y's line) = sign(q_y . p_x) + 1. One byte
+    per pair keeps the kernel's lookups in cache (a premultiplied table per label pair
+    would be 12 n^2 int64)."""
+    n = len(psi)
+    out = np.empty((n, n), np.int8)
+    for x in range(n):
+        for y in range(n):
+            diff = psi[x] - psi[y]
+            dd = 1 + (diff > eps_angle) - (diff < -eps_angle)
+            s_xy = _digit(_dot(ph[x], q[y]), EPS_DET)
+            s_yx = _digit(_dot(ph[y], q[x]), EPS_DET)
+            out[x, y] = dd * 9 + s_xy * 3 + s_yx
+    return out
+
+
 def pair_tables(psi, ph, q, weights, eps_angle):
-    """Premultiplied pair contributions (12, n, n) int64.
+    """Premultiplied pair contributions (12, n, n) int64 (the numpy baseline's form).
 
     tables[OPIDX[a, b], x, y] is the code contribution of the pair when point x has
     canonical label a and point y label b (direction digit plus both side digits).
     """
-    diff = psi[:, None] - psi[None, :]
-    d_dir = 1 + (diff > eps_angle).astype(np.int64) - (diff < -eps_angle)
-    side = ph @ q.T  # side[x, y] = q_y . p_x
-    d_side = 1 + (side > EPS_DET).astype(np.int64) - (side < -EPS_DET)
-    w_dir, w_side = weights["directions"], weights["sides"]
-    n = len(psi)
-    tables = np.empty((12, n, n), np.int64)
-    for p, (a, b) in enumerate(PAIRS):
-        t = (
-            d_dir * w_dir[p]
-            + d_side * w_side[ORDERED_PAIRS.index((a, b))]
-            + d_side.T * w_side[ORDERED_PAIRS.index((b, a))]
-        )
-        tables[OPIDX[a, b]] = t
-        tables[OPIDX[b, a]] = t.T
-    return tables
+    digits = pair_digits(psi, ph, q, eps_angle).astype(np.int64)
+    return pair_weights(weights)[:, digits]
 
 
 def triple_table(weights):
@@ -193,13 +218,14 @@ def _rehash(keys, vals, bits):
 
 @njit(cache=True, nogil=True)
 def build_counts(
-    ph, q, tables, ttable, orig, i_values, nbr, n_nbr, adj, use_radius, seed_mix, threshold,
+    ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, adj, use_radius, seed_mix, threshold,
     sample, capacity, listing, list_capacity,
 ):
     """Histogram of the subsets whose leftmost point is in ``i_values``.
 
-    ``nbr[x, :n_nbr[x]]`` lists the points of higher rank that may share a subset with x
-    (all of them, or those within the locality radius; then ``adj`` is the full relation).
+    ``pd``/``pw``: pair_digits and pair_weights. ``nbr[x, :n_nbr[x]]`` lists the points
+    of higher rank that may share a subset with x (all of them, or those within the
+    locality radius; then ``adj`` is the full relation).
 
     Returns (codes (m,) int64 in first-seen order, counts (n, m, 4) int32 with rows by
     original point index ``orig[rank]``, number of subsets kept, and when ``listing``
@@ -262,12 +288,12 @@ def build_counts(
                     pl_ = POS[c, 2]
                     code = (
                         ttable[base + (o1 * 9 + o2 * 3 + o3) * 81 + d1 * 9 + d2 * 3 + d3]
-                        + tables[OPIDX[0, pj], i, j]
-                        + tables[OPIDX[0, pk], i, k]
-                        + tables[OPIDX[0, pl_], i, l]
-                        + tables[OPIDX[pj, pk], j, k]
-                        + tables[OPIDX[pj, pl_], j, l]
-                        + tables[OPIDX[pk, pl_], k, l]
+                        + pw[OPIDX[0, pj], pd[i, j]]
+                        + pw[OPIDX[0, pk], pd[i, k]]
+                        + pw[OPIDX[0, pl_], pd[i, l]]
+                        + pw[OPIDX[pj, pk], pd[j, k]]
+                        + pw[OPIDX[pj, pl_], pd[j, l]]
+                        + pw[OPIDX[pk, pl_], pd[k, l]]
                     )
                     if listing:
                         if kept == len(sub_codes):
@@ -328,3 +354,26 @@ def _flush_row(counts, buf, x, row_index, count):
     row = counts[row_index]
     for e in range(count):
         row[buf[x, e]] += 1
+
+
+@njit(cache=True, nogil=True)
+def sparse_votes(a_ptr, a_rows, a_vals, n_a, to_a, b_ptr, b_cols, b_vals):
+    """V^T (n_b, n_a) float64 from H_A by column (CSC: a_ptr, a_rows, a_vals) and H_B by row
+    (CSR: b_ptr, b_cols, b_vals); ``to_a[t]`` is the type index in A of B's type t, or -1.
+
+    V[a, b] = sum over (type, position) of H_A[a, .] H_B[b, .]: every stored count of B meets
+    the counts of A's column of the same type and position (sums of integers: exact)."""
+    n_b = len(b_ptr) - 1
+    out = np.zeros((n_b, n_a), np.float64)
+    for b in range(n_b):
+        row = out[b]
+        for e in range(b_ptr[b], b_ptr[b + 1]):
+            col = b_cols[e]
+            t = to_a[col >> 2]
+            if t < 0:
+                continue
+            ca = 4 * t + (col & 3)
+            v = b_vals[e]
+            for f in range(a_ptr[ca], a_ptr[ca + 1]):
+                row[a_rows[f]] += a_vals[f] * v
+    return out

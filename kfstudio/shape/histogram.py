@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -69,6 +68,15 @@ class TypeHistogram:
                 self.dense.reshape(self.n_points, -1).astype(np.float64))
         return self._cache["csr"]
 
+    def csc(self) -> sp.csc_matrix:
+        """H as a sparse (n, 4 m) float64 matrix by column, cached (the key frame side of the
+        sparse vote kernel)."""
+        if "csc" not in self._cache:
+            h = self.csr().tocsc()
+            h.sort_indices()
+            self._cache["csc"] = h
+        return self._cache["csc"]
+
     def by_type(self, dtype=np.float64) -> np.ndarray:
         """H transposed to (m, 4, n) in ``dtype``, cached: gathering the types two shapes
         share is then a copy of contiguous blocks."""
@@ -85,8 +93,10 @@ class TypeHistogram:
         """Euclidean norm of every row of H, (n,) float64."""
         if "norms" not in self._cache:
             if self.dense is None:
-                h = self.sparse
-                norms = np.sqrt(np.asarray(h.multiply(h).sum(axis=1)).ravel())
+                h = self.sparse  # canonical: one stored value per (row, column)
+                rows = np.repeat(np.arange(self.n_points), np.diff(h.indptr))
+                norms = np.sqrt(np.bincount(rows, weights=h.data * h.data,
+                                            minlength=self.n_points))
             else:
                 d = self.dense
                 norms = np.sqrt(np.einsum("imr,imr->i", d, d, dtype=np.float64))
@@ -107,9 +117,31 @@ def _check_edges(edges: EdgeSet) -> None:
         raise ValueError(f"at most {MAX_POINTS} points are supported, got {len(edges)}")
 
 
+def kernel_inputs(edges: EdgeSet, parts: tuple[str, ...]):
+    """What the kernel reads: the rank order (by x, y, index), the rank-sorted homogeneous
+    points and tangent lines, the pair digits and weights, the triple table."""
+    n = len(edges)
+    order = np.lexsort((np.arange(n), edges.points[:, 1], edges.points[:, 0])).astype(np.int64)
+    pts = edges.points[order]
+    angles = edges.angles[order]
+    ph = np.ascontiguousarray(np.column_stack([pts, np.ones(n)]))
+    q = np.ascontiguousarray(tangent_lines(pts, angles))
+    pd = _kernel.pair_digits(np.ascontiguousarray(wrap_angle(angles)), ph, q, EPS_ANGLE)
+    pw = _kernel.pair_weights(digit_weights(parts))
+    return order, ph, q, pd, pw, _kernel.triple_table_cached(parts)
+
+
+def _subsets_of(n_nbr: np.ndarray) -> np.ndarray:
+    """C(c, 3) per point: the subsets it may lead (float64, exact below 2^53)."""
+    c = np.asarray(n_nbr, dtype=np.float64)
+    return c * (c - 1) * (c - 2) / 6
+
+
 def _split_work(n_nbr: np.ndarray, workers: int) -> list[np.ndarray]:
     """Leftmost-point indices per worker, balanced by their C(neighbours, 3) subsets."""
-    work = np.array([math.comb(int(c), 3) for c in n_nbr], dtype=np.float64)
+    work = _subsets_of(n_nbr)
+    if workers == 1:
+        return [np.arange(len(work), dtype=np.int64)]
     loads = np.zeros(workers)
     groups: list[list[int]] = [[] for _ in range(workers)]
     for i in np.argsort(-work, kind="stable"):
@@ -155,17 +187,10 @@ def type_histogram(
         raise ValueError(f"radius must be positive or None, got {radius}")
     parts = normalise_parts(parts)
     n = len(edges)
-    order = np.lexsort((np.arange(n), edges.points[:, 1], edges.points[:, 0]))
-    pts = edges.points[order]
-    angles = edges.angles[order]
-    ph = np.column_stack([pts, np.ones(n)])
-    q = np.ascontiguousarray(tangent_lines(pts, angles))
-    weights = digit_weights(parts)
-    tables = _kernel.pair_tables(wrap_angle(angles), ph, q, weights, EPS_ANGLE)
-    ttable = _kernel.triple_table_cached(parts)
-    nbr, n_nbr, adj = _neighbours(pts, radius)
+    order, ph, q, pd, pw, ttable = kernel_inputs(edges, parts)
+    nbr, n_nbr, adj = _neighbours(ph[:, :2], radius)
     # upper bound of the subsets enumerated: those whose later points are all neighbours
-    work = sum(math.comb(int(c), 3) for c in n_nbr)
+    work = int(_subsets_of(n_nbr).sum())
     workers = workers or min(2, os.cpu_count() or 1)
     # Two workers pay off only for large sets: their merge costs about as much as it saves
     # below about 30 M subsets (benchmarks/bench_matcher.py).
@@ -180,7 +205,7 @@ def type_histogram(
 
     def run(i_values):
         return _kernel.build_counts(
-            ph, q, tables, ttable, order.astype(np.int64),
+            ph, q, pd, pw, ttable, order,
             i_values, nbr, n_nbr, adj, radius is not None, _seed_mix(seed), sample_threshold(rho),
             rho < 1.0, expect, listing, int(min(work * rho, SPARSE_LIMIT)) + 64,
         )
@@ -200,13 +225,22 @@ def type_histogram(
 
 
 def _sparse_from_lists(results, n: int):
+    """Codes (sorted) and H in canonical CSR form from the listed subsets: one sort of the
+    (row, column) keys counts the duplicates (scipy's COO route sorts each row again)."""
     sub_codes = np.concatenate([r[3] for r in results])
     labels = np.concatenate([r[4] for r in results])
     codes, inverse = np.unique(sub_codes, return_inverse=True)
-    cols = (inverse[:, None] * 4 + np.arange(4)).ravel()
-    data = np.ones(len(cols))
-    h = sp.coo_matrix((data, (labels.ravel(), cols)), shape=(n, 4 * len(codes))).tocsr()
-    h.sum_duplicates()
+    width = 4 * len(codes)
+    keys = labels.astype(np.int64) * width + (inverse.reshape(-1, 1) * 4 + np.arange(4))
+    keys = np.sort(keys.ravel())
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]]) if len(keys) else keys[:0]
+    unique = keys[starts]
+    data = np.diff(np.r_[starts, len(keys)]).astype(np.float64)
+    rows = unique // max(width, 1)
+    indptr = np.searchsorted(rows, np.arange(n + 1)).astype(np.int32)
+    h = sp.csr_matrix(((data, (unique - rows * width).astype(np.int32), indptr)),
+                      shape=(n, width))
+    h.has_canonical_format = True
     return codes, h
 
 
@@ -218,12 +252,12 @@ def _neighbours(pts: np.ndarray, radius: float | None):
         return nbr, n - 1 - np.arange(n), np.zeros((1, 1), np.bool_)
     d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
     adj = d2 <= radius * radius
-    later = adj & (np.arange(n)[None, :] > np.arange(n)[:, None])
+    later = np.triu(adj, 1)
     n_nbr = later.sum(axis=1)
+    rows, cols = np.nonzero(later)  # row-major: each row's neighbours in rank order
+    first = np.r_[0, np.cumsum(n_nbr)[:-1]]
     nbr = np.zeros((n, max(int(n_nbr.max()), 1)), np.int64)
-    for x in range(n):
-        cols = np.flatnonzero(later[x])
-        nbr[x, : len(cols)] = cols
+    nbr[rows, np.arange(len(rows)) - first[rows]] = cols
     return nbr, n_nbr, adj
 
 

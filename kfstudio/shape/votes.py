@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernel
 from .histogram import TypeHistogram
 
 NORMALISATIONS = ("raw", "rowcol", "cosine")
@@ -20,10 +21,12 @@ def vote_matrix(ha: TypeHistogram, hb: TypeHistogram, *, dtype=np.float64) -> np
         raise ValueError(f"histograms use different type parts: {ha.parts} vs {hb.parts}")
     _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
     if ha.dense is None or hb.dense is None:
-        cols_a = (ia[:, None] * 4 + np.arange(4)).ravel()
-        cols_b = (ib[:, None] * 4 + np.arange(4)).ravel()
-        product = ha.csr()[:, cols_a] @ hb.csr()[:, cols_b].T
-        return np.asarray(product.toarray(), dtype=dtype)
+        a, b = ha.csc(), hb.csr()
+        to_a = np.full(len(hb.codes), -1, np.int64)
+        to_a[ib] = ia
+        votes_t = _kernel.sparse_votes(a.indptr, a.indices, a.data, ha.n_points, to_a,
+                                       b.indptr, b.indices, b.data)
+        return np.ascontiguousarray(votes_t.T, dtype=dtype)
     ta, tb = ha.by_type(dtype), hb.by_type(dtype)
     votes = np.zeros((ha.n_points, hb.n_points), dtype=dtype)
     for start in range(0, len(ia), _CHUNK):
@@ -31,6 +34,15 @@ def vote_matrix(ha: TypeHistogram, hb: TypeHistogram, *, dtype=np.float64) -> np
         b = tb[ib[start : start + _CHUNK]].reshape(-1, hb.n_points)
         votes += a.T @ b
     return votes
+
+
+def vote_matrix_scipy(ha: TypeHistogram, hb: TypeHistogram) -> np.ndarray:
+    """V by scipy's sparse product over the shared types' columns (the slow check of the
+    sparse kernel in ``vote_matrix``)."""
+    _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
+    cols_a = (ia[:, None] * 4 + np.arange(4)).ravel()
+    cols_b = (ib[:, None] * 4 + np.arange(4)).ravel()
+    return np.asarray((ha.csr()[:, cols_a] @ hb.csr()[:, cols_b].T).toarray(), np.float64)
 
 
 def normalise_votes(
