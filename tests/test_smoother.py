@@ -137,3 +137,26 @@ def test_leaves_come_before_their_parents():
     for k in range(8):
         if parents[k] >= 0:
             assert order.index(k) < order.index(parents[k])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_link_kernels_equal_the_numpy_density(seed):
+    from scipy.special import logsumexp
+
+    from kfstudio.track._chain_kernel import link_message, log_link_matrix
+    from kfstudio.track.chain import log_link_reference
+
+    rng = np.random.default_rng(seed)
+    xp = rng.normal(50, 30, (int(rng.integers(1, 200)), 2))
+    xc = rng.normal(60, 30, (int(rng.integers(1, 200)), 2))
+    xc[0] = xp[0]  # a zero-length link hits the length floor
+    args = (float(rng.uniform(5, 40)), float(rng.uniform(-3.5, 3.5)),
+            float(rng.uniform(0.5, 8)), float(rng.uniform(0.1, 1.0)))
+    ref = log_link_reference(xp, xc, *args)
+    np.testing.assert_allclose(log_link_matrix(xp, xc, *args), ref, rtol=1e-12, atol=1e-9)
+    logw = rng.normal(0, 3, len(xc))
+    logw[rng.random(len(xc)) < 0.3] = -np.inf
+    want = logsumexp(ref + logw[None, :], axis=1)
+    np.testing.assert_allclose(link_message(xp, xc, logw, *args), want, rtol=1e-12, atol=1e-9)
+    none = np.full(len(xc), -np.inf)
+    assert np.all(link_message(xp, xc, none, *args) == -np.inf)

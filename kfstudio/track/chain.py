@@ -17,9 +17,9 @@ from collections.abc import Callable
 
 import cv2
 import numpy as np
-from scipy.stats import multivariate_normal
 
 from ..model import PROVENANCE, Keyframe, Library, Skeleton
+from ._chain_kernel import link_message, log_link_matrix
 from .config import LocaliseConfig
 from .keyframes import half_joints
 from .pool import map_chunks
@@ -48,6 +48,24 @@ def link_profile(image: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     t = np.linspace(0.1, 0.9, PROFILE_SAMPLES)[:, None]
     pts = a[..., None, :] + t * (b - a)[..., None, :]
     return sample_colours(image, pts)
+
+
+def _isotropic_logpdf(centre: np.ndarray, gamma: float) -> Callable[[np.ndarray], np.ndarray]:
+    """x (n, 2) -> log N(x; centre, gamma^2 I) (scipy's frozen normal costs more to build
+    than to evaluate at this size)."""
+    centre = np.asarray(centre, np.float64)
+    const = -np.log(2 * np.pi * gamma * gamma)
+    return lambda x: const - 0.5 * np.sum((x - centre) ** 2, axis=1) / (gamma * gamma)
+
+
+def log_link_reference(x_parent: np.ndarray, x_child: np.ndarray, length: float,
+                       angle: float, sigma: float, delta: float) -> np.ndarray:
+    """(P, C) log density of the link in plain numpy (the check of ``_chain_kernel``)."""
+    d = x_child[None, :, :] - x_parent[:, None, :]
+    r = np.maximum(np.hypot(d[..., 0], d[..., 1]), 0.05 * length)
+    a = np.arctan2(d[..., 1], d[..., 0])
+    return (-0.5 * ((r - length) / sigma) ** 2 - 0.5 * (_wrap(a - angle) / delta) ** 2
+            - np.log(r) - np.log(2 * np.pi * sigma * delta))
 
 
 class SkeletonChain:
@@ -104,8 +122,8 @@ class SkeletonChain:
         counts = rng.multinomial(n, shares)
         x = np.concatenate([c + self.gamma * rng.standard_normal((m, 2))
                             for c, m in zip(centres, counts, strict=True)])
-        comps = [(s, multivariate_normal(c, self.gamma**2 * np.eye(2)).logpdf)
-                 for c, s in zip(centres, shares, strict=True)]
+        comps = [(s, _isotropic_logpdf(c, self.gamma)) for c, s in zip(centres, shares,
+                                                                          strict=True)]
         return x, comps
 
     # -- densities ---------------------------------------------------------------------------
@@ -129,13 +147,19 @@ class SkeletonChain:
         return ((got - want[None]) ** 2).mean(axis=(1, 2, 3))
 
     def log_link(self, c: int, x_parent: np.ndarray, x_child: np.ndarray) -> np.ndarray:
-        d = x_child[None, :, :] - x_parent[:, None, :]
-        length = np.maximum(np.hypot(d[..., 0], d[..., 1]), 0.05 * self.length[c])
-        angle = np.arctan2(d[..., 1], d[..., 0])
-        s, dl = self.sigma[c], self.delta[c]
-        return (-0.5 * ((length - self.length[c]) / s) ** 2
-                - 0.5 * (_wrap(angle - self.angle[c]) / dl) ** 2
-                - np.log(length) - np.log(2 * np.pi * s * dl))
+        return log_link_matrix(np.ascontiguousarray(x_parent, np.float64),
+                               np.ascontiguousarray(x_child, np.float64), *self._link_args(c))
+
+    def log_message(self, c: int, x_parent: np.ndarray, x_child: np.ndarray,
+                    logw: np.ndarray) -> np.ndarray:
+        """(P,) log sum_j w_j f_c(x_child_j | x_parent_i), fused (no P x C matrix kept)."""
+        return link_message(np.ascontiguousarray(x_parent, np.float64),
+                            np.ascontiguousarray(x_child, np.float64),
+                            np.ascontiguousarray(logw, np.float64), *self._link_args(c))
+
+    def _link_args(self, c: int) -> tuple[float, float, float, float]:
+        return (float(self.length[c]), float(self.angle[c]), float(self.sigma[c]),
+                float(self.delta[c]))
 
     def sample_parent(self, c: int, x_child: np.ndarray, rng: np.random.Generator):
         n = len(x_child)

@@ -117,7 +117,11 @@ def filter_pass(model: TreeModel, parents: np.ndarray, nodes, n: int, share: flo
 
 
 def _message(model: TreeModel, c: int, f: Filtered):
-    """x -> log sum_j w_c^(j) f_c(x_c^(j) | x): child c's evidence about its parent at x."""
+    """x -> log sum_j w_c^(j) f_c(x_c^(j) | x): child c's evidence about its parent at x
+    (through the model's fused ``log_message`` where it has one)."""
+    fused = getattr(model, "log_message", None)
+    if fused is not None:
+        return lambda x: fused(c, x, f.x, f.logw)
     return lambda x: logsumexp(model.log_link(c, x, f.x) + f.logw[None, :], axis=1)
 
 
