@@ -74,10 +74,10 @@ def studio(clip, tmp_path):
 
 
 def camera_settled(server, st) -> bool:
-    pos, _ = st.view.camera_pose()
     clients = list(server.get_clients().values())
     # looking along +z with y down is the identity rotation in viser's camera convention
-    return bool(clients) and all(np.allclose(c.camera.position, pos, atol=1e-3)
+    return bool(clients) and all(np.allclose(c.camera.position, st.camera_pose_for(c)[0],
+                                             atol=1e-3)
                                  and abs(abs(c.camera.wxyz[0]) - 1) < 1e-4 for c in clients)
 
 
@@ -166,8 +166,10 @@ def test_matching_shows_curves_and_a_second_client_sees_edits(browser, studio):
     other = connect(browser, server.get_port(), server, st)
     page.get_by_role("button", name="Run matcher").click()
     assert wait_until(lambda: st.result is not None, timeout=240)
-    js = "() => window.__viserSceneTree.getState()['/strip/curves'].message.props.points.length"
+    js = ("() => window.__viserSceneTree.getState()['/strip/timeline'].message.props"
+          ".render_height")
     assert wait_until(lambda: page.evaluate(js) > 0)
+    assert np.isfinite(st.curves).any() and st.curve_names == ["start", "mid"]
     st.go(40)
     page.wait_for_timeout(500)
     shot(page, "tracked-frame")

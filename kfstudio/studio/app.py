@@ -18,30 +18,23 @@ from ..io.track import read_track
 from ..io.video import open_video
 from ..model import PROVENANCE, Skeleton
 from ..shape.edges import edges_from_image
+from ..track.keyframes import half_joints
 from ..track.pipeline import PipelineOptions, frame_edges
 from ..track.suggest import suggest_frame
+from . import overlays, timeline
 from .panels import LOG, build_gui, guard
 from .session import Session, as_array
 from .view import (
     FOV,
     SCALE,
-    STRIP_GAP,
-    STRIP_HEIGHT,
     Z_JOINT,
     View,
     box_segments,
-    colormap,
     polyline_segments,
     skeleton_segments,
 )
 
-# the region's outline says where it came from
-REGION_COLOURS = {"keyframe": (40, 220, 40), "user": (60, 140, 255), "detected": (255, 160, 0),
-                  "tracked": (255, 255, 0), "template": (160, 160, 160), "none": (160, 160, 160)}
-PROV_COLOURS = {"none": (128, 128, 128), "keyframe": (40, 220, 40), "matched": (255, 80, 60),
-                "user": (60, 160, 255), "imported": (255, 170, 0)}
-CURVE_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
-                 (145, 30, 180), (70, 240, 240), (240, 50, 230)]
+TIMELINE_REDRAW_S = 0.5  # at most this often while the matcher fills the lanes
 
 
 class Cancelled(Exception):
@@ -101,7 +94,10 @@ class Studio:
             self.detections: list[int] = []
             self.detection_info: dict[int, dict] = {}
             self.curves = np.full((len(self.reader), 0), np.nan)
+            self.curve_names: list[str] = []
             self._edges_cache: dict = {}
+            self._timeline_key = None
+            self._timeline_at = 0.0
             self._build_scene()
         self.gui.frame.max = len(self.reader) - 1
         self.gui.frame.value = 0
@@ -128,29 +124,31 @@ class Studio:
         self.image_node = sc.add_image("/frame", self.reader[0][:, :, ::-1], v.w / SCALE,
                                        v.h / SCALE, format="jpeg", jpeg_quality=85)
         empty = np.zeros((0, 2, 3), np.float32)
-        self.n_skeleton = sc.add_line_segments("/overlay/skeleton", empty, colors=(0, 255, 0),
-                                               thickness=3.0, thickness_units="screen")
+        self.n_skeleton = sc.add_line_segments("/overlay/skeleton", empty,
+                                               colors=overlays.BONE, thickness=2.5,
+                                               thickness_units="screen")
         self.n_roi = sc.add_line_segments("/overlay/roi", empty, colors=(255, 255, 0),
                                           thickness=1.5, thickness_units="screen")
         self.n_quads = sc.add_line_segments("/overlay/quads", empty, colors=(0, 255, 255),
                                             thickness=1.5, thickness_units="screen")
-        self.n_sil = sc.add_line_segments("/overlay/silhouette", empty, colors=(255, 0, 255),
-                                          thickness=2.0, thickness_units="screen")
-        self.n_field = sc.add_line_segments("/overlay/field", empty, colors=(255, 200, 0),
-                                            thickness=1.0, thickness_units="screen")
+        self.n_sil = sc.add_line_segments("/overlay/silhouette", empty,
+                                          colors=overlays.SILHOUETTE, thickness=2.0,
+                                          thickness_units="screen")
+        self.n_field = sc.add_line_segments("/overlay/field", empty,
+                                            colors=overlays.FIELD_AGREE, thickness=1.5,
+                                            thickness_units="screen")
         self.n_edges = sc.add_point_cloud("/overlay/edges", np.zeros((0, 3), np.float32),
-                                          colors=(255, 0, 255), point_size=0.025,
+                                          colors=overlays.EDGES,
+                                          point_size=overlays.EDGE_SIZE * v.w / SCALE,
                                           point_shape="circle", precision="float32")
-        self.n_curves = sc.add_line_segments("/strip/curves", empty, colors=(200, 200, 200),
-                                             thickness=1.5, thickness_units="screen")
+        self.n_timeline = None
+        self.redraw_timeline(force=True)
+        # the current-frame marker: white on a black shadow, visible on any lane colour
+        self.n_marker_shadow = sc.add_line_segments("/strip/marker_shadow", empty,
+                                                    colors=(0, 0, 0), thickness=6.0,
+                                                    thickness_units="screen")
         self.n_marker = sc.add_line_segments("/strip/marker", empty, colors=(255, 255, 255),
                                              thickness=2.0, thickness_units="screen")
-        self.n_detections = sc.add_line_segments("/strip/detections", empty,
-                                                 colors=(255, 60, 60), thickness=3.0,
-                                                 thickness_units="screen")
-        self.n_strip_bg = sc.add_line_segments("/strip/frame", box_segments(
-            v, (0, v.h + STRIP_GAP * SCALE, v.w, v.h + (STRIP_GAP + STRIP_HEIGHT) * SCALE)),
-            colors=(90, 90, 90), thickness=1.0, thickness_units="screen")
         self.joint_nodes = []
         self._build_joint_nodes()
         pos, look = v.camera_pose()
@@ -169,12 +167,16 @@ class Studio:
         for node in self.joint_nodes:
             node.remove()
         self.joint_nodes = []
+        self._joint_colours: list = []
+        size = 0.075 * max(self.view.w, self.view.h) / 640  # about 7 px of a 640 px frame
         for j in range(len(self.session.skeleton.joints)):
-            node = self.server.scene.add_icosphere(f"/joints/j{j}", radius=0.035,
-                                                   color=(255, 80, 60),
-                                                   position=(0, 0, Z_JOINT), visible=False)
+            # flat (unlit) disks: a lit sphere comes out dark without an environment map
+            node = self.server.scene.add_image(
+                f"/joints/j{j}", overlays.disk_image(overlays.PROVENANCE_COLOURS["none"]),
+                size, size, format="png", position=(0, 0, Z_JOINT), visible=False)
             node.on_drag("left")(guard(self, self._drag_handler(j)))
             self.joint_nodes.append(node)
+            self._joint_colours.append(None)
 
     def _on_edit(self, op: str) -> None:
         """After any edit: follow a changed skeleton (markers, joint list; a track made on
@@ -186,15 +188,29 @@ class Studio:
                 self._build_joint_nodes()
                 self.result = self.analysis = None
                 self.curves = np.full((len(self.reader), 0), np.nan)
+                self.curve_names = []
             self.gui.joint.options = list(sk.joints)
             if hasattr(self.gui, "other_joint"):
                 self.gui.other_joint.options = list(sk.joints)
             self.notify("Skeleton changed", f"{len(sk.joints)} points; run the matcher again "
                         "to track them")
+        self.redraw_timeline()
         self.redraw()
 
+    def camera_pose_for(self, client) -> tuple[tuple, tuple]:
+        """(position, look_at) for this client's viewport (before its first camera message
+        its size is unknown: the whole viewport is assumed free)."""
+        try:
+            aspect = float(client.camera.aspect)
+        except (AssertionError, ZeroDivisionError):
+            return self.view.camera_pose()
+        # the panel is docked beside the canvas (serve.py): the canvas is all free
+        return self.view.camera_pose(aspect)
+
     def reset_camera(self, client) -> None:
-        pos, look = self.view.camera_pose()
+        """Fit the frame and the timeline into the part of this client's viewport the panel
+        leaves free (all of it while the panel is collapsed or the viewport is narrow)."""
+        pos, look = self.camera_pose_for(client)
         client.camera.up_direction = (0, -1, 0)
         client.camera.fov = FOV
         with client.atomic():
@@ -248,24 +264,34 @@ class Studio:
             spec = self.current_keyframe()
             with self.server.atomic():
                 self.image_node.image = image[:, :, ::-1]
+                conf = self.frame_confidence(t)
                 for j, node in enumerate(self.joint_nodes):
                     seen = joints[j, 2] > 0
                     node.visible = bool(seen)
                     if seen:
                         node.position = tuple(v.to_world(joints[j, :2], Z_JOINT))
-                        node.color = PROV_COLOURS[prov[j]]
+                        colour = overlays.joint_colour(prov[j], conf[j])
+                        if colour != self._joint_colours[j]:
+                            node.image = overlays.disk_image(colour)
+                            self._joint_colours[j] = colour
                 self.n_skeleton.points = skeleton_segments(v, joints, sk.edges)
                 box = self._box(t, spec)
                 self.n_roi.points = box_segments(v, box) if box is not None else np.zeros(
                     (0, 2, 3), np.float32)
-                self.n_roi.colors = np.tile(np.array(REGION_COLOURS[self._box_source(t, spec)],
-                                                     np.uint8), (len(self.n_roi.points), 2, 1))
+                colour = overlays.REGION_COLOURS[self._box_source(t, spec)]
+                self.n_roi.colors = np.tile(np.array(colour, np.uint8),
+                                            (len(self.n_roi.points), 2, 1))
                 self.n_quads.points = self._quad_segments(t)
                 self.n_sil.points = (polyline_segments(v, spec["silhouette"], spec["closed"])
                                      if spec else np.zeros((0, 2, 3), np.float32))
                 self.n_edges.points = self._edge_points(t, image, box)
-                self.n_field.points = self._field(t, image)
-                self.n_marker.points = v.marker(t)
+                seg, agree = self._field(t, image)
+                self.n_field.points = seg
+                self.n_field.colors = np.where(
+                    agree[:, None, None], np.array(overlays.FIELD_AGREE, np.uint8),
+                    np.array(overlays.FIELD_DISAGREE, np.uint8)).astype(np.uint8).repeat(
+                    2, axis=1) if len(seg) else np.zeros((0, 2, 3), np.uint8)
+                self.n_marker.points = self.n_marker_shadow.points = v.marker(t)
             self.gui.readout.content = self._readout(t, prov)
         self._follow_keyframe()
         return time.perf_counter() - t0
@@ -305,28 +331,41 @@ class Studio:
             if len(self._edges_cache) > 64:
                 self._edges_cache.clear()
             e = edges_from_image(image, box, region="whole", step=4)
-            self._edges_cache[key] = self.view.to_world(e.points).astype(np.float32)
+            self._edges_cache[key] = self.view.to_world(
+                overlays.thinned(e.points)).astype(np.float32)
         return self._edges_cache[key]
 
     def _field(self, t, image):
-        """Lines from the chosen key frame's points to their matches in this frame."""
-        empty = np.zeros((0, 2, 3), np.float32)
+        """The correspondences that moved the selected joint on this frame: its support
+        points in the chosen key frame (shifted by the joint's displacement) -> their
+        matches, green where they agree with the displacement, red where not."""
+        empty = (np.zeros((0, 2, 3), np.float32), np.zeros(0, bool))
         if not self.gui.show_field.value or self.result is None or not len(self.result.halves):
             return empty
-        k = int(self.result.chosen[t, 0])
+        j = self.session.skeleton.index(self.gui.joint.value)
+        sk = self.session.skeleton
+        h = next((i for i, half in enumerate(self.result.halves)
+                  if j in half_joints(sk, half)), None)
+        if h is None:
+            return empty
+        k = int(self.result.chosen[t, h])
         if k < 0:
             return empty
-        lib = self.library
-        key = lib.keyframes[k]
-        opts = PipelineOptions(prune=False)
-        matcher = opts.make_matcher()
+        key = self.library.keyframes[k]
+        matcher = PipelineOptions(prune=False).make_matcher()
         edges = frame_edges(image, self.analysis.boxes[t], key.half, key.step)
         m = matcher.match(matcher.prepare_many([key.edges])[0], edges)
         if not m:
             return empty
-        a = key.edges.points[m.pairs[:, 0]]
-        b = edges.points[m.pairs[:, 1]]
-        return self.view.to_world(np.stack([a, b], axis=1)).astype(np.float32)
+        seg, agree = overlays.field_pairs(key, m.pairs, edges.points, j)
+        return self.view.to_world(seg).astype(np.float32).reshape(-1, 2, 3), agree
+
+    def frame_confidence(self, t: int) -> np.ndarray:
+        """(J,) confidence of each joint shown at frame t (1 where nothing is estimated)."""
+        n_j = len(self.session.skeleton.joints)
+        if self.result is None or self.result.joints.shape[1] != n_j:
+            return np.ones(n_j)
+        return np.asarray(self.result.joints[t, :, 3], np.float64)
 
     def _readout(self, t: int, prov) -> str:
         lines = [f"**frame {t}** / {len(self.reader) - 1}"]
@@ -356,23 +395,58 @@ class Studio:
             lines.append(f"{prov.count('user')} joints corrected by you")
         return "  \n".join(lines)
 
-    def redraw_curves(self) -> None:
+    def timeline_data(self) -> timeline.TimelineData:
+        """What the timeline shows now: the lanes of the key frames matched (or, before a
+        run, of the session's key frames), detections, marks and the track's confidence."""
+        specs = self.session.keyframe_specs()
+        names = list(self.curve_names) or [k["name"] for k in specs]
+        curves = self.curves if self.curves.shape[1] == len(names) else np.full(
+            (len(self.reader), len(names)), np.nan)
+        conf = None
+        if self.result is not None and self.result.n_frames == len(self.reader):
+            conf = self.result.joints[:, :, 3].mean(axis=1)
+        dets = [(f, self.detection_info.get(f, {}).get("keyframe", "detection"),
+                 self.detection_info.get(f, {}).get("score")) for f in self.detections]
+        return timeline.TimelineData(
+            len(self.reader), curves, names,
+            keyframe_frames=sorted({k["frame"] for k in specs if k["frame"] >= 0}),
+            corrections=sorted(self.session.corrections()), detections=dets,
+            confidence=conf)
+
+    def redraw_timeline(self, force: bool = False) -> None:
+        """Render the timeline again when what it shows changed (``force``: always)."""
         with self.lock:
-            segs, cols = [], []
-            for c in range(self.curves.shape[1]):
-                s = self.view.curve_segments(self.curves[:, c])
-                segs.append(s)
-                cols.append(np.tile(np.array(CURVE_COLOURS[c % len(CURVE_COLOURS)], np.uint8),
-                                    (len(s), 2, 1)))
-            if segs:
-                self.n_curves.points = np.concatenate(segs)
-                self.n_curves.colors = np.concatenate(cols)
-            det = [self.view.marker(f)[0] for f in self.detections]
-            self.n_detections.points = (np.array(det, np.float32) if det
-                                        else np.zeros((0, 2, 3), np.float32))
-            if np.isfinite(self.curves).any():
-                m = colormap(self.curves.T)
-                self.gui.matrix.image = np.kron(m, np.ones((8, 1, 1), np.uint8))
+            data = self.timeline_data()
+            key = (data.names, data.keyframe_frames, data.corrections, len(data.detections),
+                   int(np.isfinite(data.curves).sum()), data.confidence is not None)
+            if not force and key == self._timeline_key:
+                return
+            self._timeline_key = key
+            image, layout = timeline.render(data)
+            v = self.view
+            old = getattr(v, "timeline", None)
+            v.set_timeline(layout)
+            if self.n_timeline is None or old is None or old.height != layout.height:
+                if self.n_timeline is not None:
+                    self.n_timeline.remove()
+                self.n_timeline = self.server.scene.add_image(
+                    "/strip/timeline", image, v.w / SCALE, v.strip_height, format="png",
+                    position=v.strip_centre())
+                for client in self.server.get_clients().values():
+                    self.reset_camera(client)
+            else:
+                self.n_timeline.image = image
+            if hasattr(self, "n_marker"):
+                self.n_marker.points = self.n_marker_shadow.points = v.marker(self.frame)
+
+    def redraw_curves(self) -> None:
+        """After new distances: the timeline (throttled while a run fills it)."""
+        now = time.perf_counter()
+        if now - self._timeline_at < TIMELINE_REDRAW_S and self.job is not None \
+                and self.job.is_alive() and threading.current_thread() is self.job:
+            return
+        self._timeline_at = now
+        self.redraw_timeline()
 
     # -- navigation ----------------------------------------------------------------------------
     def go(self, t: int) -> None:
@@ -589,7 +663,9 @@ class Studio:
             if not library.keyframes:
                 raise ValueError("make or upload a key frame first")
             n = len(self.reader)
-            self.curves = np.full((n, len(library.keyframes)), np.nan)
+            with self.lock:
+                self.curves = np.full((n, len(library.keyframes)), np.nan)
+                self.curve_names = [k.name for k in library.keyframes]
 
             def progress(stage, done, total) -> None:
                 if self.cancel.is_set():
@@ -625,7 +701,7 @@ class Studio:
                 self.detection_info = {d["frame"]: d for d in det}
                 self.curves = np.where(np.isfinite(analysis.results.distances),
                                        analysis.results.distances, np.nan)
-            self.redraw_curves()
+            self.redraw_timeline(force=True)
             self.redraw()
             if note:
                 empty = len(analysis.empty_frames())

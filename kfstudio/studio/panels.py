@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from types import SimpleNamespace
 
-import numpy as np
+from . import overlays
 
 LOG = logging.getLogger("kfstudio.studio")
 
@@ -15,8 +15,15 @@ frame); drag a joint to move it; in *silhouette* mode click adds a vertex, alt-c
 the nearest; in *erase* mode drag a box to erase background edges; shift-drag sets the
 region of interest (on a key frame its own; on any other frame an anchor that the region
 tracker follows from, without making a key frame; its outline: green key frame, blue yours,
-orange detected, yellow tracked); click the curve strip to jump to a frame. Wheel zooms,
-right-drag pans.
+orange detected, yellow tracked); click the timeline under the frame to jump to a frame.
+Wheel zooms, right-drag pans; the arrow at the panel's top folds it away.
+
+**Timeline** — one lane per key frame: the distance matrix, bright where the frame is
+unusually close to that key frame (robust z of its distances on this video, -3 .. +3: the
+same scale for every key frame and video), grey where not computed yet; then the
+detections (red, with the key frame found), the key frames (green) and your corrections
+(blue), and the track's mean joint confidence (red 0 .. green 1). The white line is the
+current frame.
 
 **Keys** — J / L: previous / next frame; page up / page down: 10 frames; K: play / pause;
 B / N: previous / next key frame; F / G: previous / next detection; V: worst frame by
@@ -24,8 +31,9 @@ distance; C: worst frame by confidence; X: the next frame to check (where a corr
 expected to help most: uncertain, jumpy, far from what you fixed); ctrl+Z / ctrl+shift+Z:
 undo / redo.
 
-Joint colours: green key frame, red matched, blue corrected by you, orange imported from
-another tool (`kfstudio studio VIDEO --track T.kft`), grey none.
+Joint colours: green key frame, yellow matched (through orange to red as its confidence
+falls), blue corrected by you, violet imported from another tool
+(`kfstudio studio VIDEO --track T.kft`), grey none. The legend is in the Sequence tab.
 """
 
 
@@ -62,8 +70,8 @@ def build_gui(studio) -> SimpleNamespace:
         g.show_quads = gui.add_checkbox("Head/body quadrangles", True)
         for box in (g.show_edges, g.show_field, g.show_quads):
             box.on_update(guard(studio, lambda _: studio.redraw()))
-        gui.add_markdown("Distance matrix (rows: key frames, columns: frames)")
-        g.matrix = gui.add_image(np.zeros((8, 64, 3), np.uint8), format="png")
+        with gui.add_folder("Legend"):
+            g.legend = gui.add_html(overlays.legend_html())
     with tabs.add_tab("Key frames"):
         g.keyframes = gui.add_dropdown("Key frame", ["(none)"])
         g.keyframes.on_update(guard(studio, lambda _: _goto_keyframe(studio, g)))

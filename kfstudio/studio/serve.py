@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "forehand"
+PANEL_PX = 330  # the control panel's width
 
 
 def port_is_free(host: str, port: int) -> bool:
@@ -34,7 +35,12 @@ def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: 
         if not Path(v).exists():
             raise FileNotFoundError(f"{v}: no such video")
     server = viser.ViserServer(host=host, port=port, verbose=False)
-    server.gui.configure_theme(control_width="large", show_share_button=False)
+    server.gui.configure_theme(control_width="medium", show_share_button=False)
+    # docked at the right edge the panel takes its width from the canvas instead of covering
+    # the frame; its minimize control folds it to a rail
+    panel = server.gui.main_panel
+    panel.dock_right()
+    panel.set_width(PANEL_PX)
     studio = Studio(server, videos, library=library, project=project, workers=workers,
                     level=level, track=track)
     server.on_client_connect(lambda client: _welcome(studio, client))

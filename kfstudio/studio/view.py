@@ -1,7 +1,7 @@
 """Geometry of the studio's 2D view: image pixels <-> scene coordinates, and drawing helpers.
 
 The frame lies in the plane z = 0 (1 scene unit = SCALE px, centred on the origin) and the
-distance curves in a strip below it; the camera looks along +z from -z with a narrow field
+timeline (timeline.py) in a strip below it; the camera looks along +z from -z with a narrow field
 of view, which is close to orthographic. Overlays sit at z = -0.01, nearer the camera.
 """
 
@@ -41,47 +41,64 @@ class View:
     def in_image(self, uv) -> bool:
         return 0 <= uv[0] < self.w and 0 <= uv[1] < self.h
 
-    # -- curve strip ---------------------------------------------------------------------------
+    # -- timeline strip ------------------------------------------------------------------------
+    def set_timeline(self, layout) -> None:
+        """Place the rendered timeline (``timeline.Layout``) under the frame, as wide as it."""
+        self.timeline = layout
+
     @property
     def strip_top(self) -> float:
         return self.h / 2 / SCALE + STRIP_GAP
 
+    @property
+    def strip_height(self) -> float:
+        lay = getattr(self, "timeline", None)
+        return STRIP_HEIGHT if lay is None else lay.height / lay.width * self.w / SCALE
+
+    def _strip_u(self, x: float) -> float:
+        """Timeline pixel column of scene x."""
+        return (x / (self.w / SCALE) + 0.5) * self.timeline.width
+
     def frame_x(self, t) -> np.ndarray:
-        return (np.asarray(t, float) / max(self.n - 1, 1) - 0.5) * self.w / SCALE
+        """Scene x of frame t's column in the timeline."""
+        lay = self.timeline
+        return (lay.frame_x(t) / lay.width - 0.5) * self.w / SCALE
 
     def strip_frame(self, xyz) -> int | None:
-        """The frame under a point of the strip, or None outside it."""
-        x, y = xyz[0], xyz[1]
-        if not self.strip_top <= y <= self.strip_top + STRIP_HEIGHT:
+        """The frame under a point of the timeline, or None outside its plot."""
+        if getattr(self, "timeline", None) is None:
             return None
-        f = (x / (self.w / SCALE) + 0.5) * (self.n - 1)
-        return int(round(f)) if -0.5 <= f <= self.n - 0.5 else None
-
-    def curve_segments(self, values: np.ndarray) -> np.ndarray:
-        """(n-1, 2, 3) segments of one curve (NaN/inf gaps skipped), scaled into the strip."""
-        v = np.asarray(values, float)
-        ok = np.isfinite(v)
-        if ok.sum() < 2:
-            return np.zeros((0, 2, 3), np.float32)
-        lo, hi = np.percentile(v[ok], [1, 99])
-        span = max(hi - lo, 1e-9)
-        y = self.strip_top + STRIP_HEIGHT * (1 - np.clip((v - lo) / span, 0, 1))
-        t = np.arange(len(v))
-        pts = np.stack([self.frame_x(t), y, np.full(len(v), Z_OVERLAY)], axis=1)
-        seg = np.stack([pts[:-1], pts[1:]], axis=1)
-        return seg[ok[:-1] & ok[1:]].astype(np.float32)
+        if not self.strip_top <= xyz[1] <= self.strip_top + self.strip_height:
+            return None
+        return self.timeline.frame_at(self._strip_u(float(xyz[0])))
 
     def marker(self, t: int) -> np.ndarray:
+        """The current-frame marker: a segment across the timeline's lanes at frame t."""
         x = float(self.frame_x(t))
         return np.array([[[x, self.strip_top, Z_OVERLAY],
-                          [x, self.strip_top + STRIP_HEIGHT, Z_OVERLAY]]], np.float32)
+                          [x, self.strip_top + self.strip_height, Z_OVERLAY]]], np.float32)
 
-    def camera_pose(self) -> tuple[tuple, tuple]:
-        """(position, look_at) that frame the image and the strip."""
-        top, bottom = -self.h / 2 / SCALE, self.strip_top + STRIP_HEIGHT
+    def strip_centre(self) -> tuple[float, float, float]:
+        return (0.0, self.strip_top + self.strip_height / 2, 0.0)
+
+    def camera_pose(self, aspect: float | None = None,
+                    free: float = 1.0) -> tuple[tuple, tuple]:
+        """(position, look_at) that fit the image and the timeline into the part of a
+        viewport of this ``aspect`` (width / height) left of the panel, a share ``free`` of
+        its width (the content is centred there)."""
+        top, bottom = -self.h / 2 / SCALE, self.strip_top + self.strip_height
         centre_y = 0.5 * (top + bottom)
-        dist = (0.5 * (bottom - top) * 1.1) / np.tan(FOV / 2)
-        return (0.0, centre_y, -dist), (0.0, centre_y, 0.0)
+        half_h = 0.5 * (bottom - top) * 1.06
+        shift = 0.0
+        if aspect:
+            # the content's half width, in the viewport's vertical half-extents
+            half_w = 0.5 * self.w / SCALE * 1.04
+            half_h = max(half_h, half_w / (aspect * free))
+            # centre the content in the free part: move the camera right (scene +x) by the
+            # share of the viewport the panel covers
+            shift = (1 - free) * half_h * aspect
+        dist = half_h / np.tan(FOV / 2)
+        return (shift, centre_y, -dist), (shift, centre_y, 0.0)
 
 
 def polyline_segments(view: View, pts, closed: bool) -> np.ndarray:

@@ -1,0 +1,111 @@
+"""What the overlays on the frame look like: colours by provenance and confidence, joint
+markers, the correspondence field of one joint, the legend. Plain data in, arrays out, so
+the drawing is tested without a browser.
+
+Colours are picked to stay apart from each other and from skin, clothing and court colours:
+key frame green, matched yellow (confident) to red (doubtful), corrected cyan-blue,
+imported violet; the silhouette magenta; the edge points a small light grey.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..track.transfer import INLIER
+
+# the region's outline says where it came from
+REGION_COLOURS = {"keyframe": (40, 220, 40), "user": (60, 140, 255), "detected": (255, 160, 0),
+                  "tracked": (255, 255, 0), "template": (160, 160, 160), "none": (160, 160, 160)}
+PROVENANCE_COLOURS = {"keyframe": (60, 235, 60), "user": (40, 190, 255),
+                      "imported": (190, 120, 255), "none": (140, 140, 140)}
+MATCHED_GOOD = (255, 225, 0)  # confidence 1
+MATCHED_DOUBT = (255, 40, 40)  # confidence 0
+SILHOUETTE = (255, 0, 230)
+EDGES = (215, 215, 215)
+EDGE_SIZE = 0.004  # x the frame's width in scene units (about 3 screen px): the person stays
+# visible under them
+EDGE_STRIDE = 2  # every other edge point
+FIELD_AGREE = (60, 235, 60)
+FIELD_DISAGREE = (255, 70, 70)
+BONE = (250, 250, 250)
+DISK_PX = 32
+
+
+def joint_colour(prov: str, confidence: float = 1.0) -> tuple[int, int, int]:
+    """The marker colour of a joint: by provenance; a matched joint by its confidence too
+    (yellow at 1, through orange, to red at 0)."""
+    if prov == "matched":
+        c = float(np.clip(confidence if np.isfinite(confidence) else 0.0, 0.0, 1.0))
+        return tuple(int(round(b + (g - b) * c)) for g, b in zip(MATCHED_GOOD, MATCHED_DOUBT,
+                                                                   strict=True))
+    return PROVENANCE_COLOURS.get(prov, PROVENANCE_COLOURS["none"])
+
+
+def disk_image(colour, size: int = DISK_PX) -> np.ndarray:
+    """(size, size, 4) uint8 RGBA: a filled disk in ``colour`` with a dark rim, transparent
+    outside (a flat, unlit marker that reads on light and dark backgrounds)."""
+    yy, xx = np.mgrid[:size, :size]
+    r = np.hypot(xx - (size - 1) / 2, yy - (size - 1) / 2) / (size / 2)
+    out = np.zeros((size, size, 4), np.uint8)
+    out[r <= 1.0] = (20, 20, 20, 255)
+    out[r <= 0.72, :3] = colour
+    return out
+
+
+def thinned(points: np.ndarray, stride: int = EDGE_STRIDE) -> np.ndarray:
+    return np.asarray(points)[::stride]
+
+
+def field_pairs(keyframe, pairs: np.ndarray, frame_points: np.ndarray, joint: int):
+    """The correspondences that move ``joint``: its support points' matches, as (k, 2, 2)
+    segments (key-frame point shifted by the joint's displacement -> frame point) and (k,)
+    whether each agrees with that displacement (``transfer``'s inlier test).
+
+    Drawing only these (not every pair) makes the field readable: the segments are short
+    where the transfer is right, and the red ones are what pulled it off."""
+    if len(pairs) == 0 or joint >= len(keyframe.support) or keyframe.joints[joint, 2] <= 0:
+        return np.zeros((0, 2, 2)), np.zeros(0, bool)
+    where = np.full(len(keyframe.edges), -1, np.int64)
+    where[pairs[:, 0]] = np.arange(len(pairs))
+    sup = np.asarray(keyframe.support[joint], np.int64)
+    idx = where[sup] if len(sup) else np.zeros(0, np.int64)
+    idx = idx[idx >= 0]
+    if len(idx) == 0:
+        return np.zeros((0, 2, 2)), np.zeros(0, bool)
+    a = keyframe.edges.points[pairs[idx, 0]]
+    b = frame_points[pairs[idx, 1]]
+    disp = b - a
+    v = np.median(disp, axis=0)
+    tol = INLIER * (keyframe.box[3] - keyframe.box[1])
+    agree = np.hypot(*(disp - v).T) <= tol
+    return np.stack([a + v, b], axis=1), agree
+
+
+def _swatch(colour, shape: str = "dot") -> str:
+    r, g, b = colour
+    if shape == "line":
+        return (f'<span style="display:inline-block;width:16px;height:3px;background:'
+                f'rgb({r},{g},{b});vertical-align:middle;margin-right:4px"></span>')
+    return (f'<span style="display:inline-block;width:10px;height:10px;border-radius:50%;'
+            f'background:rgb({r},{g},{b});border:1px solid #222;vertical-align:middle;'
+            f'margin-right:4px"></span>')
+
+
+def legend_html(region_colours: dict = REGION_COLOURS) -> str:
+    """The overlays' legend for the panel (HTML)."""
+    items = [
+        (_swatch(PROVENANCE_COLOURS["keyframe"]), "key frame"),
+        (_swatch(MATCHED_GOOD), "matched, confident"),
+        (_swatch(MATCHED_DOUBT), "matched, doubtful"),
+        (_swatch(PROVENANCE_COLOURS["user"]), "corrected by you"),
+        (_swatch(PROVENANCE_COLOURS["imported"]), "imported"),
+        (_swatch(SILHOUETTE, "line"), "silhouette"),
+        (_swatch(EDGES), "edge points"),
+        (_swatch(FIELD_AGREE, "line") + _swatch(FIELD_DISAGREE, "line"),
+         "joint's correspondences (agree / not)"),
+    ]
+    region = " ".join(f'{_swatch(c, "line")}{name}' for name, c in region_colours.items()
+                      if name not in ("none", "template"))
+    rows = "".join(f'<div style="white-space:nowrap">{s}{t}</div>' for s, t in items)
+    return (f'<div style="font-size:12px;line-height:1.5">{rows}'
+            f'<div style="margin-top:4px">region: {region}</div></div>')

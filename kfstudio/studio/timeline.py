@@ -1,0 +1,242 @@
+"""The timeline under the frame: one lane per key frame (the distance matrix, with names,
+a frame axis and a colour scale), detections, key-frame and correction marks, a confidence
+lane. Drawn into an image from plain data, so it is tested without a browser; the studio
+shows it in the scene under the frame (a click on it jumps to its frame) and draws the
+current-frame marker over it.
+
+Colour of a key frame's lane at frame t: the robust z of its distance curve,
+(d - median) / (1.4826 MAD) over the video (``recognise.robust_z``), clipped to +/- 3: bright
+where the frame is unusually close to that key frame, dark where it is not. The same scale
+on every video and key frame, which raw distances are not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..track.recognise import robust_z
+
+WIDTH = 960  # px of the rendered timeline (the browser scales it to the frame's width)
+LABEL_W = 150  # name column
+SCALE_W = 80  # colour scales at the right
+LANE_H = 16
+GAP = 3
+AXIS_H = 22
+Z_RANGE = 3.0
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+BACKGROUND = (24, 24, 28)
+TEXT = (235, 235, 235)
+DIM = (150, 150, 150)
+KEY_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
+               (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212),
+               (0, 128, 128), (220, 190, 255)]
+MARK_KEYFRAME = (60, 230, 60)
+MARK_CORRECTION = (70, 170, 255)
+MARK_DETECTION = (255, 80, 80)
+
+
+@dataclass
+class TimelineData:
+    """What the timeline shows. ``curves`` (N, K) distances (NaN: not computed yet);
+    ``names`` (K,) key-frame names; ``keyframe_frames`` frames of this video that are key
+    frames; ``corrections`` frames with corrected joints; ``detections`` [(frame, label,
+    score or None)]; ``confidence`` (N,) mean joint confidence of the track, or None."""
+
+    n_frames: int
+    curves: np.ndarray
+    names: list[str]
+    keyframe_frames: list[int] = field(default_factory=list)
+    corrections: list[int] = field(default_factory=list)
+    detections: list[tuple[int, str, float | None]] = field(default_factory=list)
+    confidence: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where things are in the rendered image (pixels)."""
+
+    n_frames: int
+    n_lanes: int
+    width: int = WIDTH
+
+    @property
+    def x0(self) -> int:
+        return LABEL_W
+
+    @property
+    def x1(self) -> int:
+        return self.width - SCALE_W
+
+    @property
+    def height(self) -> int:
+        return GAP + self.n_lanes * (LANE_H + GAP) + AXIS_H
+
+    def lane_top(self, i: int) -> int:
+        return GAP + i * (LANE_H + GAP)
+
+    def frame_x(self, t) -> np.ndarray:
+        """Centre pixel column of frame t."""
+        span = self.x1 - self.x0
+        return self.x0 + (np.asarray(t, float) + 0.5) * span / max(self.n_frames, 1)
+
+    def frame_at(self, u: float) -> int | None:
+        """The frame under pixel column u, or None outside the plot."""
+        if not self.x0 <= u < self.x1:
+            return None
+        t = int((u - self.x0) * self.n_frames / (self.x1 - self.x0))
+        return min(max(t, 0), self.n_frames - 1)
+
+
+def lanes_of(data: TimelineData) -> list[str]:
+    """The lanes drawn, top to bottom."""
+    return [f"key:{i}" for i in range(len(data.names))] + ["detections", "marks", "confidence"]
+
+
+def layout_of(data: TimelineData) -> Layout:
+    return Layout(max(int(data.n_frames), 1), len(lanes_of(data)))
+
+
+def key_colour(i: int) -> tuple[int, int, int]:
+    return KEY_COLOURS[i % len(KEY_COLOURS)]
+
+
+def z_colours(z: np.ndarray) -> np.ndarray:
+    """(N,) robust z -> (N, 3) uint8: z <= -3 bright yellow, 0 dim blue, >= +3 black;
+    NaN (not computed) dark grey."""
+    z = np.asarray(z, float)
+    x = np.clip((Z_RANGE - np.nan_to_num(z, nan=Z_RANGE)) / (2 * Z_RANGE), 0, 1)  # 1 = good
+    stops = np.array([[0, 0, 0], [30, 40, 110], [40, 150, 170], [255, 235, 60]], float)
+    pos = x * (len(stops) - 1)
+    lo = np.minimum(pos.astype(int), len(stops) - 2)
+    f = (pos - lo)[:, None]
+    rgb = stops[lo] * (1 - f) + stops[lo + 1] * f
+    rgb[~np.isfinite(z)] = (55, 55, 60)
+    return rgb.astype(np.uint8)
+
+
+def confidence_colours(c: np.ndarray) -> np.ndarray:
+    """(N,) confidence in [0, 1] -> red (0) .. amber (0.5) .. green (1); NaN grey."""
+    c = np.asarray(c, float)
+    x = np.clip(np.nan_to_num(c, nan=0.0), 0, 1)[:, None]
+    low, mid, high = np.array([220, 40, 40.]), np.array([240, 180, 40.]), np.array([40, 200, 70.])
+    rgb = np.where(x < 0.5, low + (mid - low) * (x / 0.5), mid + (high - mid) * ((x - 0.5) / 0.5))
+    rgb[~np.isfinite(c)] = (55, 55, 60)
+    return rgb.astype(np.uint8)
+
+
+def _text(img, s: str, x: int, y: int, colour=TEXT, scale: float = 0.42) -> None:
+    cv2.putText(img, s, (int(x), int(y)), FONT, scale, colour, 1, cv2.LINE_AA)
+
+
+def _fit(s: str, width: int, scale: float = 0.42) -> str:
+    """``s``, cut with a "~" where it would be wider than ``width`` px."""
+    def size(x: str) -> int:
+        return cv2.getTextSize(x, FONT, scale, 1)[0][0]
+
+    if size(s) <= width:
+        return s
+    while s and size(s + "~") > width:
+        s = s[:-1]
+    return s + "~"
+
+
+def _strip(img, top: int, lay: Layout, colours: np.ndarray) -> None:
+    """Fill a lane with one colour per frame (nearest frame per pixel column)."""
+    cols = np.arange(lay.x0, lay.x1)
+    t = np.minimum(((cols - lay.x0 + 0.5) * lay.n_frames / (lay.x1 - lay.x0)).astype(int),
+                   lay.n_frames - 1)
+    img[top : top + LANE_H, lay.x0 : lay.x1] = colours[t][None]
+
+
+def _ticks(n_frames: int) -> np.ndarray:
+    """Round frame numbers for the axis, about 10 of them."""
+    raw = max(n_frames / 10, 1)
+    step = min(m * 10**e for e in range(8) for m in (1, 2, 5) if m * 10**e >= raw)
+    return np.arange(0, n_frames, step)
+
+
+def _marks(img, top: int, lay: Layout, frames, colour, height: int = LANE_H) -> None:
+    for f in frames:
+        if 0 <= f < lay.n_frames:
+            x = int(round(float(lay.frame_x(f))))
+            cv2.line(img, (x, top), (x, top + height - 1), colour, 2)
+
+
+def render(data: TimelineData) -> tuple[np.ndarray, Layout]:
+    """(H, W, 3) uint8 RGB image of the timeline, and its layout."""
+    lay = layout_of(data)
+    img = np.empty((lay.height, lay.width, 3), np.uint8)
+    img[:] = BACKGROUND
+    curves = np.asarray(data.curves, float).reshape(lay.n_frames, -1)
+    lane = 0
+    for k, name in enumerate(data.names):
+        top = lay.lane_top(lane)
+        cv2.rectangle(img, (4, top + 3), (14, top + LANE_H - 4), key_colour(k), -1)
+        _text(img, _fit(name, LABEL_W - 24), 20, top + LANE_H - 4)
+        col = curves[:, k] if k < curves.shape[1] else np.full(lay.n_frames, np.nan)
+        done = np.isfinite(col)
+        z = np.full(lay.n_frames, np.nan)
+        if done.sum() >= 3:
+            z[done] = robust_z(col[done])
+        _strip(img, top, lay, z_colours(z))
+        lane += 1
+    # detections: a red tick per detection, its label above when there is room
+    top = lay.lane_top(lane)
+    _text(img, "detections", 20, top + LANE_H - 4, DIM)
+    img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
+    last = -10**9
+    for f, label, _score in sorted(data.detections, key=lambda d: d[0]):
+        _marks(img, top, lay, [f], MARK_DETECTION)
+        x = int(round(float(lay.frame_x(f))))
+        if x - last > 90 and x + 60 < lay.x1:
+            _text(img, _fit(str(label), 80, 0.36), x + 4, top + LANE_H - 4, (255, 170, 170),
+                  0.36)
+            last = x
+    lane += 1
+    # key frames (green) and corrected frames (blue)
+    top = lay.lane_top(lane)
+    _text(img, "key frames", 20, top + LANE_H // 2 - 1, MARK_KEYFRAME, 0.34)
+    _text(img, "corrections", 20, top + LANE_H - 1, MARK_CORRECTION, 0.34)
+    img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
+    _marks(img, top, lay, data.corrections, MARK_CORRECTION, LANE_H)
+    _marks(img, top, lay, data.keyframe_frames, MARK_KEYFRAME, LANE_H // 2)
+    lane += 1
+    top = lay.lane_top(lane)
+    _text(img, "confidence", 20, top + LANE_H - 4, DIM)
+    if data.confidence is not None:
+        _strip(img, top, lay, confidence_colours(data.confidence))
+    else:
+        img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
+        _text(img, "no track yet", lay.x0 + 6, top + LANE_H - 4, DIM, 0.36)
+    # frame axis
+    y = lay.lane_top(lay.n_lanes)
+    cv2.line(img, (lay.x0, y), (lay.x1 - 1, y), DIM, 1)
+    for f in _ticks(lay.n_frames):
+        x = int(round(float(lay.frame_x(f))))
+        cv2.line(img, (x, y), (x, y + 4), DIM, 1)
+        _text(img, str(int(f)), x - 4 * len(str(int(f))) + 2, y + 16, DIM, 0.38)
+    _text(img, "frame", 20, y + 16, DIM, 0.38)
+    _scales(img, lay, len(data.names))
+    return img, lay
+
+
+def _scales(img, lay: Layout, n_keys: int) -> None:
+    """The two colour scales in the right margin: match (robust z) and confidence."""
+    x = lay.x1 + 10
+    w = 14
+    if n_keys:
+        top, bottom = lay.lane_top(0), lay.lane_top(n_keys) - GAP
+        bottom = max(bottom, top + 3 * LANE_H)
+        z = np.linspace(-Z_RANGE, Z_RANGE, bottom - top)
+        img[top:bottom, x : x + w] = z_colours(z)[:, None]
+        _text(img, "match", x + w + 4, top + 9, TEXT, 0.34)
+        _text(img, "z -3", x + w + 4, top + 21, DIM, 0.32)
+        _text(img, "z +3", x + w + 4, bottom - 2, DIM, 0.32)
+    top = lay.lane_top(lay.n_lanes - 1)
+    c = np.linspace(1, 0, LANE_H)
+    img[top : top + LANE_H, x : x + w] = confidence_colours(c)[:, None]
+    _text(img, "1", x + w + 4, top + 8, DIM, 0.32)
+    _text(img, "0", x + w + 4, top + LANE_H, DIM, 0.32)

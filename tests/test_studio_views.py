@@ -1,0 +1,127 @@
+"""The studio's views drawn from plain data, without a browser: the timeline (lanes, marks,
+scales, click mapping) and the overlays (colours, joint markers, correspondence subset)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kfstudio.studio import overlays, timeline
+from kfstudio.studio.view import View
+
+
+def _data(n=300, k=3):
+    rng = np.random.default_rng(0)
+    curves = rng.gamma(6, 1, (n, k))
+    curves[100, 0] = 0.01  # frame 100 is far closer to key frame 0 than any other frame
+    return timeline.TimelineData(
+        n, curves, [f"key{i}" for i in range(k)], keyframe_frames=[10, 200],
+        corrections=[50], detections=[(120, "forehand", -4.0)],
+        confidence=np.linspace(0, 1, n))
+
+
+def _column(lay, t):
+    return int(round(float(lay.frame_x(t))))
+
+
+def test_timeline_lanes_marks_and_scales():
+    data = _data()
+    img, lay = timeline.render(data)
+    assert img.shape == (lay.height, timeline.WIDTH, 3) and img.dtype == np.uint8
+    assert timeline.lanes_of(data) == ["key:0", "key:1", "key:2", "detections", "marks",
+                                       "confidence"]
+    mid = lambda i: lay.lane_top(i) + timeline.LANE_H // 2  # noqa: E731
+    # the best frame of key frame 0 is the brightest column of its lane, in its robust z
+    lane0 = img[mid(0), lay.x0 : lay.x1].astype(int).sum(axis=1)
+    assert lay.frame_at(int(np.argmax(lane0)) + lay.x0 + 0.5) == 100  # a column's centre
+    from kfstudio.track.recognise import robust_z
+
+    want = timeline.z_colours(robust_z(data.curves[:, 0]))[100]
+    assert tuple(img[mid(0), _column(lay, 100)]) == tuple(want)
+    # the detection, key-frame and correction marks sit at their frames
+    assert tuple(img[mid(3), _column(lay, 120)]) == timeline.MARK_DETECTION
+    assert tuple(img[lay.lane_top(4) + 2, _column(lay, 10)]) == timeline.MARK_KEYFRAME
+    assert tuple(img[lay.lane_top(4) + timeline.LANE_H - 2, _column(lay, 50)]) == \
+        timeline.MARK_CORRECTION
+    # confidence: red at the start, green at the end
+    first, last = img[mid(5), lay.x0 + 1], img[mid(5), lay.x1 - 2]
+    assert first[0] > 200 and first[1] < 80 and last[1] > 180 and last[0] < 80
+    # each key frame's name swatch has its colour; the colour scale runs bright to dark
+    assert tuple(img[mid(1), 8]) == timeline.key_colour(1)
+    scale = img[lay.lane_top(0) : lay.lane_top(3) - timeline.GAP, lay.x1 + 14]
+    assert scale[0].astype(int).sum() > scale[-1].astype(int).sum() + 300
+
+
+def test_timeline_without_results_draws_grey_lanes_and_no_confidence():
+    data = timeline.TimelineData(40, np.full((40, 2), np.nan), ["a", "b"])
+    img, lay = timeline.render(data)
+    lane = img[lay.lane_top(0) + 5, lay.x0 : lay.x1]
+    assert (lane == (55, 55, 60)).all()
+    no_key = timeline.TimelineData(40, np.zeros((40, 0)), [])
+    assert timeline.render(no_key)[1].n_lanes == 3
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 750, 5000])
+def test_timeline_click_maps_back_to_its_frame(n):
+    lay = timeline.Layout(n, 5)
+    for t in {0, n // 3, n - 1}:
+        assert lay.frame_at(float(lay.frame_x(t))) == t
+    assert lay.frame_at(lay.x0 - 1) is None and lay.frame_at(lay.x1) is None
+    # through the scene: the studio's view places the timeline under the frame
+    view = View(640, 360, n)
+    view.set_timeline(lay)
+    for t in {0, n // 2, n - 1}:
+        x = float(view.frame_x(t))
+        y = view.strip_top + view.strip_height / 2
+        assert view.strip_frame((x, y, 0.0)) == t
+    assert view.strip_frame((0.0, view.strip_top - 0.01, 0.0)) is None
+
+
+def test_camera_fits_the_frame_and_timeline_into_any_viewport():
+    view = View(640, 360, 100)
+    view.set_timeline(timeline.Layout(100, 6))
+    for aspect in (0.6, 1.0, 1.6, 2.4):
+        (_, _, z), _ = view.camera_pose(aspect)
+        half_h = -z * np.tan(0.15)  # FOV 0.3
+        assert half_h * aspect >= 0.5 * 640 / 100  # the frame's width fits
+        assert half_h >= 0.5 * (view.strip_top + view.strip_height + 1.8)  # and its height
+
+
+def test_joint_colours_follow_provenance_and_confidence():
+    assert overlays.joint_colour("keyframe") == overlays.PROVENANCE_COLOURS["keyframe"]
+    assert overlays.joint_colour("user") == overlays.PROVENANCE_COLOURS["user"]
+    assert overlays.joint_colour("matched", 1.0) == overlays.MATCHED_GOOD
+    assert overlays.joint_colour("matched", 0.0) == overlays.MATCHED_DOUBT
+    assert overlays.joint_colour("matched", float("nan")) == overlays.MATCHED_DOUBT
+    colours = {overlays.joint_colour(p) for p in ("keyframe", "user", "imported", "none")}
+    assert len(colours | {overlays.MATCHED_GOOD, overlays.MATCHED_DOUBT}) == 6
+    disk = overlays.disk_image((10, 200, 30))
+    assert disk.shape == (32, 32, 4) and tuple(disk[16, 16]) == (10, 200, 30, 255)
+    assert disk[0, 0, 3] == 0  # transparent outside the disk
+
+
+def test_the_field_shows_one_joints_support_and_which_agree():
+    from kfstudio.model import EdgeSet, Keyframe
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 100, (40, 2))
+    joints = np.zeros((14, 3))
+    joints[6] = (50, 50, 1)
+    support = tuple(np.arange(10) if j == 6 else np.zeros(0, np.int64) for j in range(14))
+    kf = Keyframe(name="k", half="upper", source="v", frame=0, edges=EdgeSet(pts, np.zeros(40)),
+                  joints=joints, box=(0, 0, 100, 100), support=support)
+    frame_pts = pts + (5.0, -3.0)
+    frame_pts[2] += (40, 40)  # one support point matched far off
+    pairs = np.stack([np.arange(40), np.arange(40)], axis=1)
+    seg, agree = overlays.field_pairs(kf, pairs, frame_pts, 6)
+    assert seg.shape == (10, 2, 2) and agree.sum() == 9 and not agree[2]
+    # shifted by the joint's displacement, the agreeing segments have no length
+    assert np.allclose(seg[agree, 0], seg[agree, 1])
+    assert overlays.field_pairs(kf, pairs, frame_pts, 0)[0].shape == (0, 2, 2)
+
+
+def test_legend_names_every_colour():
+    html = overlays.legend_html()
+    for word in ("key frame", "matched, confident", "matched, doubtful", "corrected",
+                 "imported", "silhouette", "edge points", "region"):
+        assert word in html
