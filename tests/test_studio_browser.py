@@ -181,6 +181,23 @@ def test_matching_shows_curves_and_a_second_client_sees_edits(browser, studio):
     # both browsers are connected to the one shared state
     assert len(server.get_clients()) == 2
     shot(other, "second-client")
+    # joints drawn by provenance and confidence: the corrected one blue, matched ones from
+    # yellow (confident) to red (doubtful)
+    from kfstudio.studio import overlays
+
+    assert wait_until(lambda: st._joint_colours[6] == overlays.PROVENANCE_COLOURS["user"])
+    conf = st.frame_confidence(40)
+    assert st._joint_colours[4] == overlays.joint_colour("matched", conf[4])
+    # the correspondence field: only the selected joint's support points, coloured
+    st.gui.joint.value = "r_elbow"
+    page.get_by_label("Correspondence field").click()
+    key = st.library.keyframes[int(st.result.chosen[40, 0])]
+    js = ("() => window.__viserSceneTree.getState()['/overlay/field'].message.props"
+          ".points.byteLength")
+    assert wait_until(lambda: page.evaluate(js) > 0)
+    n_field = len(st.n_field.points)
+    assert 0 < n_field <= len(key.support[4])
+    shot(page, "field")
 
 
 def test_reload_restores_the_autosaved_state(browser, clip, tmp_path):
@@ -246,3 +263,32 @@ def test_an_error_in_a_button_reaches_the_browser(browser, studio):
     note = page.locator(".mantine-Notification-root", has_text="at least 3 vertices")
     note.wait_for(timeout=20_000)
     assert note.count() == 1
+
+
+def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studio):
+    server, st = studio
+    page = connect(browser, server.get_port(), server, st)
+    v = st.view
+    # the panel sits beside the canvas, not over the frame
+    canvas = page.evaluate("() => { const r = window.__viserMutable.canvas"
+                           ".getBoundingClientRect(); return [r.left, r.width]; }")
+    assert canvas[0] + canvas[1] <= 1280 - 250, canvas
+    # a click on the timeline goes to the frame under it, and the marker follows
+    x, y = world_on_screen(page, server, (float(v.frame_x(50)),
+                                          v.strip_top + v.strip_height / 2, 0.0))
+    page.mouse.click(x, y)
+    assert wait_until(lambda: st.frame == 50), st.frame
+    assert np.allclose(st.n_marker.points[0, 0, 0], v.frame_x(50), atol=1e-5)
+    # shortcuts keep working after a checkbox or a button was clicked
+    page.get_by_label("Edge points").click()
+    assert wait_until(lambda: not st.gui.show_edges.value)
+    page.keyboard.press("l")
+    assert wait_until(lambda: st.frame == 51), st.frame
+    page.get_by_role("button", name="+10").click()
+    assert wait_until(lambda: st.frame == 61), st.frame
+    page.keyboard.press("j")
+    assert wait_until(lambda: st.frame == 60), st.frame
+    # the legend explains the overlays' colours
+    legend = page.get_by_text("matched, doubtful")
+    legend.wait_for(timeout=10_000)
+    shot(page, "timeline")

@@ -37,9 +37,29 @@ falls), blue corrected by you, violet imported from another tool
 """
 
 
+# viser's shortcuts ignore key presses while a widget has the focus, and a clicked checkbox,
+# button, tab or slider keeps it: the shortcuts stopped until the next click on the image
+# (which places a joint). This handler, installed through an HTML widget (its image's
+# onerror is the one hook viser 1.1.1 offers for client code), hands the focus back to the
+# page after such clicks; text and number fields and drop-downs keep it, Escape leaves any.
+KEEP_SHORTCUTS = (
+    '<img src="data:," alt="" style="display:none" onerror="'
+    "if(!window.__kfKeys){window.__kfKeys=1;"
+    "var sel='input[type=checkbox],button,[role=slider],[role=tab],[role=switch],"
+    "[role=radio]';"
+    "document.addEventListener('click',function(){setTimeout(function(){"
+    "var el=document.activeElement;"
+    "if(el&&el!==document.body&&el.matches(sel)){el.blur();}},0);},true);"
+    "document.addEventListener('keydown',function(e){var el=document.activeElement;"
+    "if(e.key==='Escape'&&el&&el!==document.body){el.blur();}},true);}"
+    '">'
+)
+
+
 def build_gui(studio) -> SimpleNamespace:
     gui = studio.server.gui
     g = SimpleNamespace()
+    gui.add_html(KEEP_SHORTCUTS)
     tabs = gui.add_tab_group()
     with tabs.add_tab("Sequence"):
         if len(studio.videos) > 1:
