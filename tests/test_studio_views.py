@@ -115,8 +115,9 @@ def test_the_field_shows_one_joints_support_and_which_agree():
     pairs = np.stack([np.arange(40), np.arange(40)], axis=1)
     seg, agree = overlays.field_pairs(kf, pairs, frame_pts, 6)
     assert seg.shape == (10, 2, 2) and agree.sum() == 9 and not agree[2]
-    # shifted by the joint's displacement, the agreeing segments have no length
-    assert np.allclose(seg[agree, 0], seg[agree, 1])
+    # the agreeing segments are the joint's displacement, from the key frame's points
+    assert np.allclose(seg[agree, 1] - seg[agree, 0], (5.0, -3.0))
+    assert np.allclose(seg[:, 0], pts[:10])
     assert overlays.field_pairs(kf, pairs, frame_pts, 0)[0].shape == (0, 2, 2)
 
 

@@ -337,8 +337,8 @@ class Studio:
 
     def _field(self, t, image):
         """The correspondences that moved the selected joint on this frame: its support
-        points in the chosen key frame (shifted by the joint's displacement) -> their
-        matches, green where they agree with the displacement, red where not."""
+        points in the chosen key frame -> their matches, green where they agree with the
+        joint's displacement, red where not."""
         empty = (np.zeros((0, 2, 3), np.float32), np.zeros(0, bool))
         if not self.gui.show_field.value or self.result is None or not len(self.result.halves):
             return empty

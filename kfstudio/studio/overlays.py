@@ -58,11 +58,12 @@ def thinned(points: np.ndarray, stride: int = EDGE_STRIDE) -> np.ndarray:
 
 def field_pairs(keyframe, pairs: np.ndarray, frame_points: np.ndarray, joint: int):
     """The correspondences that move ``joint``: its support points' matches, as (k, 2, 2)
-    segments (key-frame point shifted by the joint's displacement -> frame point) and (k,)
-    whether each agrees with that displacement (``transfer``'s inlier test).
+    segments (key-frame point -> frame point, both in frame pixels) and (k,) whether each
+    agrees with the joint's displacement (``transfer``'s inlier test).
 
-    Drawing only these (not every pair) makes the field readable: the segments are short
-    where the transfer is right, and the red ones are what pulled it off."""
+    Drawing only these (not every pair) makes the field readable: the agreeing segments are
+    a bundle of parallel arrows of the joint's displacement, and the red ones are what
+    pulled it off."""
     if len(pairs) == 0 or joint >= len(keyframe.support) or keyframe.joints[joint, 2] <= 0:
         return np.zeros((0, 2, 2)), np.zeros(0, bool)
     where = np.full(len(keyframe.edges), -1, np.int64)
@@ -78,7 +79,7 @@ def field_pairs(keyframe, pairs: np.ndarray, frame_points: np.ndarray, joint: in
     v = np.median(disp, axis=0)
     tol = INLIER * (keyframe.box[3] - keyframe.box[1])
     agree = np.hypot(*(disp - v).T) <= tol
-    return np.stack([a + v, b], axis=1), agree
+    return np.stack([a, b], axis=1), agree
 
 
 def _swatch(colour, shape: str = "dot") -> str:

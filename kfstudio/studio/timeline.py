@@ -198,8 +198,9 @@ def render(data: TimelineData) -> tuple[np.ndarray, Layout]:
     lane += 1
     # key frames (green) and corrected frames (blue)
     top = lay.lane_top(lane)
-    _text(img, "key frames", 20, top + LANE_H // 2 - 1, MARK_KEYFRAME, 0.34)
-    _text(img, "corrections", 20, top + LANE_H - 1, MARK_CORRECTION, 0.34)
+    _text(img, "key", 20, top + LANE_H - 4, MARK_KEYFRAME)
+    _text(img, "/ corrected", 20 + cv2.getTextSize("key ", FONT, 0.42, 1)[0][0],
+          top + LANE_H - 4, MARK_CORRECTION)
     img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
     _marks(img, top, lay, data.corrections, MARK_CORRECTION, LANE_H)
     _marks(img, top, lay, data.keyframe_frames, MARK_KEYFRAME, LANE_H // 2)
