@@ -272,3 +272,41 @@ def test_bad_parameters():
         type_histogram(e, parts=("colour",))
     with pytest.raises(ValueError, match="exactly 4"):
         order_type(np.zeros((5, 2)), np.zeros(5))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_listed_csr_kernel_equals_the_numpy_form(seed):
+    from kfstudio.shape import histogram as hist_mod
+
+    rng = np.random.default_rng(200 + seed)
+    n, k = int(rng.integers(4, 60)), int(rng.integers(0, 3000))
+    codes = rng.integers(0, 3**int(rng.integers(2, 26)), k)
+    labels = np.array([rng.choice(n, 4, replace=False) for _ in range(k)],
+                      np.int32).reshape(k, 4)
+    results = [(None, None, k, codes, labels)]
+    c1, h1 = hist_mod._sparse_from_lists(results, n)
+    c2, h2 = hist_mod.sparse_from_lists_numpy(results, n)
+    # the same codes (the kernel keeps them in first-seen order) and the same matrix with
+    # its columns in that order; one stored value per (row, column)
+    order = np.argsort(c1)
+    np.testing.assert_array_equal(c1[order], c2)
+    cols = (order[:, None] * 4 + np.arange(4)).ravel()
+    np.testing.assert_array_equal(h1.toarray()[:, cols], h2.toarray())
+    np.testing.assert_array_equal(h1.indptr, h2.indptr)
+    assert h1.shape == h2.shape
+
+
+def test_code_lookup_equals_intersect1d():
+    from kfstudio.shape import _kernel
+
+    rng = np.random.default_rng(7)
+    a = rng.choice(3**20, 3000, replace=False)
+    b = np.concatenate([rng.choice(a, 500, replace=False), rng.choice(3**20, 4000)])
+    b = np.unique(b)
+    rng.shuffle(b)
+    got = _kernel.look_up_codes(b, *_kernel.code_table(a))
+    want = np.full(len(b), -1)
+    _, ia, ib = np.intersect1d(a, b, assume_unique=True, return_indices=True)
+    want[ib] = ia
+    np.testing.assert_array_equal(got, want)
+    assert (_kernel.look_up_codes(b, *_kernel.code_table(a[:0])) == -1).all()

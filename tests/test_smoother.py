@@ -160,3 +160,18 @@ def test_link_kernels_equal_the_numpy_density(seed):
     np.testing.assert_allclose(link_message(xp, xc, logw, *args), want, rtol=1e-12, atol=1e-9)
     none = np.full(len(xc), -np.inf)
     assert np.all(link_message(xp, xc, none, *args) == -np.inf)
+
+
+@pytest.mark.parametrize("shape, axis, keep", [((7,), None, False), ((5, 9), 1, True),
+                                               ((5, 9), 0, False), ((3, 4), 1, False)])
+def test_logsumexp_equals_scipy(shape, axis, keep):
+    from scipy.special import logsumexp as reference
+
+    from kfstudio.track.smoother import logsumexp
+
+    rng = np.random.default_rng(len(shape) + (axis or 0))
+    a = rng.normal(0, 50, shape)
+    a[rng.random(shape) < 0.3] = -np.inf
+    a.reshape(-1)[:shape[-1]] = -np.inf  # a row (or the start) with nothing but -inf
+    np.testing.assert_allclose(logsumexp(a, axis=axis, keepdims=keep),
+                               reference(a, axis=axis, keepdims=keep))

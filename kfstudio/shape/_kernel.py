@@ -377,3 +377,105 @@ def sparse_votes(a_ptr, a_rows, a_vals, n_a, to_a, b_ptr, b_cols, b_vals):
             for f in range(a_ptr[ca], a_ptr[ca + 1]):
                 row[a_rows[f]] += a_vals[f] * v
     return out
+
+
+@njit(cache=True, nogil=True)
+def listed_csr(sub_codes, labels, n):
+    """H in CSR form from listed subsets (code (k,), point of each canonical position
+    (k, 4)): (distinct codes (m,) in first-seen order, indptr (n + 1,), indices, data),
+    column 4 c + r for code index c and position r, duplicates summed (one stored value
+    per row and column; columns in first-seen order within a row, not sorted).
+
+    No sort: codes get their column from a hash table, entries are bucketed by row, and a
+    row's repeated columns are found through a per-column mark."""
+    k = len(sub_codes)
+    bits = 12
+    while (1 << bits) < 2 * k + 2:
+        bits += 1
+    mask = (1 << bits) - 1
+    keys = np.full(1 << bits, -1, np.int64)
+    vals = np.zeros(1 << bits, np.int64)
+    codes = np.empty(k, np.int64)
+    col_of = np.empty(k, np.int64)
+    m = 0
+    for s in range(k):
+        code = sub_codes[s]
+        h = np.int64((np.uint64(code) * _GOLDEN) >> np.uint64(64 - bits))
+        while keys[h] >= 0 and keys[h] != code:
+            h = (h + 1) & mask
+        if keys[h] < 0:
+            keys[h] = code
+            vals[h] = m
+            codes[m] = code
+            m += 1
+        col_of[s] = vals[h]
+    # bucket the 4 k (row, column) entries by row
+    ptr = np.zeros(n + 1, np.int64)
+    for s in range(k):
+        for r in range(4):
+            ptr[labels[s, r] + 1] += 1
+    for row in range(n):
+        ptr[row + 1] += ptr[row]
+    cols = np.empty(4 * k, np.int64)
+    fill = ptr[:-1].copy()
+    for s in range(k):
+        for r in range(4):
+            row = labels[s, r]
+            cols[fill[row]] = 4 * col_of[s] + r
+            fill[row] += 1
+    # per row: one stored value per column, counted
+    mark = np.full(4 * m, -1, np.int64)
+    where = np.empty(4 * m, np.int64)
+    indptr = np.zeros(n + 1, np.int32)
+    indices = np.empty(4 * k, np.int32)
+    data = np.empty(4 * k, np.float64)
+    e = 0
+    for row in range(n):
+        for x in range(ptr[row], ptr[row + 1]):
+            c = cols[x]
+            if mark[c] != row:
+                mark[c] = row
+                where[c] = e
+                indices[e] = c
+                data[e] = 1.0
+                e += 1
+            else:
+                data[where[c]] += 1.0
+        indptr[row + 1] = e
+    return codes[:m], indptr, indices[:e], data[:e]
+
+
+@njit(cache=True, nogil=True)
+def code_table(codes):
+    """Open-addressing table code -> index of ``codes`` (distinct): (keys, values)."""
+    bits = 4
+    while (1 << bits) < 2 * len(codes) + 2:
+        bits += 1
+    mask = (1 << bits) - 1
+    keys = np.full(1 << bits, -1, np.int64)
+    vals = np.zeros(1 << bits, np.int64)
+    for i in range(len(codes)):
+        h = np.int64((np.uint64(codes[i]) * _GOLDEN) >> np.uint64(64 - bits))
+        while keys[h] >= 0 and keys[h] != codes[i]:
+            h = (h + 1) & mask
+        keys[h] = codes[i]
+        vals[h] = i
+    return keys, vals
+
+
+@njit(cache=True, nogil=True)
+def look_up_codes(codes, keys, vals):
+    """(m,) index of each code in the table's codes, or -1 where it has none."""
+    bits = 0
+    while (1 << bits) < len(keys):
+        bits += 1
+    mask = len(keys) - 1
+    out = np.full(len(codes), -1, np.int64)
+    for i in range(len(codes)):
+        h = np.int64((np.uint64(codes[i]) * _GOLDEN) >> np.uint64(64 - bits))
+        while keys[h] >= 0:
+            if keys[h] == codes[i]:
+                out[i] = vals[h]
+                break
+            h = (h + 1) & mask
+    return out

@@ -77,6 +77,12 @@ class TypeHistogram:
             self._cache["csc"] = h
         return self._cache["csc"]
 
+    def code_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Hash table code -> column group of this histogram, cached (``_kernel``)."""
+        if "table" not in self._cache:
+            self._cache["table"] = _kernel.code_table(np.ascontiguousarray(self.codes))
+        return self._cache["table"]
+
     def by_type(self, dtype=np.float64) -> np.ndarray:
         """H transposed to (m, 4, n) in ``dtype``, cached: gathering the types two shapes
         share is then a copy of contiguous blocks."""
@@ -93,7 +99,7 @@ class TypeHistogram:
         """Euclidean norm of every row of H, (n,) float64."""
         if "norms" not in self._cache:
             if self.dense is None:
-                h = self.sparse  # canonical: one stored value per (row, column)
+                h = self.sparse  # one stored value per (row, column)
                 rows = np.repeat(np.arange(self.n_points), np.diff(h.indptr))
                 norms = np.sqrt(np.bincount(rows, weights=h.data * h.data,
                                             minlength=self.n_points))
@@ -225,8 +231,20 @@ def type_histogram(
 
 
 def _sparse_from_lists(results, n: int):
-    """Codes (sorted) and H in canonical CSR form from the listed subsets: one sort of the
-    (row, column) keys counts the duplicates (scipy's COO route sorts each row again)."""
+    """Codes (first-seen order) and H in CSR form from the listed subsets, one stored
+    value per (row, column) but columns unsorted within a row (``_kernel.listed_csr``; what
+    reads H needs no order: the vote kernel, row norms, column slices, ``toarray``)."""
+    sub_codes = np.concatenate([r[3] for r in results])
+    labels = np.concatenate([r[4] for r in results])
+    codes, indptr, indices, data = _kernel.listed_csr(sub_codes, labels, n)
+    h = sp.csr_matrix((data, indices, indptr), shape=(n, 4 * len(codes)))
+    h.has_sorted_indices = False
+    return codes, h
+
+
+def sparse_from_lists_numpy(results, n: int):
+    """``_sparse_from_lists`` in numpy, codes sorted and H canonical: one sort of all
+    (row, column) keys (its check)."""
     sub_codes = np.concatenate([r[3] for r in results])
     labels = np.concatenate([r[4] for r in results])
     codes, inverse = np.unique(sub_codes, return_inverse=True)

@@ -19,14 +19,13 @@ def vote_matrix(ha: TypeHistogram, hb: TypeHistogram, *, dtype=np.float64) -> np
     """
     if ha.parts != hb.parts:
         raise ValueError(f"histograms use different type parts: {ha.parts} vs {hb.parts}")
-    _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
     if ha.dense is None or hb.dense is None:
         a, b = ha.csc(), hb.csr()
-        to_a = np.full(len(hb.codes), -1, np.int64)
-        to_a[ib] = ia
+        to_a = _kernel.look_up_codes(hb.codes, *ha.code_table())
         votes_t = _kernel.sparse_votes(a.indptr, a.indices, a.data, ha.n_points, to_a,
                                        b.indptr, b.indices, b.data)
         return np.ascontiguousarray(votes_t.T, dtype=dtype)
+    _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
     ta, tb = ha.by_type(dtype), hb.by_type(dtype)
     votes = np.zeros((ha.n_points, hb.n_points), dtype=dtype)
     for start in range(0, len(ia), _CHUNK):

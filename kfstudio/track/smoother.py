@@ -28,7 +28,19 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.special import logsumexp
+
+
+def logsumexp(a, axis=None, keepdims: bool = False):
+    """log sum exp(a) along ``axis`` (scipy.special.logsumexp's result for real input,
+    -inf where every term is; without its checks, which cost more than the sums here)."""
+    a = np.asarray(a, np.float64)
+    top = np.max(a, axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(a - top), axis=axis, keepdims=True)) + top
+    if not keepdims:
+        out = np.squeeze(out, axis=axis) if axis is not None else out.reshape(())
+    return out if np.ndim(out) else float(out)
 
 
 class TreeModel(Protocol):
