@@ -310,3 +310,20 @@ def test_code_lookup_equals_intersect1d():
     want[ib] = ia
     np.testing.assert_array_equal(got, want)
     assert (_kernel.look_up_codes(b, *_kernel.code_table(a[:0])) == -1).all()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_neighbour_kernel_equals_all_pairs(seed):
+    from kfstudio.shape import histogram as hist_mod
+
+    rng = np.random.default_rng(300 + seed)
+    n = int(rng.integers(1, 300))
+    pts = rng.uniform(0, 200, (n, 2))
+    if seed % 2:
+        pts = np.round(pts / 10) * 10  # ties and pairs exactly at the radius
+    pts = pts[np.lexsort((np.arange(n), pts[:, 1], pts[:, 0]))]
+    radius = 20.0 if seed % 2 else float(rng.uniform(5, 60))
+    got = hist_mod._neighbours(pts, radius)
+    want = hist_mod.neighbours_numpy(pts, radius)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

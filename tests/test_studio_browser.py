@@ -170,6 +170,10 @@ def test_matching_shows_curves_and_a_second_client_sees_edits(browser, studio):
           ".render_height")
     assert wait_until(lambda: page.evaluate(js) > 0)
     assert np.isfinite(st.curves).any() and st.curve_names == ["start", "mid"]
+    # the run says what it recomputed
+    done = page.locator(".mantine-Notification-root", has_text="Matching done")
+    done.wait_for(timeout=20_000)
+    assert "matched 2 of 2 key frames anew" in done.inner_text()
     st.go(40)
     page.wait_for_timeout(500)
     shot(page, "tracked-frame")

@@ -479,3 +479,39 @@ def look_up_codes(codes, keys, vals):
                 break
             h = (h + 1) & mask
     return out
+
+
+@njit(cache=True, nogil=True)
+def local_neighbours(pts, radius):
+    """For points sorted by x: (nbr (n, w), n_nbr (n,), adj (n, n) bool) with
+    ``nbr[x, :n_nbr[x]]`` the higher-rank points within ``radius`` of x (rank order) and
+    ``adj`` the full relation (d^2 <= radius^2, the diagonal included)."""
+    n = pts.shape[0]
+    r2 = radius * radius
+    reach = radius * (1.0 + 1e-9)  # beyond this x distance no pair can be within radius
+    adj = np.zeros((n, n), np.bool_)
+    n_nbr = np.zeros(n, np.int64)
+    for x in range(n):
+        adj[x, x] = True
+        for y in range(x + 1, n):
+            dx = pts[y, 0] - pts[x, 0]
+            if dx > reach:
+                break
+            dy = pts[y, 1] - pts[x, 1]
+            if dx * dx + dy * dy <= r2:
+                adj[x, y] = True
+                adj[y, x] = True
+                n_nbr[x] += 1
+    width = 1
+    for x in range(n):
+        width = max(width, n_nbr[x])
+    nbr = np.zeros((n, width), np.int64)
+    for x in range(n):
+        f = 0
+        for y in range(x + 1, n):
+            if adj[x, y]:
+                nbr[x, f] = y
+                f += 1
+            elif pts[y, 0] - pts[x, 0] > reach:
+                break
+    return nbr, n_nbr, adj

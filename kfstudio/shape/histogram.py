@@ -268,6 +268,12 @@ def _neighbours(pts: np.ndarray, radius: float | None):
     if radius is None:
         nbr = np.arange(n)[:, None] + 1 + np.arange(n)[None, :]  # x+1, ..., n-1 first
         return nbr, n - 1 - np.arange(n), np.zeros((1, 1), np.bool_)
+    return _kernel.local_neighbours(np.ascontiguousarray(pts, np.float64), float(radius))
+
+
+def neighbours_numpy(pts: np.ndarray, radius: float):
+    """``_neighbours`` with a radius, in numpy over all pairs (the kernel's check)."""
+    n = len(pts)
     d2 = np.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1)
     adj = d2 <= radius * radius
     later = np.triu(adj, 1)

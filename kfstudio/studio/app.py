@@ -41,6 +41,20 @@ class Cancelled(Exception):
     pass
 
 
+def run_summary(analysis, library, redone: dict[str, int], n_detections: int) -> str:
+    """What a run recomputed (the rest came from the cache) and what it found."""
+    k = len(analysis.recomputed)
+    parts = [f"matched {k} of {len(library.keyframes)} key frames anew" if k else
+             "matches from the cache"]
+    chain = redone.get("chain", 0)
+    parts.append(f"joints located on {chain} frames" if chain else "joints from the cache")
+    parts.append(f"{n_detections} detections")
+    empty = len(analysis.empty_frames())
+    if empty:
+        parts.append(f"{empty} frames without edge points in the region")
+    return "; ".join(parts)
+
+
 class Studio:
     """One server, one video's Session at a time (``videos`` can be switched)."""
 
@@ -667,9 +681,12 @@ class Studio:
                 self.curves = np.full((n, len(library.keyframes)), np.nan)
                 self.curve_names = [k.name for k in library.keyframes]
 
+            redone: dict[str, int] = {}
+
             def progress(stage, done, total) -> None:
                 if self.cancel.is_set():
                     raise Cancelled
+                redone[stage] = total
                 gui.progress.value = 100.0 * done / max(total, 1)
                 if note:
                     stage_name = {"region": "following the person", "body": "head and body",
@@ -704,10 +721,8 @@ class Studio:
             self.redraw_timeline(force=True)
             self.redraw()
             if note:
-                empty = len(analysis.empty_frames())
                 note.title = "Matching done"
-                note.body = (f"{len(detections)} detections; {empty} frames without edge "
-                             "points in the region" if empty else f"{len(detections)} detections")
+                note.body = run_summary(analysis, library, redone, len(detections))
         except Cancelled:
             if note:
                 note.title, note.body = "Matching cancelled", "results so far are kept"
