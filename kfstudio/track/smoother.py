@@ -105,22 +105,26 @@ def filter_pass(model: TreeModel, parents: np.ndarray, nodes, n: int, share: flo
     for k in leaves_first(parents, nodes):
         n_prop = int(round(share * n)) if kids[k] else 0
         x_own, components = model.propose(k, n - n_prop, rng)
-        xs, log_q_parts = [x_own], []
+        xs, own_parts, child_shares = [x_own], [], {}
         own_share = (n - n_prop) / n
         for s, logpdf in components:
-            log_q_parts.append((np.log(own_share * s), logpdf))
+            own_parts.append((np.log(own_share * s), logpdf))
         if n_prop:
             per = np.diff(np.linspace(0, n_prop, len(kids[k]) + 1).round().astype(int))
             for c, m in zip(kids[k], per, strict=True):
                 f = out[c]
                 pick = rng.choice(len(f.x), size=m, p=np.exp(f.logw))
                 xs.append(model.sample_parent(c, f.x[pick], rng))
-                log_q_parts.append((np.log(m / n), _message(model, c, f)))
+                child_shares[c] = np.log(m / n)
         x = np.concatenate(xs)
-        log_q = logsumexp(np.stack([lw + fn(x) for lw, fn in log_q_parts]), axis=0)
+        # each child's message at x, once: it is both a proposal component (the particles
+        # propagated from that child) and a factor of the weight
+        msgs = {c: _message(model, c, out[c])(x) for c in kids[k]}
+        log_q = logsumexp(np.stack([lw + fn(x) for lw, fn in own_parts]
+                                   + [lw + msgs[c] for c, lw in child_shares.items()]), axis=0)
         logw = model.log_local(k, x) - log_q
         for c in kids[k]:
-            logw = logw + _message(model, c, out[c])(x)
+            logw = logw + msgs[c]
         logw = np.where(np.isfinite(logw), logw, -np.inf)
         if not np.isfinite(logw).any():
             logw = np.zeros(len(x))
