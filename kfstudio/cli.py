@@ -99,7 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="procedural, or penn:ID for a Penn Action stroke (needs shared data)")
     synth.add_argument("--size", default="480x360", help="WxH in px")
     synth.add_argument("--strokes", default=None,
-                       help="procedural strokes in order, F (forehand) and B (backhand), e.g. F,B")
+                       help="procedural strokes in order, F (forehand), B (backhand), S (serve), "
+                       "e.g. F,B,S")
     synth.add_argument("--pan", type=non_negative_float, default=30.0,
                        help="camera pan amplitude, px")
     synth.add_argument("--jitter", type=non_negative_float, default=0.5,
@@ -129,11 +130,11 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
     strokes = None
     if args.strokes:
-        names = {"F": "forehand", "B": "backhand"}
+        names = {"F": "forehand", "B": "backhand", "S": "serve"}
         try:
             strokes = [names[s.strip().upper()] for s in args.strokes.split(",")]
         except KeyError:
-            raise CliError(f"--strokes takes F and B separated by commas, got "
+            raise CliError(f"--strokes takes F, B and S separated by commas, got "
                            f"{args.strokes!r}") from None
     try:
         truth = make_sequence(args.out, seconds=args.seconds, seed=args.seed,

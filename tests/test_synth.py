@@ -137,3 +137,33 @@ def test_penn_strokes_render(shared_data, tmp_path):
     assert main(["synth", "--out", str(tmp_path), "--motion", f"penn:{ids[1]}",
                  "--size", "240x180"]) == 0
     assert read_truth(tmp_path / "truth.json").events[0][1] == "forehand_start"
+
+
+def test_a_serve_goes_overhead_and_back_without_rewinding():
+    rng = np.random.default_rng(4)
+    moves = procedural_tennis(12.0, rng, strokes=["serve", "forehand", "serve"])
+    assert [lab for _, lab in moves.events] == ["serve_start", "forehand_start", "serve_start"]
+    j = {name: i for i, name in enumerate(SKELETON.joints)}
+    start, nxt = moves.events[0][0], moves.events[1][0]
+    serve = moves.joints[start:nxt]
+    # at contact the racket hand is above the head; afterwards it ends on the player's left
+    # (the image's right) before standby
+    assert (serve[:, j["r_wrist"], 1] < serve[:, j["head"], 1] - 20).any()
+    assert (serve[:, j["r_wrist"], 0] > serve[:, j["neck"], 0] + 10).any()
+    # no jumps (a fast serve moves the wrist about 40 px per frame at its fastest)
+    step = np.linalg.norm(np.diff(moves.joints, axis=0), axis=2)
+    assert np.nanmax(step) < 60
+    # after the follow-through (at most 1.25 s / 0.85 into the serve) the arm comes down
+    # to standby; without the whole-turn offset it would wind back over the head
+    after = moves.joints[start + int(np.ceil(1.25 / 0.85 * 25)) : nxt]
+    assert len(after) > 5
+    assert (after[:, j["r_wrist"], 1] > after[:, j["neck"], 1] + 20).all()
+    # and stands still before the next stroke, in the same standby pose as before the serve
+    assert np.linalg.norm(moves.joints[nxt - 1] - moves.joints[start - 1], axis=1).max() < 15
+
+
+def test_strokes_letters_include_the_serve(tmp_path):
+    assert main(["synth", "--out", str(tmp_path / "s"), "--seconds", "4", "--strokes", "S",
+                 "--size", "160x120"]) == 0
+    assert [lab for _, lab in read_truth(tmp_path / "s" / "truth.json").events] == [
+        "serve_start"]

@@ -28,6 +28,9 @@ POSE2SIM = ROOT / "sample_data" / "pose2sim_cam01"
 QUICK_FRAMES = {"sample": 100, "pose2sim": 50}  # --quick: the first frames only
 RENDER_SEEDS = {"quick": (11,), "full": (11, 12, 13)}
 RENDER_SECONDS = {"quick": 4.0, "full": 20.0}
+MIXED_SEED, MIXED_SECONDS = 14, 40.0
+MIXED_STROKES = ("forehand", "serve", "backhand", "forehand", "backhand", "serve", "forehand",
+                 "forehand", "serve", "backhand", "forehand", "serve")
 PENN_KEY_PLAYER = 1985  # key frames from this player's stroke (back view) ...
 PENN_TARGETS = {"quick": (2000,), "full": (2000, 2080, 2120, 2030, 2060, 2100)}  # ... tracked here
 POSE2SIM_KEYFRAMES = (0, 1 / 3, 2 / 3, 1)  # x the last frame; the nearest frames with
@@ -117,6 +120,13 @@ def rendered_recognition_cases(work: Path, quick: bool) -> list[Case]:
                                  seed=seed, strokes=strokes)
         out.append(Case(f"render seed {seed}", video, truth, library,
                         "the sample's library (key frames from another video)"))
+    if not quick:
+        # other actions must not fire: forehands among backhands, serves and the ready pose,
+        # every event labelled (the figures count forehand detections on the others)
+        video, truth, _ = render(work, f"mixed{MIXED_SEED}", seconds=MIXED_SECONDS,
+                                 seed=MIXED_SEED, strokes=list(MIXED_STROKES))
+        out.append(Case(f"mixed strokes, seed {MIXED_SEED}", video, truth, library,
+                        "the sample's library; forehands among backhands and serves"))
     return out
 
 

@@ -40,7 +40,20 @@ BACKHAND = (
     dict(lean=-5, twist=-40, r_ua=220, r_fa=250, l_ua=140, l_fa=200, drop=10),  # follow
 )
 BACKHAND_TIMES = (0.50, 0.20, 0.25, 0.55)
-STROKES = {"forehand": (FOREHAND, FOREHAND_TIMES), "backhand": (BACKHAND, BACKHAND_TIMES)}
+# the serve: racket arm out and bent up behind the head while the left arm tosses (trophy),
+# fully stretched overhead at contact, then down across the body to the player's left;
+# the racket arm turns once round (angles past 360), so its return to standby goes on
+# forward (SERVE_TURNS) instead of winding back over the head
+SERVE = (
+    dict(lean=-6, twist=-20, r_ua=190, r_fa=262, l_ua=-80, l_fa=-85, drop=18),  # trophy
+    dict(lean=3, twist=0, r_ua=265, r_fa=268, l_ua=40, l_fa=80, drop=0),  # contact
+    dict(lean=10, twist=30, r_ua=420, r_fa=450, l_ua=80, l_fa=120, drop=10),  # follow
+)
+SERVE_TIMES = (0.70, 0.25, 0.30, 0.60)
+SERVE_TURNS = {"r_ua": 360.0, "r_fa": 360.0}
+STROKES = {"forehand": (FOREHAND, FOREHAND_TIMES), "backhand": (BACKHAND, BACKHAND_TIMES),
+           "serve": (SERVE, SERVE_TIMES)}
+TURNS = {"serve": SERVE_TURNS}  # per stroke: whole turns its limbs end up past standby
 
 
 def pose_from_angles(a: dict, pelvis, height: float) -> np.ndarray:
@@ -92,15 +105,24 @@ def procedural_tennis(
     seconds: float, rng: np.random.Generator, *, height: float = 200.0, centre=(240.0, 160.0),
     strokes: list[str] | None = None, gap=(0.8, 1.6),
 ) -> Motion:
-    """Standby with forehand and backhand strokes, varied speed and amplitude, body sway.
+    """Standby with forehand, backhand and serve strokes, varied speed and amplitude, body
+    sway.
 
     Args:
-        strokes: the strokes in order; default: random, about three forehands per backhand.
+        strokes: the strokes in order ("forehand", "backhand", "serve"); default: random
+            forehands and backhands, about three forehands per backhand.
         gap: range of the standby time before each stroke, s.
     """
     n = max(int(round(seconds * FPS)), 1)
     keys = [(0.0, STANDBY)]
     events = []
+    # whole turns (360 deg) added to every later key: a serve's arm ends one turn on, so
+    # the standby after it is the same pose at angles one turn higher (no rewinding)
+    offset = dict.fromkeys(ANGLES, 0.0)
+
+    def shifted(pose: dict) -> dict:
+        return {a: pose[a] + offset[a] for a in ANGLES}
+
     t = rng.uniform(*gap)
     k = 0
     while True:
@@ -114,18 +136,20 @@ def procedural_tennis(
         total = sum(times) / speed
         if t + total > seconds - 0.2:
             break
-        keys.append((t, STANDBY))
+        keys.append((t, shifted(STANDBY)))
         events.append((int(np.ceil(t * FPS)), f"{kind}_start"))
         tt = t
         for pose, dt in zip(poses, times, strict=False):
             tt += dt / speed
-            keys.append((tt, {a: STANDBY[a] + amp * (pose.get(a, STANDBY[a]) - STANDBY[a])
-                              for a in ANGLES}))
+            keys.append((tt, shifted({a: STANDBY[a] + amp * (pose.get(a, STANDBY[a])
+                                                            - STANDBY[a]) for a in ANGLES})))
+        for a, turn in TURNS.get(kind, {}).items():
+            offset[a] += turn
         tt += times[-1] / speed
-        keys.append((tt, STANDBY))
+        keys.append((tt, shifted(STANDBY)))
         t = tt + rng.uniform(*gap)
         k += 1
-    keys.append((max(seconds, keys[-1][0] + 1e-3), STANDBY))
+    keys.append((max(seconds, keys[-1][0] + 1e-3), shifted(STANDBY)))
     times_k = np.array([kt for kt, _ in keys])
     values = np.array([[p[a] for a in ANGLES] for _, p in keys], dtype=np.float64)
     frame_t = np.arange(n) / FPS
