@@ -1,0 +1,96 @@
+"""Variants of the stroke rule on the same curves: tuning renders apart from held-out ones.
+
+    .venv/bin/python benchmarks/recognition_rules.py [--workers 2]
+
+Matches (order structure, default options) the sample, the report's three renders, the
+mixed-stroke render (seed 14) and two tuning renders mixing forehands, backhands and serves
+(seeds 31, 32) once with the sample's library, then scores forehand-start detection
+(+/- 3 frames, the key frames' own stroke not scored) for several ways of combining the
+stroke's key-frame curves and several prominences. "o" counts other strokes' starts that a
+detection sits on. Pick a rule on the tuning renders only; the others are held out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import minimum_filter1d
+
+from kfstudio.analysis import stroke_keyframes
+from kfstudio.evaluation import cases as C
+from kfstudio.evaluation.recognition import key_stroke_starts, scored
+from kfstudio.evaluation.tracking import timed_analysis
+from kfstudio.io.library import read_library
+from kfstudio.track import recognise as R
+from kfstudio.track.pipeline import score_table
+
+TUNING = {31: 1, 32: -1}  # seed: the mixed stroke order, forwards or backwards
+RULES = ("mean", "drop-first", "max", "mean+max", "second-worst")
+PROMINENCES = (0.6, 1.0, 1.5)
+
+
+def _aligned(cur: np.ndarray, off: float) -> np.ndarray:
+    """``recognise.aligned_score``'s reading of one median-normalised curve at t + off."""
+    n, off = len(cur), int(round(off))
+    width = int(np.ceil(R.SLACK * abs(off)))
+    if width:
+        cur = minimum_filter1d(cur, 2 * width + 1, mode="nearest")
+    out = np.full(n, cur[-1] if off >= 0 else cur[0])
+    if off >= 0:
+        out[: n - off] = cur[off:]
+    else:
+        out[-off:] = cur[: n + off]
+    return out
+
+
+def rule_score(table: np.ndarray, idx, offsets, rule: str) -> np.ndarray:
+    cols = []
+    for i, off in zip(idx, offsets, strict=True):
+        cur = R.finite_curve(table[:, i])
+        med = float(np.median(cur))
+        cols.append(_aligned(cur / med if med > 0 else cur, off))
+    s = np.stack(cols)
+    return {"mean": lambda: s.mean(0), "drop-first": lambda: s[1:].mean(0),
+            "max": lambda: s.max(0), "mean+max": lambda: 0.5 * (s.mean(0) + s.max(0)),
+            "second-worst": lambda: np.sort(s, 0)[-2]}[rule]()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    library = read_library(C.SAMPLE / "library.kfl")
+    idx, offsets = stroke_keyframes(library, library.keyframes[0].name)
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        cases = [C.sample_case(work, False), *C.rendered_recognition_cases(work, False)]
+        for seed, way in TUNING.items():
+            video, truth, _ = C.render(work, f"tune{seed}", seconds=C.MIXED_SECONDS,
+                                       seed=seed, strokes=list(C.MIXED_STROKES[::way]))
+            cases.append(C.Case(f"tuning {seed}", video, truth, library, "tuning"))
+        tables = {}
+        for case in cases:
+            analysis, _ = timed_analysis(case, str(work / "cache"), args.workers, "order")
+            tables[case.name] = (score_table(analysis.results, "own"), case)
+    for rule in RULES:
+        for prom in PROMINENCES:
+            parts = []
+            for name, (table, case) in tables.items():
+                score = rule_score(table, idx, offsets, rule)
+                frames = R.find_minima(score, min_separation=R.stroke_length([0, *offsets]),
+                                       prominence=prom)
+                events = [int(f) for f in case.truth.event_frames("forehand_start")]
+                r = scored([int(f) for f in frames], events,
+                           key_stroke_starts(case, "forehand_start"))
+                other = sum(any(abs(f - e) <= 3 for f in frames)
+                            for e, lab in case.truth.events if lab != "forehand_start")
+                parts.append(f"{name}: F1 {r['f1']:.2f} P {r['precision']:.2f} "
+                             f"R {r['recall']:.2f} o{other}")
+            print(f"{rule:12s} prominence {prom}: " + " | ".join(parts))
+
+
+if __name__ == "__main__":
+    main()
