@@ -282,12 +282,14 @@ def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studi
                                           v.strip_top + v.strip_height / 2, 0.0))
     page.mouse.click(x, y)
     assert wait_until(lambda: st.frame == 50), st.frame
-    assert np.allclose(st.n_marker.points[0, 0, 0], v.frame_x(50), atol=1e-5)
+    assert wait_until(lambda: np.allclose(st.n_marker.points[0, 0, 0], v.frame_x(50),
+                                          atol=1e-5))
     # shortcuts keep working after a checkbox or a button was clicked
     page.get_by_label("Edge points").click()
     assert wait_until(lambda: not st.gui.show_edges.value)
+    focus = "() => document.activeElement.tagName + ' ' + document.activeElement.className"
     page.keyboard.press("l")
-    assert wait_until(lambda: st.frame == 51), st.frame
+    assert wait_until(lambda: st.frame == 51), (st.frame, page.evaluate(focus))
     page.get_by_role("button", name="+10").click()
     assert wait_until(lambda: st.frame == 61), st.frame
     page.keyboard.press("j")
