@@ -123,17 +123,3 @@ def skeleton_segments(view: View, joints: np.ndarray, edges) -> np.ndarray:
     if not seg:
         return np.zeros((0, 2, 3), np.float32)
     return view.to_world(np.array(seg)).astype(np.float32)
-
-
-def colormap(values: np.ndarray) -> np.ndarray:
-    """(H, W) values -> (H, W, 3) uint8 (low = dark blue, high = yellow), NaN black."""
-    v = np.asarray(values, float)
-    ok = np.isfinite(v)
-    out = np.zeros(v.shape + (3,), np.uint8)
-    if not ok.any():
-        return out
-    lo, hi = np.percentile(v[ok], [1, 99])
-    x = np.clip((v - lo) / max(hi - lo, 1e-9), 0, 1)
-    rgb = np.stack([255 * x, 60 + 160 * x, 140 * (1 - x) + 40], axis=-1)
-    out[ok] = rgb[ok].astype(np.uint8)
-    return out
