@@ -93,6 +93,8 @@ def test_joint_colours_follow_provenance_and_confidence():
     assert overlays.joint_colour("matched", 1.0) == overlays.MATCHED_GOOD
     assert overlays.joint_colour("matched", 0.0) == overlays.MATCHED_DOUBT
     assert overlays.joint_colour("matched", float("nan")) == overlays.MATCHED_DOUBT
+    shades = {overlays.joint_colour("matched", c) for c in np.linspace(0, 1, 101)}
+    assert len(shades) == overlays.CONFIDENCE_SHADES + 1
     colours = {overlays.joint_colour(p) for p in ("keyframe", "user", "imported", "none")}
     assert len(colours | {overlays.MATCHED_GOOD, overlays.MATCHED_DOUBT}) == 6
     disk = overlays.disk_image((10, 200, 30))

@@ -29,13 +29,16 @@ FIELD_AGREE = (60, 235, 60)
 FIELD_DISAGREE = (255, 70, 70)
 BONE = (250, 250, 250)
 DISK_PX = 32
+CONFIDENCE_SHADES = 4  # steps between doubtful and confident
 
 
 def joint_colour(prov: str, confidence: float = 1.0) -> tuple[int, int, int]:
     """The marker colour of a joint: by provenance; a matched joint by its confidence too
-    (yellow at 1, through orange, to red at 0)."""
+    (yellow at 1, through orange, to red at 0, in five shades)."""
     if prov == "matched":
         c = float(np.clip(confidence if np.isfinite(confidence) else 0.0, 0.0, 1.0))
+        # five shades: a marker's image is sent again only when its shade changes
+        c = round(c * CONFIDENCE_SHADES) / CONFIDENCE_SHADES
         return tuple(int(round(b + (g - b) * c)) for g, b in zip(MATCHED_GOOD, MATCHED_DOUBT,
                                                                    strict=True))
     return PROVENANCE_COLOURS.get(prov, PROVENANCE_COLOURS["none"])
