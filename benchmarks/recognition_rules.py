@@ -17,7 +17,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import minimum_filter1d
 
 from kfstudio.analysis import stroke_keyframes
 from kfstudio.evaluation import cases as C
@@ -32,27 +31,9 @@ RULES = ("mean", "drop-first", "max", "mean+max", "second-worst")
 PROMINENCES = (0.6, 1.0, 1.5)
 
 
-def _aligned(cur: np.ndarray, off: float) -> np.ndarray:
-    """``recognise.aligned_score``'s reading of one median-normalised curve at t + off."""
-    n, off = len(cur), int(round(off))
-    width = int(np.ceil(R.SLACK * abs(off)))
-    if width:
-        cur = minimum_filter1d(cur, 2 * width + 1, mode="nearest")
-    out = np.full(n, cur[-1] if off >= 0 else cur[0])
-    if off >= 0:
-        out[: n - off] = cur[off:]
-    else:
-        out[-off:] = cur[: n + off]
-    return out
-
-
 def rule_score(table: np.ndarray, idx, offsets, rule: str) -> np.ndarray:
-    cols = []
-    for i, off in zip(idx, offsets, strict=True):
-        cur = R.finite_curve(table[:, i])
-        med = float(np.median(cur))
-        cols.append(_aligned(cur / med if med > 0 else cur, off))
-    s = np.stack(cols)
+    s = np.stack([R.read_at_offset(R.normalised_curve(table[:, i]), off)
+                  for i, off in zip(idx, offsets, strict=True)])
     return {"mean": lambda: s.mean(0), "drop-first": lambda: s[1:].mean(0),
             "max": lambda: s.max(0), "mean+max": lambda: 0.5 * (s.mean(0) + s.max(0)),
             "second-worst": lambda: np.sort(s, 0)[-2]}[rule]()

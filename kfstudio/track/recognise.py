@@ -108,31 +108,41 @@ def aligned_score(curves: np.ndarray, offsets, slack: float = SLACK,
     selective than one key frame's curve (the stroke's first pose is often the player's rest
     pose, seen all the time).
     """
-    from scipy.ndimage import minimum_filter1d
-
     curves = np.asarray(curves, dtype=np.float64)
     n, k = curves.shape
     total = np.zeros(n)
     for c, off in zip(range(k), offsets, strict=True):
-        if normalise == "z":
-            cur = np.clip(robust_z(curves[:, c]), -Z_CLIP, Z_CLIP)
-        elif normalise == "median":
-            cur = finite_curve(curves[:, c])
-            med = float(np.median(cur))
-            cur = cur / med if med > 0 else cur
-        else:
-            raise ValueError(f"normalise must be 'median' or 'z', got {normalise!r}")
-        off = int(round(scale * off))
-        width = int(np.ceil(slack * abs(off)))
-        if width:
-            cur = minimum_filter1d(cur, 2 * width + 1, mode="nearest")
-        shifted = np.full(n, cur[-1] if off >= 0 else cur[0])
-        if off >= 0:
-            shifted[: n - off] = cur[off:]
-        else:
-            shifted[-off:] = cur[: n + off]
-        total += shifted
+        total += read_at_offset(normalised_curve(curves[:, c], normalise), scale * off, slack)
     return total / max(k, 1)
+
+
+def normalised_curve(curve: np.ndarray, normalise: str = "median") -> np.ndarray:
+    """A distance curve divided by its median ("median") or in robust z clipped at +/- Z_CLIP
+    ("z"), non-finite entries as the largest."""
+    if normalise == "z":
+        return np.clip(robust_z(curve), -Z_CLIP, Z_CLIP)
+    if normalise == "median":
+        cur = finite_curve(curve)
+        med = float(np.median(cur))
+        return cur / med if med > 0 else cur
+    raise ValueError(f"normalise must be 'median' or 'z', got {normalise!r}")
+
+
+def read_at_offset(cur: np.ndarray, off: float, slack: float = SLACK) -> np.ndarray:
+    """(N,) the curve read at t + off for every t, as its minimum within +/- slack x |off|
+    frames (ends held)."""
+    from scipy.ndimage import minimum_filter1d
+
+    n, off = len(cur), int(round(off))
+    width = int(np.ceil(slack * abs(off)))
+    if width:
+        cur = minimum_filter1d(cur, 2 * width + 1, mode="nearest")
+    shifted = np.full(n, cur[-1] if off >= 0 else cur[0])
+    if off >= 0:
+        shifted[: n - off] = cur[off:]
+    else:
+        shifted[-off:] = cur[: n + off]
+    return shifted
 
 
 def stroke_score(curves: np.ndarray, offsets, scales=(1.0,), slack: float = SLACK,
