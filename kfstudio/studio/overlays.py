@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..track.transfer import INLIER
+from ..track.transfer import joint_support, pair_of_point
 
 # the region's outline says where it came from
 REGION_COLOURS = {"keyframe": (40, 220, 40), "user": (60, 140, 255), "detected": (255, 160, 0),
@@ -67,22 +67,16 @@ def field_pairs(keyframe, pairs: np.ndarray, frame_points: np.ndarray, joint: in
     Drawing only these (not every pair) makes the field readable: the agreeing segments are
     a bundle of parallel arrows of the joint's displacement, and the red ones are what
     pulled it off."""
+    empty = np.zeros((0, 2, 2)), np.zeros(0, bool)
     if len(pairs) == 0 or joint >= len(keyframe.support) or keyframe.joints[joint, 2] <= 0:
-        return np.zeros((0, 2, 2)), np.zeros(0, bool)
-    where = np.full(len(keyframe.edges), -1, np.int64)
-    where[pairs[:, 0]] = np.arange(len(pairs))
-    sup = np.asarray(keyframe.support[joint], np.int64)
-    idx = where[sup] if len(sup) else np.zeros(0, np.int64)
-    idx = idx[idx >= 0]
+        return empty
+    a_all = keyframe.edges.points[pairs[:, 0]]
+    b_all = frame_points[pairs[:, 1]]
+    idx, _, agree = joint_support(keyframe, joint, pair_of_point(keyframe, pairs),
+                                  b_all - a_all)
     if len(idx) == 0:
-        return np.zeros((0, 2, 2)), np.zeros(0, bool)
-    a = keyframe.edges.points[pairs[idx, 0]]
-    b = frame_points[pairs[idx, 1]]
-    disp = b - a
-    v = np.median(disp, axis=0)
-    tol = INLIER * (keyframe.box[3] - keyframe.box[1])
-    agree = np.hypot(*(disp - v).T) <= tol
-    return np.stack([a, b], axis=1), agree
+        return empty
+    return np.stack([a_all[idx], b_all[idx]], axis=1), agree
 
 
 def _swatch(colour, shape: str = "dot") -> str:

@@ -27,22 +27,37 @@ def transfer(keyframe: Keyframe, pairs: np.ndarray, frame_edges: EdgeSet,
     if len(pairs) == 0:
         return out
     disp_all = frame_edges.points[pairs[:, 1]] - keyframe.edges.points[pairs[:, 0]]
-    where = np.full(len(keyframe.edges), -1, np.int64)
-    where[pairs[:, 0]] = np.arange(len(pairs))
-    tol = INLIER * (keyframe.box[3] - keyframe.box[1])
+    where = pair_of_point(keyframe, pairs)
     fallback = np.median(disp_all, axis=0)
     for j in joint_ids:
         x, y, vis = keyframe.joints[j]
         if vis <= 0:
             continue
-        sup = keyframe.support[j]
-        idx = where[sup] if len(sup) else np.zeros(0, np.int64)
-        idx = idx[idx >= 0]
+        idx, v, agree = joint_support(keyframe, j, where, disp_all)
         if len(idx) == 0:
             out[j] = (x + fallback[0], y + fallback[1], 1.0, 0.0)
             continue
-        disp = disp_all[idx]
-        v = np.median(disp, axis=0)
-        agree = np.hypot(*(disp - v).T) <= tol
-        out[j] = (x + v[0], y + v[1], 1.0, agree.sum() / len(sup))
+        out[j] = (x + v[0], y + v[1], 1.0, agree.sum() / len(keyframe.support[j]))
     return out
+
+
+def pair_of_point(keyframe: Keyframe, pairs: np.ndarray) -> np.ndarray:
+    """(n,) index into ``pairs`` of each key-frame edge point's correspondence, -1 if none."""
+    where = np.full(len(keyframe.edges), -1, np.int64)
+    where[pairs[:, 0]] = np.arange(len(pairs))
+    return where
+
+
+def joint_support(keyframe: Keyframe, j: int, where: np.ndarray, disp_all: np.ndarray):
+    """Joint j's support points that have a correspondence: (their indices into the pairs,
+    the median displacement (2,) or None, whether each agrees with it within INLIER x the
+    key frame's box height)."""
+    sup = keyframe.support[j]
+    idx = where[sup] if len(sup) else np.zeros(0, np.int64)
+    idx = idx[idx >= 0]
+    if len(idx) == 0:
+        return idx, None, np.zeros(0, bool)
+    disp = disp_all[idx]
+    v = np.median(disp, axis=0)
+    tol = INLIER * (keyframe.box[3] - keyframe.box[1])
+    return idx, v, np.hypot(*(disp - v).T) <= tol
