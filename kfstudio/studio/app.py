@@ -456,8 +456,8 @@ class Studio:
     def redraw_curves(self) -> None:
         """After new distances: the timeline (throttled while a run fills it)."""
         now = time.perf_counter()
-        if now - self._timeline_at < TIMELINE_REDRAW_S and self.job is not None \
-                and self.job.is_alive() and threading.current_thread() is self.job:
+        in_run = threading.current_thread() is self.job  # the matcher's partial results
+        if in_run and now - self._timeline_at < TIMELINE_REDRAW_S:
             return
         self._timeline_at = now
         self.redraw_timeline()

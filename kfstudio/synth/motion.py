@@ -43,17 +43,17 @@ BACKHAND_TIMES = (0.50, 0.20, 0.25, 0.55)
 # the serve: racket arm out and bent up behind the head while the left arm tosses (trophy),
 # fully stretched overhead at contact, then down across the body to the player's left;
 # the racket arm turns once round (angles past 360), so its return to standby goes on
-# forward (SERVE_TURNS) instead of winding back over the head
+# forward (TURNS) instead of winding back over the head
 SERVE = (
     dict(lean=-6, twist=-20, r_ua=190, r_fa=262, l_ua=-80, l_fa=-85, drop=18),  # trophy
     dict(lean=3, twist=0, r_ua=265, r_fa=268, l_ua=40, l_fa=80, drop=0),  # contact
     dict(lean=10, twist=30, r_ua=420, r_fa=450, l_ua=80, l_fa=120, drop=10),  # follow
 )
 SERVE_TIMES = (0.70, 0.25, 0.30, 0.60)
-SERVE_TURNS = {"r_ua": 360.0, "r_fa": 360.0}
 STROKES = {"forehand": (FOREHAND, FOREHAND_TIMES), "backhand": (BACKHAND, BACKHAND_TIMES),
            "serve": (SERVE, SERVE_TIMES)}
-TURNS = {"serve": SERVE_TURNS}  # per stroke: whole turns its limbs end up past standby
+# per stroke: the whole turns its limbs end up past standby
+TURNS = {"serve": {"r_ua": 360.0, "r_fa": 360.0}}
 
 
 def pose_from_angles(a: dict, pelvis, height: float) -> np.ndarray:
