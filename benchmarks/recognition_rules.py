@@ -13,6 +13,7 @@ detection sits on. Pick a rule on the tuning renders only; the others are held o
 from __future__ import annotations
 
 import argparse
+import pickle
 import tempfile
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from kfstudio.track.pipeline import score_table
 
 TUNING = {31: 1, 32: -1}  # seed: the mixed stroke order, forwards or backwards
 RULES = ("mean", "drop-first", "max", "mean+max", "second-worst")
+SCORES = ("own", "residual", "combined")  # the curves: track.pipeline.score_table
 PROMINENCES = (0.6, 1.0, 1.5)
 
 
@@ -42,6 +44,7 @@ def rule_score(table: np.ndarray, idx, offsets, rule: str) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--save", help="also write the curves and events (pickle) here")
     args = parser.parse_args()
     library = read_library(C.SAMPLE / "library.kfl")
     idx, offsets = stroke_keyframes(library, library.keyframes[0].name)
@@ -54,24 +57,29 @@ def main() -> None:
             cases.append(C.Case(f"tuning {seed}", video, truth, library, "tuning"))
         tables = {}
         for case in cases:
+            print(f"matching {case.name}", flush=True)
             analysis, _ = timed_analysis(case, str(work / "cache"), args.workers, "order")
-            tables[case.name] = (score_table(analysis.results, "own"), case)
-    for rule in RULES:
-        for prom in PROMINENCES:
-            parts = []
-            for name, (table, case) in tables.items():
-                score = rule_score(table, idx, offsets, rule)
-                frames = R.find_minima(score, min_separation=R.stroke_length([0, *offsets]),
-                                       prominence=prom)
-                events = [int(f) for f in case.truth.event_frames("forehand_start")]
-                r = scored([int(f) for f in frames], events,
-                           key_stroke_starts(case, "forehand_start"))
-                other = sum(any(abs(f - e) <= 3 for f in frames)
-                            for e, lab in case.truth.events if lab != "forehand_start")
-                parts.append(f"{name}: F1 {r['f1']:.2f} P {r['precision']:.2f} "
-                             f"R {r['recall']:.2f} o{other}")
-            print(f"{rule:12s} prominence {prom}: " + " | ".join(parts))
-
+            tables[case.name] = ({s: score_table(analysis.results, s) for s in SCORES}, case)
+    if args.save:
+        with open(args.save, "wb") as f:
+            pickle.dump({n: (t, [(int(e), lab) for e, lab in c.truth.events],
+                             key_stroke_starts(c, "forehand_start"))
+                         for n, (t, c) in tables.items()}, f)
+    for score_name, rule, prom in ((s, r, p) for s in SCORES for r in RULES
+                                   for p in PROMINENCES):
+        parts = []
+        for name, (by_score, case) in tables.items():
+            score = rule_score(by_score[score_name], idx, offsets, rule)
+            frames = R.find_minima(score, min_separation=R.stroke_length([0, *offsets]),
+                                   prominence=prom)
+            events = [int(f) for f in case.truth.event_frames("forehand_start")]
+            r = scored([int(f) for f in frames], events,
+                       key_stroke_starts(case, "forehand_start"))
+            other = sum(any(abs(f - e) <= 3 for f in frames)
+                        for e, lab in case.truth.events if lab != "forehand_start")
+            parts.append(f"{name}: F1 {r['f1']:.2f} P {r['precision']:.2f} "
+                         f"R {r['recall']:.2f} o{other}")
+        print(f"{score_name:8s} {rule:12s} prominence {prom}: " + " | ".join(parts))
 
 if __name__ == "__main__":
     main()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from kfstudio.cli import main
-from kfstudio.evaluation.recognition import scored
+from kfstudio.evaluation.recognition import ORACLE, pose_distances, pose_oracle, scored
 from kfstudio.evaluation.tracking import GIVEN, METHOD_HELP
 from kfstudio.evaluation.weizmann import cycle_starts, keyframe_pair, pool
 from kfstudio.model import EdgeSet, Keyframe, Library, Skeleton
@@ -61,6 +61,39 @@ def test_keyframe_copy_maps_the_key_frames_box_onto_the_frames():
     # centre (110, 60) -> (230, 80), scale 2
     np.testing.assert_allclose(out[1, up, :2], (joints[up, :2] - [110, 60]) * 2 + [230, 80])
     assert np.all(out[:, list(sk.lower)] == 0)  # the lower half was not asked for
+
+
+def _stroke_library():
+    """One upper-body stroke of four key frames (frames 10, 14, 18, 22) of a figure whose
+    right wrist sweeps around."""
+    sk = Skeleton.person()
+    base = np.column_stack([np.arange(14) * 3.0 + 100, np.arange(14) * 5.0 + 40, np.ones(14)])
+    keys = []
+    for i, frame in enumerate((10, 14, 18, 22)):
+        j = base.copy()
+        j[sk.index("r_wrist"), :2] += 40 * np.array([np.cos(i), np.sin(i)])
+        keys.append(Keyframe(f"k{i}", "upper", "a.mp4", frame, (90.0, 30.0, 160.0, 120.0),
+                             EdgeSet.empty(), j, tuple(np.zeros(0, np.int64) for _ in range(14))))
+    return sk, Library(sk, tuple(keys))
+
+
+def test_pose_distance_ignores_place_and_size_and_the_oracle_finds_the_stroke():
+    sk, lib = _stroke_library()
+    k = lib.keyframes[2]
+    moved = k.joints.copy()
+    moved[:, :2] = moved[:, :2] * 1.7 + [55.0, -20.0]
+    d = pose_distances(moved[None], lib, [0, 1, 2, 3])[0]
+    assert d[2] < 1e-9 and d[[0, 1, 3]].min() > 0.05
+    # a video of the ready pose (key frame 0's) with the stroke played twice, from frame 40
+    # and at 1.5x size from frame 120: both starts found (within the rule's slack of a frame;
+    # the ready pose is the first key frame's), nothing else
+    joints = np.repeat(lib.keyframes[0].joints[None], 200, 0)
+    for start, scale in ((40, 1.0), (120, 1.5)):
+        for i, kf in enumerate(lib.keyframes):
+            for t in range(4):
+                joints[start + 4 * i + t, :, :2] = kf.joints[:, :2] * scale
+    found = pose_oracle(joints, lib)
+    assert len(found) == 2 and np.abs(np.array(found) - [40, 120]).max() <= 1
 
 
 def _jack_masks(n=60, period=20):
@@ -148,9 +181,12 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
             assert 0.0 <= setting["iou_mean"] <= 1.0
     tennis = res["recognition"]["tennis"]
     assert "sample" in tennis and any(c.startswith("render") for c in tennis)
+    assert {"penn strokes", "penn strokes panned"} <= set(tennis) if shared else True
+    if not shared:
+        assert "Penn Action stroke recognition" in res["skipped"]
     for fig in tennis.values():
         assert {"order aligned", "order single", "shape-context aligned",
-                "chamfer aligned"} == set(fig["methods"])
+                "chamfer aligned", ORACLE} == set(fig["methods"])
         for row in fig["methods"].values():
             assert 0 <= row["f1"] <= 1 and row["hits"] <= min(row["found"], row["truth"])
     for part in ("weizmann_frames", "weizmann_silhouettes"):
@@ -161,6 +197,9 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
                     if part == "weizmann_frames"
                     else [r for f in got.values() for r in f["pooled"].values()])
             assert rows and all(0 <= r["f1"] <= 1 for r in rows)
+            methods = (next(iter(got.values()))["methods"] if part == "weizmann_frames"
+                       else next(iter(got.values()))["pooled"])
+            assert {"order", "order residual", "shape-context", "chamfer"} == set(methods)
     md = (out / "report.md").read_text()
     for name in res["tracking"]:
         assert f"### {name}" in md

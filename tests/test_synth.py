@@ -6,7 +6,7 @@ import pytest
 from kfstudio.cli import main
 from kfstudio.io import open_video, read_masks, read_truth
 from kfstudio.io.truth import TruthFormatError, truth_to_dict, write_truth
-from kfstudio.synth.motion import SKELETON, procedural_tennis, retarget_penn
+from kfstudio.synth.motion import SKELETON, Motion, join_motions, procedural_tennis, retarget_penn
 from kfstudio.synth.render import RenderOptions, render_sequence
 
 
@@ -137,6 +137,29 @@ def test_penn_strokes_render(shared_data, tmp_path):
     assert main(["synth", "--out", str(tmp_path), "--motion", f"penn:{ids[1]}",
                  "--size", "240x180"]) == 0
     assert read_truth(tmp_path / "truth.json").events[0][1] == "forehand_start"
+    serve = penn_ids("tennis_serve")[0]
+    assert main(["synth", "--out", str(tmp_path / "two"), "--motion",
+                 f"penn:{ids[1]}+{serve}", "--size", "240x180"]) == 0
+    truth = read_truth(tmp_path / "two" / "truth.json")
+    assert [lab for _, lab in truth.events] == ["forehand_start", "serve_start"]
+    assert truth.source["motion"] == f"penn:{ids[1]}+{serve}"
+    assert main(["synth", "--out", str(tmp_path / "bad"), "--motion", "penn:1+x"]) == 2
+
+
+def test_joined_motions_blend_from_one_to_the_next_and_keep_their_events():
+    a = Motion(np.zeros((5, 14, 2)), ((1, "forehand_start"),))
+    b = Motion(np.full((4, 14, 2), 11.0), ((0, "serve_start"), (2, "forehand_start")))
+    b.joints[:, 3] = np.nan  # absent in the second motion: absent in the blend too
+    joined = join_motions([a, b], blend=10)
+    assert joined.joints.shape == (5 + 10 + 4, 14, 2)
+    assert joined.events == ((1, "forehand_start"), (15, "serve_start"),
+                             (17, "forehand_start"))
+    bridge = joined.joints[5:15, 0, 0]
+    assert np.allclose(bridge, np.arange(1, 11))  # 0 -> 11 in steps of 1
+    assert np.isnan(joined.joints[5:, 3]).all() and np.isfinite(joined.joints[:5, 3]).all()
+    assert np.array_equal(join_motions([a]).joints, a.joints)
+    with pytest.raises(ValueError, match="at least one"):
+        join_motions([])
 
 
 def test_a_serve_goes_overhead_and_back_without_rewinding():

@@ -33,6 +33,13 @@ MIXED_STROKES = ("forehand", "serve", "backhand", "forehand", "backhand", "serve
                  "forehand", "serve", "backhand", "forehand", "serve")
 PENN_KEY_PLAYER = 1985  # key frames from this player's stroke (back view) ...
 PENN_TARGETS = {"quick": (2000,), "full": (2000, 2080, 2120, 2030, 2060, 2100)}  # ... tracked here
+# recognition with the key player's stroke on real stroke motion of other players: back-view
+# forehands of four players used nowhere else, among back-view serves of three, in a row;
+# seen as rendered, through a moving virtual camera, and in slow motion (0.5x)
+PENN_STROKES = (1991, 2141, 1998, 2154, 2007, 2158, 2010)
+PENN_STROKES_QUICK = (1991, 2141, 1998)
+PENN_STROKES_SEED = 41
+PENN_SLOW = 0.5
 POSE2SIM_KEYFRAMES = (0, 1 / 3, 2 / 3, 1)  # x the last frame; the nearest frames with
 # every joint seen are used
 
@@ -130,23 +137,60 @@ def rendered_recognition_cases(work: Path, quick: bool) -> list[Case]:
     return out
 
 
+def penn_key_library(work: Path) -> Library:
+    """Key frames from the key player's rendered stroke (four phases, upper and lower),
+    rendered once per work folder."""
+    if PENN_KEY_PLAYER not in set(penn_ids("tennis_forehand")):
+        raise DataMissing(f"Penn Action sequence {PENN_KEY_PLAYER} (the key player) is absent")
+    folder = work / f"penn{PENN_KEY_PLAYER}"
+    video = folder / f"penn{PENN_KEY_PLAYER}.mp4"
+    if not video.exists():
+        video, _, _ = render(work, f"penn{PENN_KEY_PLAYER}", motion=f"penn:{PENN_KEY_PLAYER}",
+                             seed=3)
+    return phase_library(video, folder / "truth.json", folder / "masks.npz")
+
+
 def penn_cases(work: Path, quick: bool) -> list[Case]:
     """Rendered Penn Action forehands of several players (each its own clothes and court),
     all tracked with key frames from one player's stroke (four phases, upper and lower)."""
     available = set(penn_ids("tennis_forehand"))
-    key_id = PENN_KEY_PLAYER
-    if key_id not in available:
-        raise DataMissing(f"Penn Action sequence {key_id} (the key player) is absent")
-    video, _, masks = render(work, f"penn{key_id}", motion=f"penn:{key_id}", seed=3)
-    library = phase_library(video, video.parent / "truth.json", masks)
+    library = penn_key_library(work)
     out = []
     for seq in PENN_TARGETS["quick" if quick else "full"]:
         if seq not in available:
             continue
         video, truth, _ = render(work, f"penn{seq}", motion=f"penn:{seq}", seed=seq)
         out.append(Case(f"penn {seq}", video, truth, library,
-                        f"key frames from Penn {key_id}'s stroke (another player)", (0,),
-                        given_boxes=True))
+                        f"key frames from Penn {PENN_KEY_PLAYER}'s stroke (another player)",
+                        (0,), given_boxes=True))
+    return out
+
+
+def penn_recognition_cases(work: Path, quick: bool) -> list[Case]:
+    """Forehands of other players among serves (``PENN_STROKES``: real stroke motion from
+    Penn Action, rendered in a row), recognised with the key player's key frames: as
+    rendered, through a moving virtual camera and (full only) in slow motion."""
+    ids = PENN_STROKES_QUICK if quick else PENN_STROKES
+    missing = sorted(set(ids) - set(penn_ids()))
+    if missing:
+        raise DataMissing(f"Penn Action sequences {missing} are absent")
+    library = penn_key_library(work)
+    motion = "penn:" + "+".join(map(str, ids))
+    n_serves = sum(i > 2140 for i in ids)
+    note = (f"key frames from Penn {PENN_KEY_PLAYER}'s stroke; forehands of "
+            f"{len(ids) - n_serves} other players among {n_serves} serve"
+            f"{'s' if n_serves != 1 else ''}")
+    video, truth, _ = render(work, "pennrec", motion=motion, seed=PENN_STROKES_SEED)
+    out = [Case("penn strokes", video, truth, library, note)]
+    truth = pan_sequence(video.parent, work / "pennrec_pan", seed=PENN_STROKES_SEED,
+                         video_name=video.name)
+    out.append(Case("penn strokes panned", work / "pennrec_pan" / "video.mp4", truth, library,
+                    note + ", virtual camera"))
+    if not quick:
+        video, truth, _ = render(work, "pennrec_slow", motion=motion, seed=PENN_STROKES_SEED,
+                                 slow=PENN_SLOW)
+        out.append(Case(f"penn strokes slow {PENN_SLOW}x", video, truth, library,
+                        note + f", slow motion {PENN_SLOW}x"))
     return out
 
 

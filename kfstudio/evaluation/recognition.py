@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis import Analysis, detect, own_keyframes
-from ..track.recognise import score_detections
+from ..analysis import Analysis, detect, own_keyframes, stroke_keyframes
+from ..model import Library
+from ..track.keyframes import half_joints
+from ..track.recognise import detect_strokes, score_detections
 from .cases import Case
 from .tracking import timed_analysis
 
 TOLERANCE = 3  # frames
 MATCHERS = ("order", "shape-context", "chamfer")
+ORACLE = "oracle: true pose aligned"  # not a method: what the rule reaches on exact joints
 
 
 def timed_analyses(case: Case, cache: str, workers: int,
@@ -63,8 +66,40 @@ def detection_figures(case: Case, analyses: dict, label: str = "forehand_start")
             row["ms_per_frame"] = 1000.0 * seconds / n
             row["on_other_events"] = on_other_events(found, case, label)
             rows[f"{matcher} {way}"] = row
+    found = pose_oracle(case.truth.joints, case.library)
+    rows[ORACLE] = scored(found, events, excluded)
+    rows[ORACLE]["ms_per_frame"] = 0.0
+    rows[ORACLE]["on_other_events"] = on_other_events(found, case, label)
     return {"label": label, "events": events, "excluded": excluded, "n_frames": n,
             "keyframes": case.note, "methods": rows}
+
+
+def pose_distances(joints: np.ndarray, library: Library, idx) -> np.ndarray:
+    """(N, len(idx)) distance of each frame's joints (N, J, 2+) to key frame i's joints over
+    the joints of its half that it shows: both centred on their mean and scaled to unit RMS
+    radius, then the mean joint distance (a pose, not an appearance)."""
+
+    def unit(p):
+        p = p - p.mean(axis=-2, keepdims=True)
+        return p / np.maximum(np.sqrt((p ** 2).sum(-1).mean(-1)), 1e-9)[..., None, None]
+
+    out = np.empty((len(joints), len(idx)))
+    for c, i in enumerate(idx):
+        k = library.keyframes[i]
+        js = [j for j in half_joints(library.skeleton, k.half) if k.joints[j, 2] > 0]
+        a = unit(k.joints[js, :2])
+        b = unit(np.asarray(joints, np.float64)[:, js, :2])
+        out[:, c] = np.linalg.norm(b - a, axis=2).mean(1)
+    return out
+
+
+def pose_oracle(joints: np.ndarray, library: Library) -> list[int]:
+    """Stroke starts by the default aligned rule on ``pose_distances`` of the true joints:
+    where the rule lands when the distances are those of the exact pose, so a miss here is
+    the key frames' (another player's stroke, another phase at the labelled start), not the
+    matcher's."""
+    idx, offsets = stroke_keyframes(library, library.keyframes[0].name)
+    return [int(f) for f in detect_strokes(pose_distances(joints, library, idx), offsets).frames]
 
 
 def on_other_events(found, case: Case, label: str, tolerance: int = TOLERANCE) -> dict:

@@ -94,7 +94,13 @@ def recognition_tables(recognition: dict) -> list[str]:
     lines = []
     tennis = recognition.get("tennis", {})
     if tennis:
-        lines += ["### Stroke starts in rendered tennis (forehand_start, +/- 3 frames)", ""]
+        lines += ["### Stroke starts in rendered tennis (forehand_start, +/- 3 frames)", "",
+                  "The \"penn strokes\" sequences play real strokes of other players (Penn "
+                  "Action forehands among serves) and are recognised with key frames from "
+                  "another player's stroke. The oracle row is no method: the same aligned rule "
+                  "on the distances of the exact joints to the key frames' joints (pose "
+                  "only); where it misses too, the key frames' stroke and the labelled starts "
+                  "disagree whatever the matcher.", ""]
         rows = []
         for case, fig in tennis.items():
             for m, r in fig["methods"].items():

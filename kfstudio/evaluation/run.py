@@ -69,6 +69,13 @@ def evaluate(out, quick: bool = False, workers: int = 2,
                 tracked(case)
         except DataMissing as exc:
             results["skipped"]["Penn Action strokes"] = str(exc)
+        try:
+            for case in C.penn_recognition_cases(work, quick):
+                log(f"recognition on {case.name} ({case.truth.n_frames} frames)")
+                results["recognition"]["tennis"][case.name] = detection_figures(
+                    case, timed_analyses(case, cache, workers))
+        except DataMissing as exc:
+            results["skipped"]["Penn Action stroke recognition"] = str(exc)
         tracked(C.pose2sim_case(work, quick))
         for case in C.camera_motion_cases(work, quick):
             tracked(case)

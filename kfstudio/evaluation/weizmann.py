@@ -34,6 +34,11 @@ from .recognition import scored
 
 MATCHERS = {"order": lambda: OrderStructureMatcher(mode="fast"),
             "shape-context": ShapeContextMatcher, "chamfer": ChamferMatcher}
+# each matcher is scored by its own cost (what ``kfstudio detect`` does by default); order
+# structure also by the paper's translation residual, its better score on these clean,
+# uncluttered shapes (jack 0.86 against 0.55 by its own cost), though not on the tennis
+# renders (benchmarks/recognition_rules.py)
+RESIDUAL_TOO = ("order",)
 FRAME_CASES = {"quick": (("eli_jack", "eli_jack"), ("ido_walk", "ido_walk")),
                "full": (("eli_jack", "eli_jack"), ("ido_walk", "ido_walk"),
                         ("lyova_walk", "lyova_walk"), ("ido_walk", "lyova_walk"))}
@@ -99,24 +104,40 @@ def detect_cycles(curves: np.ndarray, offset: int) -> np.ndarray:
                           min_separation=max(3, int(1.5 * offset))).frames
 
 
-def _curves(matcher, keys: list[list[EdgeSet]], frames: list[EdgeSet]) -> np.ndarray:
-    """(T, K) own cost of each key frame (the minimum over its variants, e.g. mirrored)."""
-    out = np.full((len(frames), len(keys)), np.inf)
+def _curves(matcher, keys: list[list[EdgeSet]], frames: list[EdgeSet]):
+    """(T, K) own cost and (T, K) translation residual of each key frame (each the minimum
+    over its variants, e.g. mirrored)."""
+    own = np.full((len(frames), len(keys)), np.inf)
+    residual = own.copy()
     for k, variants in enumerate(keys):
         prepared = matcher.prepare_many(variants)
         for t, e in enumerate(frames):
             for m in matcher.match_many(prepared, e):
                 if m:
-                    out[t, k] = min(out[t, k], m.own_cost)
+                    own[t, k] = min(own[t, k], m.own_cost)
+                    residual[t, k] = min(residual[t, k], m.distance)
+    return own, residual
+
+
+def _run(key_edges, target_edges, offset, starts, excluded, name, make) -> dict:
+    """Rows by method label: the matcher by its own cost, and by the residual if listed in
+    RESIDUAL_TOO."""
+    t0 = time.perf_counter()
+    own, residual = _curves(make(), key_edges, target_edges)
+    ms = 1000.0 * (time.perf_counter() - t0) / len(target_edges)
+    out = {}
+    for label, table in ((name, own), (f"{name} residual", residual)):
+        if label == name or name in RESIDUAL_TOO:
+            out[label] = scored(detect_cycles(table, offset), starts.tolist(), excluded)
+            out[label]["ms_per_frame"] = ms
     return out
 
 
-def _run(key_edges, target_edges, offset, starts, excluded, matcher) -> dict:
-    t0 = time.perf_counter()
-    curves = _curves(matcher, key_edges, target_edges)
-    row = scored(detect_cycles(curves, offset), starts.tolist(), excluded)
-    row["ms_per_frame"] = 1000.0 * (time.perf_counter() - t0) / len(target_edges)
-    return row
+def _methods(*args) -> dict:
+    out = {}
+    for name, make in MATCHERS.items():
+        out.update(_run(*args, name, make))
+    return out
 
 
 def frame_edges(name: str, masks: np.ndarray) -> list[EdgeSet]:
@@ -144,9 +165,8 @@ def frame_figures(quick: bool, log=print) -> dict:
         variants = (lambda e: [e]) if same else (lambda e: [e, _mirror(e)])
         keys = [variants(k_edges[a]), variants(k_edges[b])]
         label = target if same else f"{key_name} -> {target} (+mirrored)"
-        out[label] = {"starts": starts.tolist(), "keyframes": [a, b], "methods": {
-            m: _run(keys, t_edges, b - a, starts, [a] if same else [], make())
-            for m, make in MATCHERS.items()}}
+        out[label] = {"starts": starts.tolist(), "keyframes": [a, b],
+                      "methods": _methods(keys, t_edges, b - a, starts, [a] if same else [])}
         log(f"  weizmann frames {label} done")
     return out
 
@@ -181,9 +201,8 @@ def silhouette_figures(quick: bool, log=print) -> dict:
             starts = cycle_starts(masks, action)
             edges = [edges_from_mask(m, step=MASK_STEP) for m in masks]
             excluded = [a] if person == KEY_ACTOR else []
-            per[person] = {m: _run(keys, edges, b - a, starts, excluded, make())
-                           for m, make in MATCHERS.items()}
-        pooled = {m: pool([per[p][m] for p in per]) for m in MATCHERS}
+            per[person] = _methods(keys, edges, b - a, starts, excluded)
+        pooled = {m: pool([per[p][m] for p in per]) for m in next(iter(per.values()))}
         out[action] = {"key_actor": KEY_ACTOR, "keyframes": [a, b], "pooled": pooled,
                        "per_actor": per}
         log(f"  weizmann silhouettes {action} done ({len(people)} actors)")

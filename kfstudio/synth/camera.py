@@ -84,15 +84,16 @@ def move_truth(truth: Truth, maps: np.ndarray) -> Truth:
                  truth.events, {**truth.source, "camera": "virtual pan, zoom, shake, blur"})
 
 
-def pan_sequence(folder, out, *, seed: int = 0, motion: CameraMotion | None = None) -> Truth:
-    """Write ``out``/video.mp4 and truth.json: the sequence in ``folder`` through a moving
-    virtual camera."""
+def pan_sequence(folder, out, *, seed: int = 0, motion: CameraMotion | None = None,
+                 video_name: str = "video.mp4") -> Truth:
+    """Write ``out``/video.mp4 and truth.json: the sequence in ``folder`` (its truth.json and
+    ``video_name``) through a moving virtual camera."""
     motion = motion or CameraMotion()
     folder, out = Path(folder), Path(out)
     out.mkdir(parents=True, exist_ok=True)
     truth = read_truth(folder / "truth.json")
     maps = camera_path(truth, motion, seed)
-    with open_video(folder / "video.mp4") as video:
+    with open_video(folder / video_name) as video:
         size, fps = video.size, video.fps
         if len(video) != truth.n_frames:
             raise ValueError(f"{folder}: {len(video)} frames but {truth.n_frames} in the truth")

@@ -226,6 +226,27 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     return Motion(out, ((n_hold, label),))
 
 
+def join_motions(motions: list[Motion], blend: int = 10) -> Motion:
+    """Motions one after the other, each last pose moving to the next first pose linearly over
+    ``blend`` frames (a joint absent in either pose stays absent there); events moved."""
+    if not motions:
+        raise ValueError("join_motions needs at least one motion")
+    if blend < 0:
+        raise ValueError(f"blend must be >= 0 frames, got {blend}")
+    parts, events, start = [], [], 0
+    for i, m in enumerate(motions):
+        if i:
+            prev = parts[-1][-1]
+            w = (np.arange(1, blend + 1) / (blend + 1))[:, None, None]
+            bridge = (1 - w) * prev[None] + w * m.joints[:1]
+            parts.append(bridge)
+            start += blend
+        events.extend((start + f, label) for f, label in m.events)
+        parts.append(m.joints)
+        start += len(m.joints)
+    return Motion(np.concatenate(parts), tuple(events), all(m.racket for m in motions))
+
+
 def _bone(a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
     """Vectors a -> b rescaled to ``length`` x their foreshortening (T, 2)."""
     v = b - a

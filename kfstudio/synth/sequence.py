@@ -10,7 +10,7 @@ import numpy as np
 
 from ..io.sequence import write_sequence
 from ..io.truth import Truth
-from .motion import SKELETON, Motion, procedural_tennis, retarget_penn
+from .motion import SKELETON, Motion, join_motions, procedural_tennis, retarget_penn
 from .render import RenderOptions, render_sequence
 
 FPS = 25.0
@@ -30,6 +30,25 @@ def slowed(moves: Motion, slow: float) -> Motion:
     return replace(moves, joints=joints, events=events)
 
 
+def penn_motion(motion: str, height: float, centre) -> tuple[Motion, list[int], list[str]]:
+    """"penn:ID" or "penn:ID+ID+..." (Penn Action strokes retargeted, one after the other,
+    each padded by its first and last pose and blended into the next): the motion, the ids
+    and their actions. Needs the shared data (``DataMissing``)."""
+    from ..io.shared import read_penn
+
+    try:
+        ids = [int(x) for x in motion[len("penn:"):].split("+")]
+    except ValueError:
+        raise ValueError(f"motion penn:ID[+ID...] needs numbers, got {motion!r}") from None
+    moves, actions = [], []
+    for seq_id in ids:
+        penn = read_penn(seq_id)
+        label = "serve_start" if "serve" in penn.action else "forehand_start"
+        moves.append(retarget_penn(penn.joints, height=height, centre=centre, label=label))
+        actions.append(penn.action)
+    return join_motions(moves), ids, actions
+
+
 def make_sequence(out, *, seconds: float = 10.0, seed: int = 0, motion: str = "procedural",
                   size: tuple[int, int] = (480, 360), strokes: list[str] | None = None,
                   pan: float = 30.0, jitter: float = 0.5, noise: float = 3.0,
@@ -37,8 +56,9 @@ def make_sequence(out, *, seconds: float = 10.0, seed: int = 0, motion: str = "p
     """Render and write a sequence; its truth.
 
     ``motion``: "procedural" (standby and ``strokes``, e.g. ["forehand", "backhand"];
-    default random) or "penn:ID" (a Penn Action stroke retargeted; needs the shared data,
-    else ``DataMissing``). The seed decides the strokes, clothes, court clutter and noise.
+    default random) or "penn:ID" (a Penn Action stroke retargeted; "penn:ID+ID+..." several
+    one after the other; needs the shared data, else ``DataMissing``). The seed decides the
+    strokes, clothes, court clutter and noise.
     ``slow``: slow motion, e.g. 0.3 plays the motion at 0.3x (every frame advances 0.3 of a
     frame's time, at the same frame rate; a procedural clip keeps ``seconds``, a Penn
     stroke lasts 1 / slow times as long).
@@ -55,17 +75,9 @@ def make_sequence(out, *, seconds: float = 10.0, seed: int = 0, motion: str = "p
                                   strokes=strokes)
         source = {"kind": "synthetic", "motion": "procedural", "seed": seed}
     elif motion.startswith("penn:"):
-        from ..io.shared import read_penn
-
-        try:
-            seq_id = int(motion[5:])
-        except ValueError:
-            raise ValueError(f"motion penn:ID needs a number, got {motion!r}") from None
-        penn = read_penn(seq_id)
-        label = "serve_start" if "serve" in penn.action else "forehand_start"
-        moves = retarget_penn(penn.joints, height=height, centre=centre, label=label)
-        source = {"kind": "synthetic", "motion": f"penn:{penn.seq_id}", "action": penn.action,
-                  "seed": seed}
+        moves, ids, actions = penn_motion(motion, height, centre)
+        source = {"kind": "synthetic", "motion": f"penn:{'+'.join(map(str, ids))}",
+                  "action": actions[0] if len(set(actions)) == 1 else actions, "seed": seed}
     else:
         raise ValueError(f"motion must be procedural or penn:ID, got {motion!r}")
     if slow != 1.0:
