@@ -4,10 +4,12 @@ one key frame, and after switching level, as ratios to the cold run in the same 
     .venv/bin/python benchmarks/cache_speed.py [--frames 750] [--workers 2]
 
 The sample (trimmed to --frames), its library, a temporary cache. "Edit" moves every joint
-of one upper-body key frame (not the head/body trackers' reference) by 2 px, what dragging
-its joints in the studio does: that key frame's matches are recomputed on every frame, the
-chain pass on the frames that chose it, and the fusion. Targets (the speed issue): cached
-<= 3 s, edit <= 1/6 of cold.
+of one upper-body key frame (not the head/body trackers' reference) by 2 px: that moves its
+head/body quadrangles, which the pruning uses, so its matches are recomputed on every
+frame, the chain pass on the frames that chose it, and the fusion. "One joint moved" drags
+its racket wrist by 8 px, the usual correction: the matching does not use that joint, so
+only its transfer (from the cached correspondences), the chain pass where it changed and
+the fusion are recomputed. Targets (the speed issue): cached <= 3 s, edit <= 1/6 of cold.
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ def run(video, library, cache, workers, level="full") -> tuple[float, dict]:
     a = analyse(video, library, PipelineOptions(prune=level != "transfer"), workers=workers,
                 cache_dir=cache, progress=note)
     track(a, library, level=level, workers=workers, progress=note)
-    return time.perf_counter() - t0, {**totals, "key frames matched": len(a.recomputed)}
+    return time.perf_counter() - t0, {**totals, "key frames matched": len(a.recomputed),
+                                      "transferred again": len(a.retransferred)}
 
 
 def main() -> None:
@@ -53,10 +56,16 @@ def main() -> None:
     ref, _ = reference_keyframe(library.keyframes, library.skeleton)
     k = next(i for i, kf in enumerate(library.keyframes) if kf.half == "upper" and kf is not ref)
     kf = library.keyframes[k]
-    joints = kf.joints.copy()
-    joints[:, :2] += 2.0
-    edited = Library(library.skeleton, tuple(replace(kf, joints=joints) if i == k else x
-                                             for i, x in enumerate(library.keyframes)))
+
+    def moved(change) -> Library:
+        joints = kf.joints.copy()
+        change(joints)
+        return Library(library.skeleton, tuple(replace(kf, joints=joints) if i == k else x
+                                               for i, x in enumerate(library.keyframes)))
+
+    edited = moved(lambda j: j.__setitem__((slice(None), slice(0, 2)), j[:, :2] + 2.0))
+    wrist = library.skeleton.index("r_wrist")
+    one_joint = moved(lambda j: j.__setitem__((wrist, slice(0, 2)), j[wrist, :2] + 8.0))
     with tempfile.TemporaryDirectory() as tmp:
         video, _ = trimmed(SAMPLE, Path(tmp) / "clip", args.frames)
         cache = Path(tmp) / "cache"
@@ -64,14 +73,20 @@ def main() -> None:
         again, a_tot = run(video, library, cache, args.workers)
         edit, e_tot = run(video, edited, cache, args.workers)
         back, b_tot = run(video, library, cache, args.workers)
+        joint, j_tot = run(video, one_joint, cache, args.workers)
+        run(video, library, cache, args.workers)
         level, l_tot = run(video, library, cache, args.workers, level="chain")
+        size = sum(p.stat().st_size for p in cache.rglob("*") if p.is_file())
     print(f"{args.frames} frames of the sample, {args.workers} workers, default level (full)")
     for label, secs, tot in (("cold", cold, c_tot), ("cached, nothing edited", again, a_tot),
                              (f"one key frame edited ({kf.name})", edit, e_tot),
-                             ("edit undone", back, b_tot), ("level full -> chain", level, l_tot)):
+                             ("edit undone", back, b_tot),
+                             ("one joint moved (r_wrist, 8 px)", joint, j_tot),
+                             ("level full -> chain", level, l_tot)):
         parts = ", ".join(f"{s} {n}" for s, n in tot.items())
         print(f"  {label:34s} {secs:7.1f} s  ratio to cold {secs / cold:5.3f}  (frames "
               f"recomputed: {parts})")
+    print(f"  cache on disk: {size / 2**20:.1f} MiB")
 
 
 if __name__ == "__main__":

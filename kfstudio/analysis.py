@@ -9,12 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .io.cache import ResultCache, digest, keyframe_digest
+from .io.cache import ResultCache, digest, keyframe_digest, match_digest
 from .io.video import open_video
 from .model import Keyframe, Library, Track
-from .track.bodytrack import reference_keyframe, track_quadrangles
+from .track.bodytrack import prunable_sides, reference_keyframe, track_quadrangles
 from .track.chain import refine_track_joints
 from .track.config import LocaliseConfig, check_level
+from .track.keyframes import half_joints
 from .track.localise import localise, templates_from_keyframes
 from .track.pipeline import (
     FrameResults,
@@ -44,6 +45,7 @@ from .track.region import (
     person_to_region,
 )
 from .track.temporal import FusionConfig, fuse_joints
+from .track.transfer import transfer_moves
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +59,9 @@ class Analysis:
     recomputed: tuple[str, ...]  # key frames whose matches were computed (not cached)
     regions: Regions  # the region per frame with its source and confidence
     cache_dir: str | None = None  # where track() caches its stages too (None: no cache)
+    # key frames whose cached matches were kept and whose joints alone were transferred again
+    # (a joint moved without changing what the matching uses)
+    retransferred: tuple[str, ...] = ()
 
     def empty_frames(self) -> np.ndarray:
         """Frames whose region held no edge points in any tracked half (no distance)."""
@@ -222,11 +227,13 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
                 if cache:
                     cache.save_array("quads", quad_key, quads)
     regions = replace(regions, boxes=np.round(regions.boxes, ROUND))
-    results, recomputed = _match(video_path, library, options, regions.boxes, quads, cache,
-                                 workers, config, progress, partial)
+    results, recomputed, again = _match(video_path, library, options, regions.boxes, quads,
+                                        cache, workers, config, progress, partial)
+    names = library.names()
     return Analysis(str(video_path), fps, size, regions.boxes, quads, results,
-                    tuple(library.keyframes[i].name for i in recomputed), regions,
-                    None if cache_dir is None else str(cache_dir))
+                    tuple(names[i] for i in recomputed), regions,
+                    None if cache_dir is None else str(cache_dir),
+                    tuple(names[i] for i in again if i not in recomputed))
 
 
 def _counted(video, stage: str, progress):
@@ -278,7 +285,10 @@ def _regions(video, library, cache, boxes, user, config, progress) -> Regions:
 def _match(video_path, library, options, boxes, quads, cache, workers, config, progress,
            partial):
     """Every frame against every key frame; cached rows are reused where the frame's region
-    (and quadrangles) did not move, so a new anchor recomputes only the frames it moved."""
+    (and quadrangles) did not move, so a new anchor recomputes only the frames it moved, and
+    a key frame whose joints alone changed (not what its matching uses: ``match_digest``)
+    keeps its matches and has its joints transferred again from the cached correspondences.
+    Returns the results, the key frames matched anew and those transferred again."""
     n = len(boxes)
     k_all, n_j = len(library.keyframes), len(library.skeleton.joints)
     dist = np.full((n, k_all), np.inf)
@@ -292,15 +302,19 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
         ref, _ = reference_keyframe(library.keyframes, library.skeleton)
         quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
     shared = group_settings(library, options)  # a key frame matches as its half's group does
-    keys = [digest(keyframe_digest(k, options), quad_digest, repr(shared[k.half]))
-            for k in library.keyframes]
+    keys = [digest(match_digest(k, options, _prune_sides(k, library, options)), quad_digest,
+                   repr(shared[k.half])) for k in library.keyframes]
+    joint_keys = [keyframe_digest(k, options) for k in library.keyframes]
+    pairs: dict[int, list] = {}
     stale: dict[int, np.ndarray] = {}
+    moved_joints = []
     for i, key in enumerate(keys):
         hit = cache.load_keyframe(key, n) if cache else None
         if hit is None:
             stale[i] = np.arange(n)
             continue
-        dist[:, i], own[:, i], joints[:, i], n_edges, old_boxes, old_quads = hit
+        dist[:, i], own[:, i], joints[:, i], j_key, n_edges, old_boxes, old_quads, \
+            pairs[i] = hit
         moved = (old_boxes != boxes).any(axis=1)
         if quads is not None:
             if old_quads is None or old_quads.shape != quads.shape:
@@ -309,6 +323,12 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
                 moved |= (old_quads != quads).reshape(n, -1).any(axis=1)
         if moved.any():
             stale[i] = np.flatnonzero(moved)
+        if j_key != joint_keys[i]:  # the same matches, other joints: transfer them again
+            moved_joints.append(i)
+            ids = half_joints(library.skeleton, library.keyframes[i].half)
+            for f, p in enumerate(pairs[i]):
+                if p is not None and not moved[f]:
+                    joints[f, i] = transfer_moves(library.keyframes[i], p[0], p[1], ids)
     groups: dict[bytes, list[int]] = {}
     for i, frames in stale.items():
         groups.setdefault(frames.tobytes(), []).append(i)
@@ -336,11 +356,22 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
             dist[frames, i] = res.distances[:, col]
             own[frames, i] = res.own_costs[:, col]
             joints[frames, i] = res.joints[:, col]
+            kept = pairs.setdefault(i, [None] * n)
+            for f, row in zip(frames.tolist(), res.pairs, strict=True):
+                kept[f] = row[col]
     if cache:
-        for i in stale:
-            cache.save_keyframe(keys[i], dist[:, i], own[:, i], joints[:, i], n_edges, boxes,
-                                quads)
-    return FrameResults(dist, own, joints, n_edges), sorted(stale)
+        for i in sorted(set(stale) | set(moved_joints)):
+            cache.save_keyframe(keys[i], dist[:, i], own[:, i], joints[:, i], joint_keys[i],
+                                n_edges, boxes, quads, pairs[i])
+    return FrameResults(dist, own, joints, n_edges), sorted(stale), moved_joints
+
+
+def _prune_sides(k: Keyframe, library: Library, options: PipelineOptions) -> np.ndarray | None:
+    """The quadrangle sides of a key frame's points that pruning uses (what its matches take
+    from its joints), None where nothing is pruned (as ``PreparedLibrary`` decides)."""
+    if not options.prune or k.half not in ("upper", "whole"):
+        return None
+    return prunable_sides(k, library.skeleton, options.prune_tolerance)
 
 
 def track(analysis: Analysis, library: Library, markov: bool = False,

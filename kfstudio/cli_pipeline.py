@@ -266,7 +266,9 @@ def _cmd_track(args) -> int:
     write_track(args.out, result)
     conf = result.joints[:, :, 3]
     print(f"tracked {result.n_frames} frames -> {args.out} (mean joint confidence "
-          f"{float(conf.mean()):.2f}; recomputed {len(analysis.recomputed)} key frames)")
+          f"{float(conf.mean()):.2f}; recomputed {len(analysis.recomputed)} key frames"
+          + (f", joints of {len(analysis.retransferred)} transferred again"
+             if analysis.retransferred else "") + ")")
     return 0
 
 

@@ -74,11 +74,11 @@ def _stroke_library():
         j[sk.index("r_wrist"), :2] += 40 * np.array([np.cos(i), np.sin(i)])
         keys.append(Keyframe(f"k{i}", "upper", "a.mp4", frame, (90.0, 30.0, 160.0, 120.0),
                              EdgeSet.empty(), j, tuple(np.zeros(0, np.int64) for _ in range(14))))
-    return sk, Library(sk, tuple(keys))
+    return Library(sk, tuple(keys))
 
 
 def test_pose_distance_ignores_place_and_size_and_the_oracle_finds_the_stroke():
-    sk, lib = _stroke_library()
+    lib = _stroke_library()
     k = lib.keyframes[2]
     moved = k.joints.copy()
     moved[:, :2] = moved[:, :2] * 1.7 + [55.0, -20.0]

@@ -92,6 +92,55 @@ def test_cache_recomputes_only_the_edited_key_frame(clip, analysed):
     np.testing.assert_array_equal(third.results.n_edges, fresh.results.n_edges)
 
 
+def test_a_moved_joint_is_transferred_again_without_matching(clip, analysed):
+    """A joint moved without changing what the matching uses (the edges, the pruning's
+    quadrangle sides) keeps the key frame's cached matches; its joints are transferred
+    again from the cached correspondences and equal a fresh run's exactly."""
+    from dataclasses import replace
+
+    from kfstudio.model import Library
+    from kfstudio.track.bodytrack import prunable_sides
+
+    library, first = analysed
+    opts = PipelineOptions()
+    i = 1  # an upper key frame
+    k = library.keyframes[i]
+    assert k.half == "upper"
+    joints = k.joints.copy()
+    joints[library.skeleton.index("r_wrist"), :2] += (6.0, -4.0)
+    moved = replace(k, joints=joints)
+    tol = opts.prune_tolerance
+    assert np.array_equal(prunable_sides(moved, library.skeleton, tol),
+                          prunable_sides(k, library.skeleton, tol))  # what matching uses
+    lower = next(j for j, x in enumerate(library.keyframes) if x.half == "lower")
+    lj = library.keyframes[lower].joints.copy()
+    lj[:, :2] += 3.0  # the lower half is not pruned: any joint moves only the transfer
+    kfs = list(library.keyframes)
+    kfs[i], kfs[lower] = moved, replace(kfs[lower], joints=lj)
+    edited = Library(library.skeleton, tuple(kfs))
+    stages = {}
+    again = analyse(clip / "video.mp4", edited, opts, cache_dir=clip / "cache",
+                    progress=lambda stage, done, total: stages.__setitem__(stage, total))
+    assert again.recomputed == () and stages.get("match", 0) == 0
+    assert set(again.retransferred) == {k.name, library.keyframes[lower].name}
+    fresh = analyse(clip / "video.mp4", edited, opts, workers=2)
+    np.testing.assert_array_equal(again.results.joints, fresh.results.joints)
+    np.testing.assert_array_equal(again.results.distances, fresh.results.distances)
+    w = library.skeleton.index("r_wrist")
+    assert not np.array_equal(again.results.joints[:, i, w], first.results.joints[:, i, w])
+    # the next run finds the new joints in the cache; going back finds the old ones again
+    assert analyse(clip / "video.mp4", edited, opts, cache_dir=clip / "cache").retransferred \
+        == ()
+    back = analyse(clip / "video.mp4", library, opts, cache_dir=clip / "cache")
+    assert back.recomputed == ()
+    np.testing.assert_array_equal(back.results.joints, first.results.joints)
+    # edges are what matching uses: a key frame with other edges is matched again
+    shifted = replace(k, edges=replace(k.edges, points=k.edges.points + 1.0))
+    other = Library(library.skeleton, (library.keyframes[0], shifted, *library.keyframes[2:]))
+    assert analyse(clip / "video.mp4", other, opts,
+                   cache_dir=clip / "cache").recomputed == (k.name,)
+
+
 def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analysed):
     library, first = analysed
     truth = read_truth(clip / "truth.json")

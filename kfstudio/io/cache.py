@@ -72,6 +72,43 @@ def keyframe_digest(k: Keyframe, options) -> str:
                   *k.support, repr(options))
 
 
+def match_digest(k: Keyframe, options, sides: np.ndarray | None) -> str:
+    """What a key frame's matches depend on: its edges, its half and step, the options and
+    the quadrangle sides of its points that pruning uses (``sides``, from its joints; None
+    without pruning). Not its joints, support or box as such: a joint moved without
+    changing a side changes the transfer only."""
+    part = k.edges.part if k.edges.part is not None else np.zeros(0)
+    return digest("match", k.half, k.step, k.edges.points, k.edges.angles, part,
+                  np.zeros(0) if sides is None else sides, repr(options))
+
+
+def pack_pairs(pairs: list) -> dict[str, np.ndarray]:
+    """Per-frame correspondences (``FrameResults.pairs`` of one key frame) as flat arrays:
+    counts (N,) (-1: no match), key-frame point indices and displacements, the latter in
+    float32 when that loses nothing (integer pixel points), else float64."""
+    counts = np.array([-1 if p is None else len(p[0]) for p in pairs], np.int64)
+    keys = [p[0] for p in pairs if p is not None]
+    disp = [p[1] for p in pairs if p is not None]
+    key = np.concatenate(keys).astype(np.int32) if keys else np.zeros(0, np.int32)
+    dd = np.concatenate(disp).astype(np.float64) if disp else np.zeros((0, 2))
+    small = dd.astype(np.float32)
+    return {"pair_counts": counts, "pair_keys": key,
+            "pair_disp": small if np.array_equal(small, dd) else dd}
+
+
+def unpack_pairs(counts: np.ndarray, keys: np.ndarray, disp: np.ndarray) -> list | None:
+    """``pack_pairs`` undone; None when the arrays do not fit together."""
+    n_pairs = int(np.maximum(counts, 0).sum())
+    if keys.ndim != 1 or disp.shape != (len(keys), 2) or len(keys) != n_pairs:
+        return None
+    ends = np.cumsum(np.maximum(counts, 0))
+    out = []
+    for c, e in zip(counts.tolist(), ends.tolist(), strict=True):
+        out.append(None if c < 0 else (keys[e - c:e].astype(np.int64),
+                                       disp[e - c:e].astype(np.float64)))
+    return out
+
+
 def video_key(path) -> str:
     p = Path(path).resolve()
     st = p.stat()
@@ -112,17 +149,27 @@ class ResultCache:
         self._save(f"{kind}-{key}.npz", **arrays)
 
     def load_keyframe(self, key: str, n_frames: int):
+        """(distances, own costs, joints, joints' key, edge counts, boxes, quadrangles or
+        None, correspondences per frame) of one key frame, or None."""
         d = self.load_arrays("kf", key)
-        need = ("distances", "own_costs", "joints", "n_edges", "boxes", "quads")
-        if d is None or any(k not in d for k in need) or len(d["distances"]) != n_frames:
+        need = ("distances", "own_costs", "joints", "joints_key", "n_edges", "boxes", "quads",
+                "pair_counts", "pair_keys", "pair_disp")
+        if d is None or any(k not in d for k in need) or len(d["distances"]) != n_frames \
+                or len(d["pair_counts"]) != n_frames:
+            return None
+        pairs = unpack_pairs(d["pair_counts"], d["pair_keys"], d["pair_disp"])
+        if pairs is None:
             return None
         quads = d["quads"] if d["quads"].size else None
-        return (d["distances"], d["own_costs"], d["joints"], d["n_edges"], d["boxes"], quads)
+        return (d["distances"], d["own_costs"], d["joints"], str(d["joints_key"]),
+                d["n_edges"], d["boxes"], quads, pairs)
 
-    def save_keyframe(self, key: str, distances, own_costs, joints, n_edges, boxes,
-                      quads=None) -> None:
+    def save_keyframe(self, key: str, distances, own_costs, joints, joints_key: str,
+                      n_edges, boxes, quads, pairs: list) -> None:
         """One key frame against every frame, with the regions (and quadrangles) each frame
-        was matched in: a later run recomputes only the frames whose region moved."""
+        was matched in: a later run recomputes only the frames whose region moved. ``key``
+        is what the matches depend on (``match_digest``), ``joints_key`` what the joints
+        depend on besides; ``pairs`` the correspondences, to transfer moved joints again."""
         self._save(f"kf-{key}.npz", distances=distances, own_costs=own_costs, joints=joints,
-                   n_edges=n_edges, boxes=boxes,
-                   quads=np.zeros(0) if quads is None else quads)
+                   joints_key=np.array(joints_key), n_edges=n_edges, boxes=boxes,
+                   quads=np.zeros(0) if quads is None else quads, **pack_pairs(pairs))

@@ -46,6 +46,10 @@ def run_summary(analysis, library, redone: dict[str, int], n_detections: int) ->
     k = len(analysis.recomputed)
     parts = [f"matched {k} of {len(library.keyframes)} key frames anew" if k else
              "matches from the cache"]
+    again = len(analysis.retransferred)
+    if again:
+        parts.append(f"joints of {again} key frame{'s' if again > 1 else ''} moved without "
+                     "matching again")
     chain = redone.get("chain", 0)
     parts.append(f"joints located on {chain} frames" if chain else "joints from the cache")
     parts.append(f"{n_detections} detections")

@@ -17,7 +17,7 @@ from .choose import choose_lowest, choose_markov
 from .config import LocaliseConfig
 from .keyframes import half_joints
 from .pool import map_chunks
-from .transfer import transfer
+from .transfer import transfer_moves
 
 MATCHERS = ("order", "shape-context", "chamfer")
 HALVES = ("upper", "lower", "whole")
@@ -81,12 +81,16 @@ class FrameResults:
         own_costs: (N, K) the matcher's own cost.
         joints: (N, K, J, 4) joints transferred from each key frame.
         n_edges: (N, 2) edge points of the upper and lower region.
+        pairs: per frame, per key frame, the correspondences the joints were transferred
+            with as (key-frame point indices (m,) int32, displacements (m, 2) float64), or
+            None for no match (``track.transfer.transfer_moves``); None when not kept.
     """
 
     distances: np.ndarray
     own_costs: np.ndarray
     joints: np.ndarray
     n_edges: np.ndarray
+    pairs: list | None = None
 
 
 def group_settings(library: Library, options: PipelineOptions) -> dict[str, tuple]:
@@ -148,7 +152,8 @@ def _allowed(prep: PreparedLibrary, idx, edges: EdgeSet, box, quads):
 
 
 def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
-    """(distances (K,), own costs (K,), joints (K, J, 4), edge counts (2,)) for one frame.
+    """(distances (K,), own costs (K,), joints (K, J, 4), edge counts (2,), correspondences
+    (K,) as in ``FrameResults.pairs``) for one frame.
 
     ``quads`` (2, 4, 2): the frame's head and body quadrangles, used to prune V."""
     lib = prep.library
@@ -157,6 +162,7 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
     own = np.full(k_all, np.inf)
     joints = np.zeros((k_all, n_j, 4))
     counts = np.zeros(2, np.int64)
+    corr: list = [None] * k_all
     for half, idx in prep.groups.items():
         edges = frame_edges(image, box, half, prep.steps[half])
         counts[0 if half != "lower" else 1] = len(edges)
@@ -167,8 +173,11 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
             if isinstance(m, NoMatch):
                 continue
             dist[i], own[i] = m.distance, m.own_cost
-            joints[i] = transfer(lib.keyframes[i], m.pairs, edges, ids)
-    return dist, own, joints, counts
+            k = lib.keyframes[i]
+            disp = edges.points[m.pairs[:, 1]] - k.edges.points[m.pairs[:, 0]]
+            corr[i] = (m.pairs[:, 0].astype(np.int32), disp)
+            joints[i] = transfer_moves(k, m.pairs[:, 0], disp, ids)
+    return dist, own, joints, counts, corr
 
 
 # -- process pool ---------------------------------------------------------------------------
@@ -184,7 +193,7 @@ def _run_chunk(worker: dict, frames: Sequence[int], boxes: np.ndarray, quads, on
     if only is None:
         return out
     cols = list(only)
-    return [(d[cols], o[cols], j[cols], c) for d, o, j, c in out]
+    return [(d[cols], o[cols], j[cols], c, [p[i] for i in cols]) for d, o, j, c, p in out]
 
 
 def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
@@ -218,7 +227,8 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
 
     map_chunks(open_frames, _run_chunk, args, workers=workers, init=_prepare,
                init_args=(library, options, only), done=done)
-    return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)))
+    return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)),
+                        pairs=[r[4] for r in out])
 
 
 def default_workers() -> int:

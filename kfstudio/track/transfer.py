@@ -23,11 +23,21 @@ def transfer(keyframe: Keyframe, pairs: np.ndarray, frame_edges: EdgeSet,
     with the median displacement. A joint whose support found no correspondence moves with
     the median displacement of all correspondences, at confidence 0.
     """
-    out = np.zeros((len(keyframe.joints), 4))
     if len(pairs) == 0:
-        return out
+        return np.zeros((len(keyframe.joints), 4))
     disp_all = frame_edges.points[pairs[:, 1]] - keyframe.edges.points[pairs[:, 0]]
-    where = pair_of_point(keyframe, pairs)
+    return transfer_moves(keyframe, pairs[:, 0], disp_all, joint_ids)
+
+
+def transfer_moves(keyframe: Keyframe, key_points: np.ndarray, disp_all: np.ndarray,
+                   joint_ids) -> np.ndarray:
+    """``transfer`` from the correspondences as key-frame point indices (m,) and their
+    displacements (m, 2) (frame point - key point): all it needs besides the key frame, so
+    a key frame whose joints alone changed is transferred again without matching."""
+    out = np.zeros((len(keyframe.joints), 4))
+    if len(key_points) == 0:
+        return out
+    where = _where(keyframe, key_points)
     fallback = np.median(disp_all, axis=0)
     for j in joint_ids:
         x, y, vis = keyframe.joints[j]
@@ -43,8 +53,12 @@ def transfer(keyframe: Keyframe, pairs: np.ndarray, frame_edges: EdgeSet,
 
 def pair_of_point(keyframe: Keyframe, pairs: np.ndarray) -> np.ndarray:
     """(n,) index into ``pairs`` of each key-frame edge point's correspondence, -1 if none."""
+    return _where(keyframe, pairs[:, 0])
+
+
+def _where(keyframe: Keyframe, key_points: np.ndarray) -> np.ndarray:
     where = np.full(len(keyframe.edges), -1, np.int64)
-    where[pairs[:, 0]] = np.arange(len(pairs))
+    where[key_points] = np.arange(len(key_points))
     return where
 
 
