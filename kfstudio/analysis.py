@@ -302,8 +302,11 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
         ref, _ = reference_keyframe(library.keyframes, library.skeleton)
         quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
     shared = group_settings(library, options)  # a key frame matches as its half's group does
-    keys = [digest(match_digest(k, options, _prune_sides(k, library, options)), quad_digest,
-                   repr(shared[k.half])) for k in library.keyframes]
+    sides = [_prune_sides(k, library, options) for k in library.keyframes]
+    # only pruned key frames depend on the quadrangles
+    pruned = [quads is not None and s is not None for s in sides]
+    keys = [digest(match_digest(k, options, s), quad_digest if p else "", repr(shared[k.half]))
+            for k, s, p in zip(library.keyframes, sides, pruned, strict=True)]
     joint_keys = [keyframe_digest(k, options) for k in library.keyframes]
     pairs: dict[int, list] = {}
     stale: dict[int, np.ndarray] = {}
@@ -313,10 +316,17 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
         if hit is None:
             stale[i] = np.arange(n)
             continue
-        dist[:, i], own[:, i], joints[:, i], j_key, n_edges, old_boxes, old_quads, \
-            pairs[i] = hit
+        d_i, o_i, j_i, j_key, e_i, old_boxes, old_quads, p_i = hit
+        if not _usable(p_i, library.keyframes[i], old_boxes.shape == boxes.shape):
+            stale[i] = np.arange(n)  # a damaged or foreign entry: matched again
+            continue
+        dist[:, i], own[:, i], n_edges, pairs[i] = d_i, o_i, e_i, p_i
+        if j_i.shape == joints[:, i].shape:
+            joints[:, i] = j_i
+        else:  # another skeleton: every frame's joints are transferred again
+            j_key = ""
         moved = (old_boxes != boxes).any(axis=1)
-        if quads is not None:
+        if pruned[i]:
             if old_quads is None or old_quads.shape != quads.shape:
                 moved[:] = True
             else:
@@ -364,6 +374,14 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
             cache.save_keyframe(keys[i], dist[:, i], own[:, i], joints[:, i], joint_keys[i],
                                 n_edges, boxes, quads, pairs[i])
     return FrameResults(dist, own, joints, n_edges), sorted(stale), moved_joints
+
+
+def _usable(pairs: list, k: Keyframe, same_frames: bool) -> bool:
+    """Whether cached correspondences fit the key frame (indices of its points)."""
+    n = len(k.edges)
+    return same_frames and all(p is None or len(p[0]) == 0
+                               or (int(p[0].min()) >= 0 and int(p[0].max()) < n)
+                               for p in pairs)
 
 
 def _prune_sides(k: Keyframe, library: Library, options: PipelineOptions) -> np.ndarray | None:

@@ -99,3 +99,32 @@ def test_every_format_checks_its_header_alike(doc, message):
     else:
         with pytest.raises(ValueError, match=f"^f.json: .*{message}"):
             check_header(doc, "x", 2, "f.json", ValueError)
+
+
+def test_cached_correspondences_round_trip_exactly_and_damage_is_a_miss(tmp_path):
+    from kfstudio.io.cache import ResultCache, pack_pairs, unpack_pairs
+
+    rng = np.random.default_rng(0)
+    pairs = [None, (np.arange(5), rng.integers(-300, 300, (5, 2)).astype(np.float64)),
+             (np.zeros(0, np.int64), np.zeros((0, 2))), (np.array([7, 2]), np.array([[0.5, 1e-9],
+                                                                                     [3.0, -2.0]]))]
+    packed = pack_pairs(pairs)
+    assert packed["pair_disp"].dtype == np.float64  # 1e-9 is not a float32: kept exact
+    assert pack_pairs(pairs[:3])["pair_disp"].dtype == np.float32  # whole pixels: lossless
+    back = unpack_pairs(packed["pair_counts"], packed["pair_keys"], packed["pair_disp"])
+    assert back[0] is None
+    for a, b in zip(pairs[1:], back[1:], strict=True):
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+    assert unpack_pairs(packed["pair_counts"], packed["pair_keys"][:-1],
+                        packed["pair_disp"][:-1]) is None
+    cache = ResultCache(tmp_path, __file__)
+    n = len(pairs)
+    args = (np.zeros(n), np.ones(n), np.zeros((n, 14, 4)), "jkey", np.zeros((n, 2), np.int64),
+            np.zeros((n, 4)), None, pairs)
+    cache.save_keyframe("k", *args)
+    hit = cache.load_keyframe("k", n)
+    assert hit[3] == "jkey" and hit[6] is None and len(hit[7]) == n
+    assert cache.load_keyframe("k", n + 1) is None  # another video length: a miss
+    (cache.dir / "kf-k.npz").write_bytes(b"PK\x03\x04 damaged")
+    assert cache.load_keyframe("k", n) is None

@@ -141,6 +141,39 @@ def test_a_moved_joint_is_transferred_again_without_matching(clip, analysed):
                    cache_dir=clip / "cache").recomputed == (k.name,)
 
 
+def test_a_joint_added_to_the_skeleton_is_transferred_from_the_cached_matches(clip, analysed):
+    """A new skeleton point (placed on every key frame, on the legs) changes no match of the
+    lower body (which is not pruned): those key frames are transferred again on the new
+    skeleton, as a fresh run does; the upper ones are matched again (their pruning depends
+    on the head/body trackers' reference key frame, whose joints changed)."""
+    from dataclasses import replace
+
+    from kfstudio.model import Library, Skeleton
+
+    library, first = analysed
+    sk = library.skeleton
+    n = len(sk.joints)
+    knee = sk.index("r_knee")
+    bigger = Skeleton((*sk.joints, "r_pad"), (*sk.edges, (knee, n)), (*sk.parents, knee),
+                      sk.upper, (*sk.lower, n), (*sk.mirror, n))
+    kfs = []
+    for k in library.keyframes:
+        j = np.vstack([k.joints, k.joints[knee] + (0.0, 4.0, 0.0)])
+        support = (*k.support, k.support[knee] if k.half == "lower" else np.zeros(0, np.int64))
+        kfs.append(replace(k, joints=j, support=support,
+                           patches=None if k.patches is None else
+                           np.concatenate([k.patches, k.patches[knee:knee + 1]])))
+    grown = Library(bigger, tuple(kfs))
+    opts = PipelineOptions()
+    again = analyse(clip / "video.mp4", grown, opts, cache_dir=clip / "cache")
+    assert set(again.recomputed) == set(library.names("upper"))
+    assert set(again.retransferred) == set(library.names("lower"))
+    assert again.results.joints.shape[2] == n + 1
+    fresh = analyse(clip / "video.mp4", grown, opts, workers=2)
+    np.testing.assert_array_equal(again.results.joints, fresh.results.joints)
+    np.testing.assert_array_equal(again.results.joints[:, :, :n], first.results.joints)
+
+
 def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analysed):
     library, first = analysed
     truth = read_truth(clip / "truth.json")

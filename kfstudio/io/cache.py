@@ -139,8 +139,8 @@ class ResultCache:
         p = self.dir / f"{kind}-{key}.npz"
         if not p.exists():
             return None
-        try:
-            with np.load(p, allow_pickle=False) as d:
+        try:  # the file opened here, so that it is closed when np.load fails on it
+            with open(p, "rb") as fh, np.load(fh, allow_pickle=False) as d:
                 return {k: d[k] for k in d.files}
         except Exception:  # BadZipFile, zlib.error, a truncated file: the cache is disposable
             return None
