@@ -2,9 +2,11 @@
 
     .venv/bin/python benchmarks/recognition_rules.py [--workers 2]
 
-Matches (order structure, default options) the sample, the report's three renders, the
-mixed-stroke render (seed 14) and two tuning renders mixing forehands, backhands and serves
-(seeds 31, 32) once with the sample's library, then scores forehand-start detection
+Matches (order structure, default options or ``--own-inlier``) the sample, the report's
+three renders, the mixed-stroke render (seed 14) and two tuning renders mixing forehands,
+backhands and serves (seeds 31, 32) once with the sample's library, and the report's Penn
+stroke sequences (other players' real strokes; with the shared data) with their key
+player's library, then scores forehand-start detection
 (+/- 3 frames, the key frames' own stroke not scored) for several ways of combining the
 stroke's key-frame curves and several prominences. "o" counts other strokes' starts that a
 detection sits on. Pick a rule on the tuning renders only; the others are held out.
@@ -19,13 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from kfstudio.analysis import stroke_keyframes
+from kfstudio.analysis import analyse, stroke_keyframes
 from kfstudio.evaluation import cases as C
 from kfstudio.evaluation.recognition import key_stroke_starts, scored
-from kfstudio.evaluation.tracking import timed_analysis
 from kfstudio.io.library import read_library
+from kfstudio.io.shared import DataMissing
 from kfstudio.track import recognise as R
-from kfstudio.track.pipeline import score_table
+from kfstudio.track.pipeline import PipelineOptions, score_table
 
 TUNING = {31: 1, 32: -1}  # seed: the mixed stroke order, forwards or backwards
 RULES = ("mean", "drop-first", "max", "mean+max", "second-worst")
@@ -45,20 +47,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--save", help="also write the curves and events (pickle) here")
+    parser.add_argument("--own-inlier", type=float, default=None,
+                        help="the order matcher's own cost over inlier pairs only "
+                             "(OrderStructureMatcher.inlier)")
     args = parser.parse_args()
     library = read_library(C.SAMPLE / "library.kfl")
-    idx, offsets = stroke_keyframes(library, library.keyframes[0].name)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         cases = [C.sample_case(work, False), *C.rendered_recognition_cases(work, False)]
+        try:  # real stroke motion of other players (held out; needs the shared data)
+            penn = C.penn_recognition_cases(work, False)
+        except DataMissing:
+            penn = []
         for seed, way in TUNING.items():
             video, truth, _ = C.render(work, f"tune{seed}", seconds=C.MIXED_SECONDS,
                                        seed=seed, strokes=list(C.MIXED_STROKES[::way]))
             cases.append(C.Case(f"tuning {seed}", video, truth, library, "tuning"))
+        options = PipelineOptions(own_inlier=args.own_inlier)
         tables = {}
-        for case in cases:
+        for case in cases + penn:
             print(f"matching {case.name}", flush=True)
-            analysis, _ = timed_analysis(case, str(work / "cache"), args.workers, "order")
+            analysis = analyse(case.video, case.library, options, workers=args.workers,
+                               cache_dir=str(work / "cache"))
             tables[case.name] = ({s: score_table(analysis.results, s) for s in SCORES}, case)
     if args.save:
         with open(args.save, "wb") as f:
@@ -69,6 +79,7 @@ def main() -> None:
                                    for p in PROMINENCES):
         parts = []
         for name, (by_score, case) in tables.items():
+            idx, offsets = stroke_keyframes(case.library, case.library.keyframes[0].name)
             score = rule_score(by_score[score_name], idx, offsets, rule)
             frames = R.find_minima(score, min_separation=R.stroke_length([0, *offsets]),
                                    prominence=prom)

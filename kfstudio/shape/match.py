@@ -160,6 +160,9 @@ class OrderStructureMatcher:
     rho: float | None = None  # frame-side sampling; fast mode's default FAST_RHO
     seed: int = 0
     name: str = "order"
+    # own cost counting only the pairs whose displacement lies within ``inlier`` x the key
+    # frame's height of their median displacement (None: every pair, 1 - mean cosine)
+    inlier: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -211,9 +214,19 @@ class OrderStructureMatcher:
         scores = cosine if self.normalise == "cosine" else normalise_votes(votes, self.normalise)
         return finish_match(
             prepared.edges, edges, scores, self.assignment, self.distance,
-            lambda pairs: 1.0 - float(np.mean(cosine[pairs[:, 0], pairs[:, 1]])), votes,
-            allowed,
+            lambda pairs: self.own_cost(prepared.edges, edges, cosine, pairs), votes, allowed,
         )
+
+    def own_cost(self, a: EdgeSet, b: EdgeSet, cosine: np.ndarray, pairs: np.ndarray) -> float:
+        """1 - mean cosine of the matched pairs' votes, where with ``inlier`` a pair whose
+        displacement is not within inlier x the key frame's height of the median counts 0:
+        topologically alike, geometrically out of place."""
+        cos = cosine[pairs[:, 0], pairs[:, 1]]
+        if self.inlier is None:
+            return 1.0 - float(np.mean(cos))
+        d = b.points[pairs[:, 1]] - a.points[pairs[:, 0]]
+        off = np.hypot(*(d - np.median(d, axis=0)).T)
+        return 1.0 - float(np.sum(cos[off <= self.inlier * shape_height(a)])) / len(cos)
 
     def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
         """Match one frame against several prepared key frames, sharing the frame's H."""

@@ -57,6 +57,7 @@ class PipelineOptions:
     score: str = "residual"  # which score chooses key frames: residual, own or combined
     prune: bool = True  # prune V by the head/body quadrangles (paper 5.2)
     prune_tolerance: float = LocaliseConfig().prune_tolerance
+    own_inlier: float | None = None  # OrderStructureMatcher.inlier: own cost of inliers only
 
     def __post_init__(self) -> None:
         if self.matcher not in MATCHERS:
@@ -66,7 +67,7 @@ class PipelineOptions:
 
     def make_matcher(self):
         if self.matcher == "order":
-            return OrderStructureMatcher(mode=self.mode)
+            return OrderStructureMatcher(mode=self.mode, inlier=self.own_inlier)
         if self.matcher == "chamfer":
             return ChamferMatcher()
         return ShapeContextMatcher()
