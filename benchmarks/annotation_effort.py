@@ -20,8 +20,10 @@ sequence is >= 0.95 and no frame is below 0.8 (or after --rounds rounds).
 
 Prints one line per sequence, then ``clicks ratio kfstudio/interpolation = R`` (the mean
 over sequences of kfstudio's clicks over the better interpolation baseline's) and the same
-against anchored Lucas-Kanade; saves PCK-versus-clicks plots. Target (studio issue):
-R <= 0.33. --quick (short clips, the transfer level, two sequences) is a smoke check.
+against anchored Lucas-Kanade, and the lowest ratio any tool could reach from the shared
+start (the 2 key frames' clicks over the baseline's total); saves PCK-versus-clicks plots.
+Target (studio issue): R <= 0.33. --quick (short clips, the transfer level, two sequences)
+is a smoke check.
 """
 
 from __future__ import annotations
@@ -211,8 +213,12 @@ def main() -> None:
                   f"uniform {say(uniform)}; anchored LK {say(lk)}", flush=True)
     ratio = np.mean([kf.total / min(i.total, u.total) for _, kf, i, u, _ in rows])
     ratio_lk = np.mean([kf.total / lk.total for _, kf, _, _, lk in rows])
+    # both sides pay for the same 2 starting key frames: no tool can need fewer clicks
+    floor = np.mean([kf.clicks[0] / min(i.total, u.total) for _, kf, i, u, _ in rows])
     print(f"clicks ratio kfstudio/interpolation = {ratio:.2f}")
     print(f"clicks ratio kfstudio/anchored LK = {ratio_lk:.2f}")
+    print(f"lowest ratio the shared starting key frames allow (their clicks over the better "
+          f"interpolation baseline's) = {floor:.2f}")
     if args.out:
         import matplotlib
 

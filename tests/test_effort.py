@@ -26,5 +26,7 @@ def test_annotation_effort_quick(tmp_path):
     assert len(seqs) == 2 and all("kfstudio" in s and "anchored LK" in s for s in seqs)
     ratio = re.search(r"clicks ratio kfstudio/interpolation = ([0-9.]+)", out.stdout)
     assert ratio and 0 < float(ratio.group(1)) < 5
+    floor = re.search(r"starting key frames allow .* = ([0-9.]+)", out.stdout)
+    assert floor and 0 < float(floor.group(1)) <= float(ratio.group(1))
     assert (tmp_path / "annotation_effort.png").stat().st_size > 10_000
     assert time.monotonic() - t < 300

@@ -166,3 +166,25 @@ def test_shape_context_match_many_equals_match():
                          strict=True):
         assert one.distance == pytest.approx(many.distance)
         np.testing.assert_array_equal(one.pairs, many.pairs)
+
+
+def test_inlier_own_cost_counts_only_pairs_displaced_like_the_median():
+    rng = np.random.default_rng(3)
+    a, b, _ = pose_pair(rng, 5.0, spacing=7.0)
+    plain = OrderStructureMatcher()
+    m = plain.match(plain.prepare(a), b)
+    cos = normalise_votes(m.votes, "cosine", plain.prepare(a), plain.frame_histogram(
+        b, plain.prepare(a).radius))
+    # every pair an inlier: the plain own cost; none: 1
+    assert OrderStructureMatcher(inlier=1e9).own_cost(a, b, cos, m.pairs) == pytest.approx(
+        m.own_cost)
+    assert OrderStructureMatcher(inlier=-1.0).own_cost(a, b, cos, m.pairs) == 1.0
+    # by hand: pairs whose displacement is farther than 0.1 x height from the median count 0
+    d = b.points[m.pairs[:, 1]] - a.points[m.pairs[:, 0]]
+    off = np.hypot(*(d - np.median(d, axis=0)).T)
+    height = max(np.ptp(a.points, axis=0).max(), 1.0)
+    c = cos[m.pairs[:, 0], m.pairs[:, 1]]
+    want = 1.0 - c[off <= 0.1 * height].sum() / len(c)
+    got = OrderStructureMatcher(inlier=0.1)
+    assert got.match(got.prepare(a), b).own_cost == pytest.approx(want)
+    assert want >= m.own_cost
