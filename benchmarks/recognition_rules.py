@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/recognition_rules.py [--workers 2]
 
-Matches (order structure, default options or ``--own-inlier``) the sample, the report's
+Matches (order structure, default options; ``--own-inlier none`` for the own cost over
+every pair) the sample, the report's
 three renders, the mixed-stroke render (seed 14) and two tuning renders mixing forehands,
 backhands and serves (seeds 31, 32) once with the sample's library, and the report's Penn
 stroke sequences (other players' real strokes; with the shared data) with their key
@@ -26,6 +27,7 @@ from kfstudio.evaluation import cases as C
 from kfstudio.evaluation.recognition import key_stroke_starts, scored
 from kfstudio.io.library import read_library
 from kfstudio.io.shared import DataMissing
+from kfstudio.shape.match import OWN_INLIER
 from kfstudio.track import recognise as R
 from kfstudio.track.pipeline import PipelineOptions, score_table
 
@@ -47,9 +49,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--save", help="also write the curves and events (pickle) here")
-    parser.add_argument("--own-inlier", type=float, default=None,
-                        help="the order matcher's own cost over inlier pairs only "
-                             "(OrderStructureMatcher.inlier)")
+    parser.add_argument("--own-inlier", default=str(OWN_INLIER),
+                        help="the order matcher's own cost over pairs within this x the key "
+                             "frame's height of the median displacement "
+                             "(OrderStructureMatcher.inlier; 'none': every pair)")
     args = parser.parse_args()
     library = read_library(C.SAMPLE / "library.kfl")
     with tempfile.TemporaryDirectory() as tmp:
@@ -63,7 +66,8 @@ def main() -> None:
             video, truth, _ = C.render(work, f"tune{seed}", seconds=C.MIXED_SECONDS,
                                        seed=seed, strokes=list(C.MIXED_STROKES[::way]))
             cases.append(C.Case(f"tuning {seed}", video, truth, library, "tuning"))
-        options = PipelineOptions(own_inlier=args.own_inlier)
+        inlier = None if args.own_inlier.lower() == "none" else float(args.own_inlier)
+        options = PipelineOptions(own_inlier=inlier)
         tables = {}
         for case in cases + penn:
             print(f"matching {case.name}", flush=True)

@@ -171,7 +171,7 @@ def test_shape_context_match_many_equals_match():
 def test_inlier_own_cost_counts_only_pairs_displaced_like_the_median():
     rng = np.random.default_rng(3)
     a, b, _ = pose_pair(rng, 5.0, spacing=7.0)
-    plain = OrderStructureMatcher()
+    plain = OrderStructureMatcher(inlier=None)
     m = plain.match(plain.prepare(a), b)
     cos = normalise_votes(m.votes, "cosine", plain.prepare(a), plain.frame_histogram(
         b, plain.prepare(a).radius))

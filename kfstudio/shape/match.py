@@ -19,6 +19,14 @@ MODES = ("exact", "fast")
 # with FAST_RHO (one-sided sampling keeps a true agreement with probability rho, not rho^2).
 FAST_RADIUS_FRACTION = 0.2
 FAST_RHO = 0.25
+# The own cost counts a matched pair only when its displacement agrees with the median
+# displacement within this x the key frame's height: the joint transfer's agreement
+# tolerance (track.transfer.INLIER), not fitted to any data. Against 1 - mean cosine over
+# every pair [benchmarks/recognition_rules.py, the report's Weizmann tables]: Weizmann jack
+# cycles across actors F1 0.55 -> 0.81, walking steps 0.94 -> 0.97, real Weizmann frames
+# 0.73 -> 1.00; tennis renders unchanged on the held-out ones (mean 0.54 -> 0.54), 0.55 ->
+# 0.59 on the tuning ones.
+OWN_INLIER = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,7 +170,7 @@ class OrderStructureMatcher:
     name: str = "order"
     # own cost counting only the pairs whose displacement lies within ``inlier`` x the key
     # frame's height of their median displacement (None: every pair, 1 - mean cosine)
-    inlier: float | None = None
+    inlier: float | None = OWN_INLIER
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

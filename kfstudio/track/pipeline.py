@@ -12,6 +12,7 @@ import numpy as np
 from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
 from ..shape import ChamferMatcher, NoMatch, OrderStructureMatcher, ShapeContextMatcher
 from ..shape.edges import edges_from_image
+from ..shape.match import OWN_INLIER
 from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
 from .config import LocaliseConfig
@@ -57,7 +58,7 @@ class PipelineOptions:
     score: str = "residual"  # which score chooses key frames: residual, own or combined
     prune: bool = True  # prune V by the head/body quadrangles (paper 5.2)
     prune_tolerance: float = LocaliseConfig().prune_tolerance
-    own_inlier: float | None = None  # OrderStructureMatcher.inlier: own cost of inliers only
+    own_inlier: float | None = OWN_INLIER  # OrderStructureMatcher.inlier (None: all pairs)
 
     def __post_init__(self) -> None:
         if self.matcher not in MATCHERS:
