@@ -506,7 +506,8 @@ def _evidence(score: np.ndarray) -> float:
 
 def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
            score: str = "own", single: bool = False,
-           speeds: tuple[float, float] | None = None) -> dict:
+           speeds: tuple[float, float] | None = None,
+           prominence: float | None = None) -> dict:
     """Detections of the start of the stroke that ``keyframe`` (default: the first) begins.
 
     With ``single`` the paper's rule: minima of that key frame's own curve; otherwise the
@@ -517,7 +518,9 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
     mirror images too (``--mirror``), the stroke or its mirror is chosen per video by the
     better fit (``mirrored`` in the result); naming a mirrored key frame uses it alone.
     ``score`` "own" uses the matcher's own cost, "residual" the translation residual,
-    "combined" both.
+    "combined" both. ``prominence`` (x the score's spread; default 0.6, the single rule's
+    PROMINENCE) is how far a minimum must stand out: 1.5 was better for strokes among long
+    rest (the tennis tuning renders), and much worse for back-to-back cycles (Weizmann).
     """
     names = library.names()
     name = keyframe or next((k.name for k in library.keyframes if not k.mirrored), names[0])
@@ -526,13 +529,15 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
     candidates = [name]
     if not library.get(name).mirrored and f"{name}_mirrored" in names:
         candidates.append(f"{name}_mirrored")
-    opts = {}
+    if prominence is not None and not prominence > 0:
+        raise ValueError(f"prominence must be > 0, got {prominence}")
+    opts = {} if prominence is None else {"prominence": prominence}
     if speeds is not None:
         lo, hi = speeds
         if not 0 < lo <= hi:
             raise ValueError(f"speeds must be 0 < slowest <= fastest, got {speeds}")
-        opts = {"scales": tuple(np.geomspace(1 / hi, 1 / lo, 25)), "slack": SEARCH_SLACK,
-                "normalise": "z", "z_max": Z_MAX_SEARCH}
+        opts.update({"scales": tuple(np.geomspace(1 / hi, 1 / lo, 25)), "slack": SEARCH_SLACK,
+                     "normalise": "z", "z_max": Z_MAX_SEARCH})
     best = None
     for cand in candidates:
         idx, offsets = stroke_keyframes(library, cand)
@@ -540,7 +545,8 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
         if single or len(idx) < 2:
             curve = table[:, col]
             frames = find_minima(curve, min_separation=stroke_length(
-                [library.keyframes[i].frame for i in idx]))
+                [library.keyframes[i].frame for i in idx]),
+                **({} if prominence is None else {"prominence": prominence}))
             found = [{"frame": int(f)} for f in frames]
         else:
             strokes = detect_strokes(table[:, idx], offsets, **opts)

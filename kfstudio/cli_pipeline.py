@@ -218,7 +218,7 @@ def _cmd_detect(args) -> int:
     for path in args.library:
         library, analysis = _analyse(args, read_library(path))
         out = detect(analysis, library, args.keyframe, score=args.score, single=args.single,
-                     speeds=_speeds(args.speeds))
+                     speeds=_speeds(args.speeds), prominence=args.prominence)
         per_library[str(path)] = out
         print(f"{len(out['detections'])} detections of {out['keyframe']} ({path}): "
               + ", ".join(_detection(d) for d in out["detections"]))
@@ -229,6 +229,16 @@ def _cmd_detect(args) -> int:
     write_text_atomic(args.out, json.dumps(result))
     print(f"{len(events)} events -> {args.out}")
     return 0
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"needs a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"needs a finite number > 0, got {text!r}")
+    return value
 
 
 def _speeds(text: str | None):
@@ -403,6 +413,10 @@ def add_pipeline_commands(sub) -> None:
     det.add_argument("--score", default="own", choices=["own", "residual", "combined"],
                      help="own: the matcher's own cost (default); residual: translation "
                           "residual; combined: both, normalised")
+    det.add_argument("--prominence", type=_positive_float, default=None,
+                     help="how far a detection's minimum must stand out, x the score's "
+                          "spread (default 0.6; 1.5 suits strokes among long rest, as in "
+                          "tennis, and loses back-to-back cycles)")
     det.add_argument("--single", action="store_true",
                      help="minima of that key frame's curve alone (the paper's rule)")
     det.add_argument("--out", required=True)

@@ -119,6 +119,14 @@ def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
         d["frame"] + 1 for d in default["detections"]}
     plain = detect(a, lib, "forehand_start_mirrored")
     assert plain["keyframe"] == "forehand_start_mirrored"
+    # a higher prominence keeps the two strokes (they stand out by far more than the noise)
+    # and drops noise minima; an impossible one keeps nothing
+    strict = [d["frame"] for d in detect(a, lib, prominence=1.5)["detections"]]
+    assert len(strict) < len(default["detections"])
+    assert all(any(abs(f - s) <= 1 for f in strict) for s in (100, 400))
+    assert detect(a, lib, prominence=50.0)["detections"] == []
+    with pytest.raises(ValueError, match="prominence"):
+        detect(a, lib, prominence=0.0)
 
 
 def test_events_of_several_libraries_become_one_labelled_list():
