@@ -531,7 +531,8 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
         candidates.append(f"{name}_mirrored")
     if prominence is not None and not prominence > 0:
         raise ValueError(f"prominence must be > 0, got {prominence}")
-    opts = {} if prominence is None else {"prominence": prominence}
+    stand_out = {} if prominence is None else {"prominence": prominence}
+    opts = dict(stand_out)
     if speeds is not None:
         lo, hi = speeds
         if not 0 < lo <= hi:
@@ -545,8 +546,7 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
         if single or len(idx) < 2:
             curve = table[:, col]
             frames = find_minima(curve, min_separation=stroke_length(
-                [library.keyframes[i].frame for i in idx]),
-                **({} if prominence is None else {"prominence": prominence}))
+                [library.keyframes[i].frame for i in idx]), **stand_out)
             found = [{"frame": int(f)} for f in frames]
         else:
             strokes = detect_strokes(table[:, idx], offsets, **opts)

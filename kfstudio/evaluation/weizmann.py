@@ -35,9 +35,9 @@ from .recognition import scored
 MATCHERS = {"order": lambda: OrderStructureMatcher(mode="fast"),
             "shape-context": ShapeContextMatcher, "chamfer": ChamferMatcher}
 # each matcher is scored by its own cost (what ``kfstudio detect`` does by default); order
-# structure also by the paper's translation residual, its better score on these clean,
-# uncluttered shapes (jack 0.86 against 0.55 by its own cost), though not on the tennis
-# renders (benchmarks/recognition_rules.py)
+# structure also by the paper's translation residual, a little better on the jack
+# silhouettes (0.86 against 0.81 by its own cost) but worse on walking, the real frames and
+# the tennis renders (benchmarks/recognition_rules.py)
 RESIDUAL_TOO = ("order",)
 FRAME_CASES = {"quick": (("eli_jack", "eli_jack"), ("ido_walk", "ido_walk")),
                "full": (("eli_jack", "eli_jack"), ("ido_walk", "ido_walk"),
@@ -125,11 +125,11 @@ def _run(key_edges, target_edges, offset, starts, excluded, name, make) -> dict:
     t0 = time.perf_counter()
     own, residual = _curves(make(), key_edges, target_edges)
     ms = 1000.0 * (time.perf_counter() - t0) / len(target_edges)
-    out = {}
-    for label, table in ((name, own), (f"{name} residual", residual)):
-        if label == name or name in RESIDUAL_TOO:
-            out[label] = scored(detect_cycles(table, offset), starts.tolist(), excluded)
-            out[label]["ms_per_frame"] = ms
+    tables = {name: own, **({f"{name} residual": residual} if name in RESIDUAL_TOO else {})}
+    out = {label: scored(detect_cycles(t, offset), starts.tolist(), excluded)
+           for label, t in tables.items()}
+    for row in out.values():
+        row["ms_per_frame"] = ms
     return out
 
 
