@@ -118,6 +118,9 @@ def test_cycle_starts_from_masks():
     assert keyframe_pair(starts) == (20, 30)
     walk = cycle_starts(masks, "walk")  # leg spread maxima: the open pose
     np.testing.assert_array_equal(walk, [10, 30, 50])
+    # a step a frame into the clip, or a frame before its end, is a step (seen on one side)
+    np.testing.assert_array_equal(cycle_starts(masks[9:], "walk"), [1, 21, 41])
+    np.testing.assert_array_equal(cycle_starts(masks[:52], "walk"), [10, 30, 50])
     with pytest.raises(ValueError, match="jack"):
         cycle_starts(masks, "run")
     with pytest.raises(ValueError, match="two cycle starts"):

@@ -10,6 +10,7 @@ from kfstudio.track.recognise import (
     SEARCH_SLACK,
     Z_MAX_SEARCH,
     detect_strokes,
+    find_minima,
     robust_z,
     stroke_score,
 )
@@ -29,6 +30,62 @@ def _curves(starts, durations, n=600, offsets=(0, 10, 20, 30), seed=0):
             t = int(round(s + d * off))
             curves[max(t - 1, 0) : t + 2, k] -= 0.6
     return curves, list(offsets)
+
+
+def _minima_reference(c, sep, prom):
+    """find_minima by its definition: local minima (a flat stretch counts once, at its
+    middle; none at or reaching the first or last frame), the deepest of any closer than
+    ``sep`` kept, then those that rise by prom x (p90 - p10) on both sides: to the highest
+    point before the curve goes below the minimum, or to the curve's maximum where it never
+    does before the video's end (the outside counts as the maximum)."""
+    c = np.asarray(c, float)
+    n, spread = len(c), np.percentile(c, 90) - np.percentile(c, 10)
+    cands, i = [], 1
+    while i < n - 1:
+        j = i
+        while j + 1 < n and c[j + 1] == c[i]:
+            j += 1
+        if c[i - 1] > c[i] and j < n - 1 and c[j + 1] > c[i]:
+            cands.append((i + j) // 2)
+        i = j + 1
+    kept = []
+    for p in sorted(cands, key=lambda p: (c[p], p)):
+        if all(abs(p - q) >= sep for q in kept):
+            kept.append(p)
+    out = []
+    for p in kept:
+        ridges = []
+        for side in (c[:p][::-1], c[p + 1:]):
+            lower = np.flatnonzero(side < c[p])
+            ridges.append(side[: lower[0]].max(initial=c[p]) if len(lower) else c.max())
+        if min(ridges) - c[p] >= prom * spread:
+            out.append(p)
+    return sorted(out)
+
+
+def test_minima_near_the_ends_count_on_the_side_inside_the_video():
+    n = 60
+    c = np.where(np.arange(n) % 2, 1.0, 1.2)  # a ripple (spread 0.2) that never stands out
+    for at in (1, 30, 58):  # a minimum a frame into the video, one inside, one before the end
+        c[at] = 0.0
+    assert find_minima(c, min_separation=5, prominence=2.0).tolist() == [1, 30, 58]
+    # the first and last frames, and a flat stretch that reaches an end, are never minima:
+    # the curve may go on falling outside the video
+    ramp = np.linspace(0.0, 1.0, n)
+    assert find_minima(ramp, min_separation=5).size == 0
+    assert find_minima(ramp[::-1], min_separation=5).size == 0
+    tail = np.r_[np.ones(40), np.full(20, 0.2)]
+    assert find_minima(tail, min_separation=5).size == 0
+
+
+def test_find_minima_agrees_with_its_definition_on_random_curves():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = int(rng.integers(5, 120))
+        c = np.round(np.cumsum(rng.normal(size=n)), 1)  # rounded: flat stretches happen
+        sep, prom = int(rng.integers(1, 15)), float(rng.uniform(0.0, 1.0))
+        assert find_minima(c, min_separation=sep, prominence=prom).tolist() == \
+            _minima_reference(c, sep, prom)
 
 
 def test_strokes_at_any_speed_are_found_with_their_speed():

@@ -3,7 +3,8 @@
 The true starts come from the silhouette masks: the width of the lowest 30% of the mask
 ("leg spread") and of the whole mask. A jumping-jack cycle starts in the closed pose: in
 each run of frames whose leg spread is near its minimum, the frame where the silhouette is
-narrowest. A walking step starts at double support: maxima of the leg spread. A side view
+narrowest. A walking step starts at double support: maxima of the leg spread (a step at
+the clip's ends included: the spread is padded with its minimum). A side view
 silhouette cannot tell the left from the right leg forward, so walking is scored per step
 (half a gait cycle); the key frames cannot tell them apart either.
 
@@ -74,8 +75,11 @@ def cycle_starts(masks: np.ndarray, action: str) -> np.ndarray:
         for a, b in zip(edges[::2], edges[1::2], strict=True):
             starts.append(a + int(np.nanargmin(width[a:b])))
     elif action == "walk":
-        starts, _ = find_peaks(np.nan_to_num(spread, nan=lo), distance=6,
-                               prominence=0.3 * (hi - lo))
+        # padded with the smallest spread: a step at the clip's first or last frames is a
+        # step (find_peaks alone cannot see a peak rise on one side only)
+        padded = np.r_[lo, np.nan_to_num(spread, nan=lo), lo]
+        starts, _ = find_peaks(padded, distance=6, prominence=0.3 * (hi - lo))
+        starts = starts - 1
     else:
         raise ValueError(f"action must be 'jack' or 'walk', got {action!r}")
     starts = np.asarray(starts, np.int64)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import find_peaks
+from scipy.signal import find_peaks, peak_prominences
 
 PROMINENCE = 0.3  # x the curve's spread (90th - 10th percentile)
 
@@ -28,6 +28,14 @@ def find_minima(curve: np.ndarray, *, min_separation: int = 10,
     A minimum must be at least ``min_separation`` frames from a deeper one and rise at least
     ``prominence`` x (p90 - p10 of the curve) above both neighbouring ridges (the
     topographic prominence of scipy.signal.find_peaks on the negated curve).
+
+    At the video's ends only the side inside the video is seen: a minimum near the first or
+    last frame must rise on that side alone (the curve is padded with its maximum, as if
+    nothing matched outside the video), but the first and last frame themselves are never
+    minima (the curve may go on falling outside). Without this a cycle that starts a frame
+    or two into the video, or ends it, could not stand out: on the Weizmann jack silhouettes
+    9 of 28 cycle starts were lost that way (recall 0.68 -> 0.96; the report's Weizmann
+    tables, benchmarks/recognition_rules.py).
     """
     c = finite_curve(curve)
     if len(c) < 3:
@@ -35,8 +43,21 @@ def find_minima(curve: np.ndarray, *, min_separation: int = 10,
     spread = float(np.percentile(c, 90) - np.percentile(c, 10))
     if spread <= 0:
         return np.zeros(0, np.int64)
-    peaks, _ = find_peaks(-c, distance=max(int(min_separation), 1), prominence=prominence * spread)
-    return peaks.astype(np.int64)
+    padded = -np.r_[c.max(), c, c.max()]
+    # every local minimum (padded indices), never at the first or last frame, nor a flat
+    # stretch that reaches either (the curve may go on falling outside the video)
+    peaks, flat = find_peaks(padded, plateau_size=1)
+    peaks = peaks[(flat["left_edges"] > 1) & (flat["right_edges"] < len(c))]
+    # as find_peaks(distance=, prominence=) does it: the deepest of minima closer than
+    # min_separation first, then the prominence of those kept
+    keep = np.zeros(len(peaks), bool)
+    for i in np.argsort(-padded[peaks], kind="stable"):
+        if not np.any(keep & (np.abs(peaks - peaks[i]) < max(int(min_separation), 1))):
+            keep[i] = True
+    peaks = peaks[keep]
+    if len(peaks):
+        peaks = peaks[peak_prominences(padded, peaks)[0] >= prominence * spread]
+    return (peaks - 1).astype(np.int64)
 
 
 def stroke_length(frames: list[int]) -> int:
