@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from kfstudio.cli import main
-from kfstudio.evaluation.recognition import ORACLE, pose_distances, pose_oracle, scored
+from kfstudio.evaluation.recognition import ORACLE, SEVERAL, pose_distances, pose_oracle, scored
 from kfstudio.evaluation.tracking import GIVEN, METHOD_HELP
 from kfstudio.evaluation.weizmann import cycle_starts, keyframe_pair, pool
 from kfstudio.model import EdgeSet, Keyframe, Library, Skeleton
@@ -189,9 +189,12 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
         assert "Penn Action stroke recognition" in res["skipped"]
     for fig in tennis.values():
         assert {"order aligned", "order single", "shape-context aligned",
-                "chamfer aligned", ORACLE} == set(fig["methods"])
+                "chamfer aligned", SEVERAL, ORACLE} == set(fig["methods"])
         for row in fig["methods"].values():
             assert 0 <= row["f1"] <= 1 and row["hits"] <= min(row["found"], row["truth"])
+        for stroke, row in fig["methods"][SEVERAL]["other_strokes"].items():
+            assert stroke in ("backhand", "serve") and row["truth"] > 0
+    assert "with backhand + serve libraries" in (out / "report.md").read_text()
     for part in ("weizmann_frames", "weizmann_silhouettes"):
         got = res["recognition"][part]
         assert ("skipped" in got) == (not shared)

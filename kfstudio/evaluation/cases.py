@@ -40,6 +40,13 @@ PENN_STROKES = (1991, 2141, 1998, 2154, 2007, 2158, 2010)
 PENN_STROKES_QUICK = (1991, 2141, 1998)
 PENN_STROKES_SEED = 41
 PENN_SLOW = 0.5
+# the other strokes' key frames (several libraries at once: every stroke labelled, a
+# backhand claimed by the backhand library, not reported as a forehand): upper-body key
+# frames of a backhand and a serve of a render of this seed (one of the benchmarks' tuning
+# seeds, none of the report's recognition renders), at the forehand key frames' offsets
+# scaled by the stroke's times in the renderer (synth.motion.STROKES)
+STROKE_LIBRARY_SEED = 31
+OTHER_STROKES = ("backhand", "serve")
 POSE2SIM_KEYFRAMES = (0, 1 / 3, 2 / 3, 1)  # x the last frame; the nearest frames with
 # every joint seen are used
 
@@ -148,6 +155,31 @@ def penn_key_library(work: Path) -> Library:
         video, _, _ = render(work, f"penn{PENN_KEY_PLAYER}", motion=f"penn:{PENN_KEY_PLAYER}",
                              seed=3)
     return phase_library(video, folder / "truth.json", folder / "masks.npz")
+
+
+def stroke_libraries(work: Path) -> dict[str, Library]:
+    """A library per stroke of ``OTHER_STROKES`` (key frames named STROKE_start, _backswing,
+    _contact, _follow; upper body), from one render of ``STROKE_LIBRARY_SEED`` playing each
+    once; the key frames' offsets are the sample library's forehand offsets scaled by the
+    stroke's phase times over the forehand's."""
+    from ..synth.motion import STROKES
+
+    sample = read_library(SAMPLE / "library.kfl")
+    upper = [k for k in sample.keyframes if k.half == "upper"]
+    fh_offsets = [k.frame - upper[0].frame for k in upper]
+    fh_times = np.cumsum(STROKES["forehand"][1])[:3]
+    video, truth, masks = render(work, f"strokes{STROKE_LIBRARY_SEED}", seconds=8.0,
+                                 seed=STROKE_LIBRARY_SEED, strokes=list(OTHER_STROKES))
+    out = {}
+    for stroke in OTHER_STROKES:
+        start = int(truth.event_frames(f"{stroke}_start")[0])
+        times = np.cumsum(STROKES[stroke][1])[:3]
+        offsets = [0] + [int(round(o * t / f)) for o, t, f in
+                         zip(fh_offsets[1:], times, fh_times, strict=True)]
+        specs = [(f"{stroke}_{phase}", start + o, "upper") for phase, o in
+                 zip(("start", "backswing", "contact", "follow"), offsets, strict=True)]
+        out[stroke] = library_from_truth(video, video.parent / "truth.json", masks, specs)
+    return out
 
 
 def penn_cases(work: Path, quick: bool) -> list[Case]:

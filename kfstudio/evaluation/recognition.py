@@ -9,9 +9,11 @@ it is trivial).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from ..analysis import Analysis, detect, own_keyframes, stroke_keyframes
+from ..analysis import Analysis, detect, merge_events, own_keyframes, stroke_keyframes
 from ..model import Library
 from ..track.keyframes import half_joints
 from ..track.recognise import detect_strokes, score_detections
@@ -21,6 +23,9 @@ from .tracking import timed_analysis
 TOLERANCE = 3  # frames
 MATCHERS = ("order", "shape-context", "chamfer")
 ORACLE = "oracle: true pose aligned"  # not a method: what the rule reaches on exact joints
+# the case's library with the other strokes' libraries (cases.stroke_libraries), their
+# detections merged into one labelled list (``kfstudio detect --library A --library B``)
+SEVERAL = "order aligned, with backhand + serve libraries"
 
 
 def timed_analyses(case: Case, cache: str, workers: int,
@@ -51,8 +56,45 @@ def key_stroke_starts(case: Case, label: str) -> list[int]:
     return [max(before)] if before else []
 
 
-def detection_figures(case: Case, analyses: dict, label: str = "forehand_start") -> dict:
-    """Figures per method on one case; ``analyses`` from ``timed_analyses``."""
+def stroke_analyses(case: Case, libraries: dict[str, Library], cache: str,
+                    workers: int) -> dict[str, tuple[Library, Analysis, float]]:
+    """(library, Analysis, seconds) of the case with each other stroke's library (order
+    structure, default options)."""
+    out = {}
+    for stroke, library in libraries.items():
+        analysis, seconds = timed_analysis(replace(case, library=library), cache, workers,
+                                           "order")
+        out[stroke] = (library, analysis, seconds)
+    return out
+
+
+def several_libraries_row(case: Case, analysis: Analysis, seconds: float, others: dict,
+                          label: str, events, excluded) -> dict:
+    """The case's stroke detected beside the other strokes' (``stroke_analyses``), one
+    labelled event list (``merge_events``): its figures, and each other stroke's F1 where
+    the case has such events."""
+    per = {"own": detect(analysis, case.library, score="own")}
+    for stroke, (library, a, _) in others.items():
+        per[stroke] = detect(a, library, score="own")
+    merged = merge_events(per)
+    found = [e["frame"] for e in merged if e["library"] == "own"]
+    row = scored(found, events, excluded)
+    total = seconds + sum(s for _, _, s in others.values())
+    row["ms_per_frame"] = 1000.0 * total / case.truth.n_frames
+    row["on_other_events"] = on_other_events(found, case, label)
+    row["other_strokes"] = {}
+    for stroke in others:
+        truth = [int(e) for e in case.truth.event_frames(f"{stroke}_start")]
+        if truth:
+            row["other_strokes"][stroke] = scored(
+                [e["frame"] for e in merged if e["library"] == stroke], truth, [])
+    return row
+
+
+def detection_figures(case: Case, analyses: dict, label: str = "forehand_start",
+                      others: dict | None = None) -> dict:
+    """Figures per method on one case; ``analyses`` from ``timed_analyses``, ``others``
+    (optional) from ``stroke_analyses``."""
     events = [int(e) for e in case.truth.event_frames(label)]
     excluded = key_stroke_starts(case, label)
     n = case.truth.n_frames
@@ -66,6 +108,9 @@ def detection_figures(case: Case, analyses: dict, label: str = "forehand_start")
             row["ms_per_frame"] = 1000.0 * seconds / n
             row["on_other_events"] = on_other_events(found, case, label)
             rows[f"{matcher} {way}"] = row
+    if others:
+        rows[SEVERAL] = several_libraries_row(case, *analyses["order"], others, label, events,
+                                              excluded)
     found = pose_oracle(case.truth.joints, case.library)
     rows[ORACLE] = scored(found, events, excluded)
     rows[ORACLE]["ms_per_frame"] = 0.0

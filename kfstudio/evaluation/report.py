@@ -112,6 +112,19 @@ def recognition_tables(recognition: dict) -> list[str]:
                              _f(r["ms_per_frame"], 0)])
         lines += _table(["sequence", "method", "P", "R", "F1", "hits/found/true",
                          "fired on other events", "ms/frame"], rows)
+        several = [(case, r) for case, fig in tennis.items()
+                   for m, r in fig["methods"].items() if r.get("other_strokes")]
+        if several:
+            lines += ["The row \"with backhand + serve libraries\" detects the case's stroke "
+                      "beside a backhand and a serve library (upper-body key frames from one "
+                      "render of another seed) and merges the three into one labelled event "
+                      "list, as `kfstudio detect --library A --library B ...` does (where two "
+                      "strokes fire within half a stroke, the better score keeps the frame). "
+                      "The other strokes' own figures in that list:", ""]
+            rows = [[case, stroke, _f(o["precision"], 2), _f(o["recall"], 2), _f(o["f1"], 2),
+                     f"{o['hits']}/{o['found']}/{o['truth']}"]
+                    for case, r in several for stroke, o in r["other_strokes"].items()]
+            lines += _table(["sequence", "stroke", "P", "R", "F1", "hits/found/true"], rows)
     frames = recognition.get("weizmann_frames", {})
     lines += ["### Weizmann, real frames (cycle or step starts, +/- 3 frames)", ""]
     if "skipped" in frames:

@@ -13,7 +13,7 @@ from pathlib import Path
 from .. import __version__
 from ..io.shared import DataMissing
 from . import cases as C
-from .recognition import detection_figures, timed_analyses
+from .recognition import detection_figures, stroke_analyses, timed_analyses
 from .regions import weizmann_region_figures
 from .report import write_report
 from .tracking import (
@@ -58,12 +58,17 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         sample = C.sample_case(work, quick)
         analyses = tracked(sample)
         log("recognition on the sample")
-        results["recognition"]["tennis"]["sample"] = detection_figures(
-            sample, timed_analyses(sample, cache, workers, analyses))
+        strokes = C.stroke_libraries(work)
+
+        def recognised(case, done=None):
+            results["recognition"]["tennis"][case.name] = detection_figures(
+                case, timed_analyses(case, cache, workers, done),
+                others=stroke_analyses(case, strokes, cache, workers))
+
+        recognised(sample, analyses)
         for case in C.rendered_recognition_cases(work, quick):
             log(f"recognition on {case.name} ({case.truth.n_frames} frames)")
-            results["recognition"]["tennis"][case.name] = detection_figures(
-                case, timed_analyses(case, cache, workers))
+            recognised(case)
         try:
             for case in C.penn_cases(work, quick):
                 tracked(case)
@@ -72,8 +77,7 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         try:
             for case in C.penn_recognition_cases(work, quick):
                 log(f"recognition on {case.name} ({case.truth.n_frames} frames)")
-                results["recognition"]["tennis"][case.name] = detection_figures(
-                    case, timed_analyses(case, cache, workers))
+                recognised(case)
         except DataMissing as exc:
             results["skipped"]["Penn Action stroke recognition"] = str(exc)
         tracked(C.pose2sim_case(work, quick))
