@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -418,8 +419,10 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         key = digest("fuse", t.joints, t.provenance, analysis.boxes, repr(fusion))
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:
-            hit, _ = fuse_joints(lambda: _frames(analysis.video, "fuse", progress), t.joints,
-                                 t.provenance, analysis.boxes, fusion)
+            passes = (fusion or FusionConfig()).iterations
+            hit, _ = fuse_joints(_frame_runs(analysis.video, len(t.joints), passes, workers,
+                                             "fuse", progress),
+                                 t.joints, t.provenance, analysis.boxes, fusion, workers)
             if cache:
                 cache.save_array("fuse", key, hit.astype(np.float32))
         elif progress:
@@ -481,9 +484,25 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
     return out
 
 
-def _frames(path, stage: str, progress):
-    with open_video(path) as video:
-        yield from _counted(video, stage, progress)
+def _frame_runs(path, n: int, passes: int, runs: int, stage: str, progress):
+    """``frames(start, stop)`` for ``fuse_joints``: each call reads with its own reader
+    (calls run at once in threads); ``progress(stage, done, n)`` moves once from 0 to n
+    over all ``passes`` of ``runs`` runs (a run re-reads the frame where the last ended)."""
+    lock = threading.Lock()
+    read = [0]
+    reads = max(passes, 1) * (n + max(runs, 1) - 1)
+
+    def frames(start: int, stop: int):
+        with open_video(path) as video:
+            for t in range(start, min(stop, len(video))):
+                yield video[t]
+                if progress:
+                    with lock:
+                        read[0] += 1
+                        if read[0] % 10 == 0 or read[0] == reads:
+                            progress(stage, min(n, n * read[0] // reads), n)
+
+    return frames
 
 
 def stroke_keyframes(library: Library, name: str) -> tuple[list[int], list[int]]:

@@ -9,6 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
+from kfstudio.evaluation.cases import SAMPLE
+from kfstudio.io import open_video
 from kfstudio.io.boxes import BoxesFormatError, read_boxes
 from kfstudio.io.truth import Truth
 from kfstudio.model import PROVENANCE
@@ -25,7 +27,12 @@ from kfstudio.track.region import (
     person_to_region,
     to_state,
 )
-from kfstudio.track.temporal import fuse_joints
+from kfstudio.track.temporal import (
+    FusionConfig,
+    fuse_joints,
+    joint_motions,
+    joint_motions_reference,
+)
 
 
 # -- the smoother ---------------------------------------------------------------------------
@@ -174,13 +181,29 @@ def test_fusion_pulls_back_a_misplaced_joint_and_keeps_anchors():
     prov = np.full((n, 1), PROVENANCE.index("matched"), np.uint8)
     prov[0] = prov[-1] = PROVENANCE.index("keyframe")
     joints[0, 0, :2], joints[-1, 0, :2] = centre[0], centre[-1]
-    out, sd = fuse_joints(lambda: iter(frames), joints, prov, truth)
+    out, sd = fuse_joints(lambda a, b: iter(frames[a:b]), joints, prov, truth)
     err = np.hypot(*(out[:, 0, :2] - centre).T)
     assert err[9] < 3.0
     assert err.mean() < 1.5
     np.testing.assert_array_equal(out[[0, -1], 0, :2], centre[[0, -1]])
     assert sd[0, 0] == 0 and sd[10, 0] > 0
     assert np.all((out[:, 0, 3] > 0) & (out[:, 0, 3] <= 1))
+
+
+def test_joint_motions_in_runs_equal_the_one_pass_reference():
+    with open_video(SAMPLE / "video.mp4") as video:
+        frames = [video[t] for t in range(60, 84)]
+    rng = np.random.default_rng(5)
+    points = rng.uniform([100, 60], [380, 330], (len(frames), 14, 2))
+    points[5:9, 3] = [-500.0, -500.0]  # off the image: lost, no motion
+    heights = rng.uniform(150, 250, len(frames))
+    cfg = FusionConfig()
+    ref = joint_motions_reference(iter(frames), points, heights, cfg)
+    assert (ref[1][5:8, 3] == (cfg.lost_sd * heights[5:8]) ** 2).all()
+    for workers in (1, 2, 3, 7):
+        got = joint_motions(lambda a, b: iter(frames[a:b]), points, heights, cfg, workers)
+        np.testing.assert_array_equal(got[0], ref[0])
+        np.testing.assert_array_equal(got[1], ref[1])
 
 
 # -- baselines --------------------------------------------------------------------------------

@@ -16,7 +16,9 @@ smoothed variance: exp(-sd / (``confident_sd`` x box height)).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -67,10 +69,76 @@ def _grey(image: np.ndarray, scale: float) -> np.ndarray:
         if scale < 1 else g
 
 
-def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.ndarray,
-                  config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
+def joint_motions(frames: Callable[[int, int], Iterable[np.ndarray]], points: np.ndarray,
+                  heights: np.ndarray, config: FusionConfig,
+                  workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Measured motion (N-1, J, 2) of ``points`` (N, J, 2) from each frame to the next and
-    its variance (N-1, J) (px^2), from forward-backward LK of each point and its ring."""
+    its variance (N-1, J) (px^2), from forward-backward LK of each point and its ring.
+
+    ``frames(start, stop)`` yields frames start..stop-1. With ``workers`` > 1 the steps are
+    split into that many runs of consecutive frames, measured in threads (OpenCV's decoder
+    and LK release the GIL); every step is measured the same way whatever the split."""
+    n, n_j = points.shape[:2]
+    u = np.zeros((n - 1, n_j, 2))
+    q = np.zeros((n - 1, n_j))
+    if n < 2:
+        return u, q
+    bounds = np.unique(np.linspace(0, n - 1, max(int(workers), 1) + 1).round().astype(int))
+
+    def run(a: int, b: int) -> None:  # the steps a..b-1, from frames a..b
+        prev, scale = None, 1.0
+        for t, image in enumerate(frames(a, b + 1), start=a):
+            if prev is None:
+                scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
+            grey = _grey(image, scale)
+            if prev is not None:
+                u[t - 1], q[t - 1] = _step(prev, grey, points[t - 1], heights[t - 1], scale,
+                                           config)
+            prev = grey
+            if t == b:
+                break
+
+    runs = [(int(a), int(b)) for a, b in pairwise(bounds)]
+    if len(runs) == 1:
+        run(*runs[0])
+    else:
+        with ThreadPoolExecutor(len(runs)) as pool:
+            for f in [pool.submit(run, a, b) for a, b in runs]:
+                f.result()
+    return u, q
+
+
+def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
+          scale: float, config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Motion (J, 2) and its variance (J,) of ``points`` (J, 2) from ``prev`` to ``grey``:
+    the median over the joint and its ring of the points whose round trip holds (at least
+    two), else no motion with the "lost" spread."""
+    n_j = len(points)
+    p0 = (points[:, None, :] + config.ring * height * RING[None]).reshape(-1, 2) * scale
+    p0 = p0.astype(np.float32).reshape(-1, 1, 2)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, grey, p0, None, **LK)
+    p2, st2, _ = cv2.calcOpticalFlowPyrLK(grey, prev, p1, None, **LK)
+    fb = np.hypot(*(p2 - p0).reshape(-1, 2).T) / scale
+    d = (p1 - p0).reshape(n_j, len(RING), 2) / scale
+    ok = ((st1.ravel() > 0) & (st2.ravel() > 0) & np.isfinite(fb)
+          & (fb <= config.fb_max)).reshape(n_j, len(RING))
+    fb = fb.reshape(n_j, len(RING))
+    held = ok.sum(axis=1) >= 2
+    u = np.zeros((n_j, 2))
+    sd = np.full(n_j, config.lost_sd * height)
+    if held.any():
+        with np.errstate(invalid="ignore"):
+            u[held] = np.nanmedian(np.where(ok[held, :, None], d[held], np.nan), axis=1)
+            sd[held] = (config.flow_sd + np.nanmedian(np.where(ok[held], fb[held], np.nan),
+                                                      axis=1)
+                        + config.flow_rel * np.hypot(*u[held].T))
+    return u, sd**2
+
+
+def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
+                            heights: np.ndarray, config: FusionConfig
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """``joint_motions`` in one pass over ``frames``, joint by joint (its check)."""
     n, n_j = points.shape[:2]
     u = np.zeros((n - 1, n_j, 2))
     q = np.zeros((n - 1, n_j))
@@ -105,12 +173,14 @@ def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.
     return u, q
 
 
-def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
+def fuse_joints(frames: Callable[[int, int], Iterable[np.ndarray]], joints: np.ndarray,
                 provenance: np.ndarray, boxes: np.ndarray,
-                config: FusionConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+                config: FusionConfig | None = None,
+                workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Joints (N, J, 4) fused over time, and their smoothed sd (N, J) in px.
 
-    frames: returns a fresh iterator over the video's frames (read ``iterations`` times).
+    frames: ``frames(start, stop)`` yields the video's frames start..stop-1 (all of them
+        are read ``iterations`` times; with ``workers`` > 1 in that many runs at once).
     joints: (N, J, 4) x, y, visible, confidence per frame (matched, key frame or user).
     provenance: (N, J) index into PROVENANCE; key-frame and user joints are anchors and are
         returned as they are.
@@ -137,7 +207,7 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
         return joints.copy(), np.full((n, n_j), np.inf)
     estimate = _filled(joints[:, :, :2], np.isfinite(r[:, ::2]))
     for _ in range(max(config.iterations, 1)):
-        u, q = joint_motions(frames(), estimate, heights, config)
+        u, q = joint_motions(frames, estimate, heights, config, workers)
         mean, var, _ = robust_smooth(y, r, u.reshape(n - 1, 2 * n_j),
                                      np.repeat(q, 2, axis=1), fixed=fixed, groups=2)
         estimate = mean.reshape(n, n_j, 2)
