@@ -495,12 +495,13 @@ def _frame_runs(path, n: int, passes: int, runs: int, stage: str, progress):
     def frames(start: int, stop: int):
         with open_video(path) as video:
             for t in range(start, min(stop, len(video))):
-                yield video[t]
-                if progress:
+                image = video[t]
+                if progress:  # counted when read (a run may stop taking frames after its last)
                     with lock:
                         read[0] += 1
                         if read[0] % 10 == 0 or read[0] == reads:
                             progress(stage, min(n, n * read[0] // reads), n)
+                yield image
 
     return frames
 

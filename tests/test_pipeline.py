@@ -353,15 +353,25 @@ def test_track_stages_are_cached_and_keyed_by_what_changes_them(clip, analysed, 
     library, result = analysed
     cached = replace(result, cache_dir=str(tmp_path / "c"))
 
+    reports = []
+
     def run(analysis, lib=library, **kw):
         totals = {}
-        t = track(analysis, lib, workers=2, progress=lambda s, d, n: totals.__setitem__(s, n),
-                  **kw)
+        reports.clear()
+
+        def note(stage, done, total):
+            totals[stage] = total
+            reports.append((stage, done, total))
+
+        t = track(analysis, lib, workers=2, progress=note, **kw)
         return t, totals
 
     first, totals = run(cached)
     matched = totals["chain"]
     assert matched > 100 and totals["fuse"] == len(first.joints)
+    # the fusion's bar (two passes, two runs of frames in threads) rises once to its end
+    fuse = [d for s, d, _ in reports if s == "fuse"]
+    assert fuse == sorted(fuse) and fuse[-1] == len(first.joints)
     again, totals = run(cached)
     assert totals == {"chain": 0, "fuse": 0}
     np.testing.assert_array_equal(again.joints, first.joints)
