@@ -79,3 +79,32 @@ def test_auto_step_keeps_about_the_target_number_of_points(scale):
     assert 100 <= len(auto) <= 160
     if scale == 1:
         assert len(fixed) < 70  # a fixed step gives too few points on a small figure
+
+
+def test_edge_tracing_and_sampling_equal_their_chain_by_chain_references():
+    from kfstudio.evaluation.cases import SAMPLE
+    from kfstudio.io import open_video
+    from kfstudio.shape import edges as E
+
+    with open_video(SAMPLE / "video.mp4") as video:
+        images = [video[t] for t in (0, 150, 400, 700)]
+    rng = np.random.default_rng(2)
+    images.append(rng.integers(0, 255, (90, 130, 3), np.uint8))  # noise: many short chains
+    images.append(np.zeros((40, 40, 3), np.uint8))  # no edge at all
+    for image in images:
+        for box in (None, (100, 40, 380, 340)):
+            for region in ("whole", "upper", "lower"):
+                got = E.edge_chains(image, box, region=region)
+                want = E.edge_chains_reference(image, box, region=region)
+                assert len(got) == len(want)
+                for a, b in zip(got, want, strict=True):
+                    np.testing.assert_array_equal(a, b)
+                for step in (1, 3, 4):
+                    e, r = E.edges_from_chains(got, step), E.edges_from_chains_reference(want, step)
+                    np.testing.assert_array_equal(e.points, r.points)
+                    np.testing.assert_array_equal(e.angles, r.angles)
+    # chains of one or two pixels (shorter than the smoothing's reach)
+    short = [np.array([[5, 5]]), np.array([[1, 1], [2, 2]]), np.array([[9, 3], [9, 4], [9, 5]])]
+    e, r = E.edges_from_chains(short, 1), E.edges_from_chains_reference(short, 1)
+    np.testing.assert_array_equal(e.points, r.points)
+    np.testing.assert_array_equal(e.angles, r.angles)

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from ..model import EdgeSet
+from ._edge_kernel import unvisited_runs
 
 REGIONS = ("whole", "upper", "lower")
 TANGENT_SIGMA = 2.0  # px along the chain; raw +/-2 px differences quantise tangents (DESIGN 1)
+TANGENT_RADIUS = int(4 * TANGENT_SIGMA + 0.5)  # the smoothing's reach (scipy's default)
 
 
 def region_box(box, region: str = "whole") -> tuple[int, int, int, int]:
@@ -34,7 +38,8 @@ def _chain_samples(chain: np.ndarray, step: int, closed: bool):
         return chain[:0], np.zeros(0)
     mode = "wrap" if closed else "nearest"
     smooth_d = np.stack(
-        [gaussian_filter1d(chain[:, c], TANGENT_SIGMA, order=1, mode=mode) for c in (0, 1)],
+        [gaussian_filter1d(chain[:, c], TANGENT_SIGMA, order=1, mode=mode,
+                           radius=TANGENT_RADIUS) for c in (0, 1)],
         axis=1,
     )
     keep = np.arange(0, len(chain), step)
@@ -42,8 +47,9 @@ def _chain_samples(chain: np.ndarray, step: int, closed: bool):
     return chain[keep], np.mod(np.arctan2(d[:, 1], d[:, 0]), np.pi)
 
 
-def _split_unvisited(contour: np.ndarray, visited: np.ndarray) -> list[np.ndarray]:
-    """Runs of a contour's pixels not yet taken (findContours walks open edges twice)."""
+def _split_unvisited_reference(contour: np.ndarray, visited: np.ndarray) -> list[np.ndarray]:
+    """Runs of a contour's pixels not yet taken (findContours walks open edges twice): the
+    slow check of ``_edge_kernel.unvisited_runs``, one contour at a time."""
     runs, current = [], []
     for x, y in contour:
         if visited[y, x]:
@@ -86,10 +92,30 @@ def edge_chains(image: np.ndarray, box=None, *, region: str = "whole", low: floa
     crop = np.ascontiguousarray(image[y0:y1, x0:x1])
     edge_map = canny_colour(crop, low, high)
     contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return []
+    pixels = np.concatenate([c[:, 0, :] for c in contours]).astype(np.int64)
+    starts = np.cumsum([0] + [len(c) for c in contours])
+    taken, bounds = unvisited_runs(pixels, starts, np.zeros_like(edge_map, dtype=bool))
+    taken += (x0, y0)
+    return [taken[a:b] for a, b in pairwise(bounds) if b - a >= min_chain]
+
+
+def edge_chains_reference(image: np.ndarray, box=None, *, region: str = "whole",
+                          low: float = 60, high: float = 150,
+                          min_chain: int = 8) -> list[np.ndarray]:
+    """``edge_chains`` contour by contour in Python (its check)."""
+    h, w = image.shape[:2]
+    x0, y0, x1, y1 = region_box(box if box is not None else (0, 0, w, h), region)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return []
+    edge_map = canny_colour(np.ascontiguousarray(image[y0:y1, x0:x1]), low, high)
+    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     visited = np.zeros_like(edge_map, dtype=bool)
     chains = []
     for contour in contours:
-        for run in _split_unvisited(contour[:, 0, :], visited):
+        for run in _split_unvisited_reference(contour[:, 0, :], visited):
             if len(run) >= min_chain:
                 chains.append(run + (x0, y0))
     return chains
@@ -101,6 +127,28 @@ def step_for(n_pixels: int, target: int) -> int:
 
 
 def edges_from_chains(chains: list[np.ndarray], step: int) -> EdgeSet:
+    """Every ``step``-th pixel of each chain with its tangent, all chains smoothed in one
+    pass: each is padded with TANGENT_RADIUS copies of its end pixels (what mode "nearest"
+    reads beyond a chain), so every kept value is the one chain-by-chain smoothing gives
+    (``edges_from_chains_reference``)."""
+    chains = [c for c in chains if len(c) >= 2]
+    if not chains:
+        return EdgeSet.empty()
+    r = TANGENT_RADIUS
+    lengths = np.array([len(c) for c in chains])
+    padded = np.concatenate([np.concatenate([np.repeat(c[:1], r, 0), c,
+                                             np.repeat(c[-1:], r, 0)])
+                             for c in chains]).astype(np.float64)
+    d = np.stack([gaussian_filter1d(padded[:, k], TANGENT_SIGMA, order=1, mode="nearest",
+                                    radius=r) for k in (0, 1)], axis=1)
+    first = np.cumsum(np.r_[0, lengths[:-1] + 2 * r]) + r  # each chain's first pixel
+    keep = np.concatenate([f + np.arange(0, m, step) for f, m in zip(first, lengths,
+                                                                     strict=True)])
+    return EdgeSet(padded[keep], np.mod(np.arctan2(d[keep, 1], d[keep, 0]), np.pi))
+
+
+def edges_from_chains_reference(chains: list[np.ndarray], step: int) -> EdgeSet:
+    """``edges_from_chains`` chain by chain (its check)."""
     pts, angs = [], []
     for chain in chains:
         p, a = _chain_samples(chain, step, closed=False)
