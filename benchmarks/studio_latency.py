@@ -7,7 +7,10 @@ skeleton, region, quadrangles and edge points are all drawn), connects Debian's 
 through Playwright at 1600x1000, and presses L (next frame) repeatedly. Each latency runs
 in the browser's own clock from the keydown event to the first animation frame after the
 new frame's image arrived in the client's scene (plus one more frame, so it was drawn).
-The baseline in the same run is the server-side redraw alone (``Studio.redraw``).
+Two baselines in the same run: the server-side redraw alone (``Studio.redraw``), and this
+browser's floor for any scene update - a 4x4 image node changed from the server, timed the
+same way to its drawn frame - which is what a headless chromium rendering WebGL in
+software (no GPU) costs per update, whatever the studio sends.
 Target (the speed issue): 100 ms.
 """
 
@@ -37,6 +40,18 @@ WAIT = """async () => {
   await new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)));
   return performance.now() - t0;
 }"""
+PROBE = """async () => {
+  const tree = window.__viserSceneTree;
+  const data = () => tree.getState()['/probe'].message.props._data;
+  const before = data();
+  const give_up = performance.now() + 5000;
+  const ok = await new Promise(resolve => { const check = () => data() !== before
+      ? resolve(true) : performance.now() > give_up ? resolve(false)
+      : requestAnimationFrame(check); check(); });
+  if (!ok) return -2;
+  await new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)));
+  return Date.now();
+}"""
 LISTEN = """() => window.addEventListener('keydown', () => window.__kfKey &&
   window.__kfKey(performance.now()), true)"""
 
@@ -57,6 +72,8 @@ def main() -> None:
                            project=Path(tmp) / "p", port=0, workers=2, level="transfer")
         try:
             st.run_matcher().join()
+            probe = st.server.scene.add_image("/probe", np.zeros((4, 4, 3), np.uint8), 0.01,
+                                              0.01, format="png", position=(0.0, 0.0, -1.0))
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=chromium,
                                             args=["--no-sandbox", "--disable-gpu"])
@@ -78,6 +95,16 @@ def main() -> None:
                     page.keyboard.press("l")
                     browser_ms.append(float(page.evaluate("() => window.__kfWait")))
                     time.sleep(0.2)
+                floor_ms = []
+                for i in range(args.presses):
+                    page.evaluate(f"() => {{ window.__kfProbe = ({PROBE})(); }}")
+                    time.sleep(0.05)
+                    sent = 1000.0 * time.time()
+                    probe.image = np.full((4, 4, 3), 40 + 5 * (i % 40), np.uint8)
+                    drawn = float(page.evaluate("() => window.__kfProbe"))
+                    if drawn > 0:
+                        floor_ms.append(drawn - sent)
+                    time.sleep(0.2)
                 browser.close()
             server_ms = [1000 * st.redraw() for _ in range(20)]
         finally:
@@ -95,6 +122,10 @@ def main() -> None:
           f"{b.max():.0f} ms")
     print(f"server-side redraw alone: median {np.median(s):.1f} ms; browser / server = "
           f"{np.median(b) / np.median(s):.1f}x")
+    if floor_ms:
+        f = np.array(floor_ms)
+        print(f"this browser's floor, a 4x4 image changed from the server to drawn: median "
+              f"{np.median(f):.0f} ms; frame change / floor = {np.median(b) / np.median(f):.2f}")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -420,9 +419,9 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:
             passes = (fusion or FusionConfig()).iterations
-            hit, _ = fuse_joints(_frame_runs(analysis.video, len(t.joints), passes, workers,
-                                             "fuse", progress),
-                                 t.joints, t.provenance, analysis.boxes, fusion, workers)
+            hit, _ = fuse_joints(_frame_passes(analysis.video, len(t.joints), passes, "fuse",
+                                               progress),
+                                 t.joints, t.provenance, analysis.boxes, fusion)
             if cache:
                 cache.save_array("fuse", key, hit.astype(np.float32))
         elif progress:
@@ -484,23 +483,19 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
     return out
 
 
-def _frame_runs(path, n: int, passes: int, runs: int, stage: str, progress):
-    """``frames(start, stop)`` for ``fuse_joints``: each call reads with its own reader
-    (calls run at once in threads); ``progress(stage, done, n)`` moves once from 0 to n
-    over all ``passes`` of ``runs`` runs (a run re-reads the frame where the last ended)."""
-    lock = threading.Lock()
+def _frame_passes(path, n: int, passes: int, stage: str, progress):
+    """A callable giving a fresh iterator over the video's frames each time (``fuse_joints``
+    reads them ``passes`` times); ``progress(stage, done, n)`` rises once from 0 to n over
+    all the passes."""
     read = [0]
-    reads = max(passes, 1) * (n + max(runs, 1) - 1)
+    reads = max(passes, 1) * n
 
-    def frames(start: int, stop: int):
+    def frames():
         with open_video(path) as video:
-            for t in range(start, min(stop, len(video))):
-                image = video[t]
-                if progress:  # counted when read (a run may stop taking frames after its last)
-                    with lock:
-                        read[0] += 1
-                        if read[0] % 10 == 0 or read[0] == reads:
-                            progress(stage, min(n, n * read[0] // reads), n)
+            for image in video:
+                read[0] += 1  # counted when read (a pass may stop taking frames at its end)
+                if progress and (read[0] % 10 == 0 or read[0] == reads):
+                    progress(stage, min(n, n * read[0] // reads), n)
                 yield image
 
     return frames

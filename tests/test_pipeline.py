@@ -369,7 +369,7 @@ def test_track_stages_are_cached_and_keyed_by_what_changes_them(clip, analysed, 
     first, totals = run(cached)
     matched = totals["chain"]
     assert matched > 100 and totals["fuse"] == len(first.joints)
-    # the fusion's bar (two passes, two runs of frames in threads) rises once to its end
+    # the fusion's bar (two passes over the frames) rises once to its end
     fuse = [d for s, d, _ in reports if s == "fuse"]
     assert fuse == sorted(fuse) and fuse[-1] == len(first.joints)
     again, totals = run(cached)

@@ -181,7 +181,7 @@ def test_fusion_pulls_back_a_misplaced_joint_and_keeps_anchors():
     prov = np.full((n, 1), PROVENANCE.index("matched"), np.uint8)
     prov[0] = prov[-1] = PROVENANCE.index("keyframe")
     joints[0, 0, :2], joints[-1, 0, :2] = centre[0], centre[-1]
-    out, sd = fuse_joints(lambda a, b: iter(frames[a:b]), joints, prov, truth)
+    out, sd = fuse_joints(lambda: iter(frames), joints, prov, truth)
     err = np.hypot(*(out[:, 0, :2] - centre).T)
     assert err[9] < 3.0
     assert err.mean() < 1.5
@@ -190,7 +190,7 @@ def test_fusion_pulls_back_a_misplaced_joint_and_keeps_anchors():
     assert np.all((out[:, 0, 3] > 0) & (out[:, 0, 3] <= 1))
 
 
-def test_joint_motions_in_runs_equal_the_one_pass_reference():
+def test_joint_motions_equal_the_joint_by_joint_reference():
     with open_video(SAMPLE / "video.mp4") as video:
         frames = [video[t] for t in range(60, 84)]
     rng = np.random.default_rng(5)
@@ -200,10 +200,9 @@ def test_joint_motions_in_runs_equal_the_one_pass_reference():
     cfg = FusionConfig()
     ref = joint_motions_reference(iter(frames), points, heights, cfg)
     assert (ref[1][5:8, 3] == (cfg.lost_sd * heights[5:8]) ** 2).all()
-    for workers in (1, 2, 3, 7):
-        got = joint_motions(lambda a, b: iter(frames[a:b]), points, heights, cfg, workers)
-        np.testing.assert_array_equal(got[0], ref[0])
-        np.testing.assert_array_equal(got[1], ref[1])
+    got = joint_motions(iter(frames), points, heights, cfg)
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
 
 
 # -- baselines --------------------------------------------------------------------------------

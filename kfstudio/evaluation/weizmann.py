@@ -36,9 +36,9 @@ from .recognition import scored
 MATCHERS = {"order": lambda: OrderStructureMatcher(mode="fast"),
             "shape-context": ShapeContextMatcher, "chamfer": ChamferMatcher}
 # each matcher is scored by its own cost (what ``kfstudio detect`` does by default); order
-# structure also by the paper's translation residual, a little better on the jack
-# silhouettes (0.86 against 0.81 by its own cost) but worse on walking, the real frames and
-# the tennis renders (benchmarks/recognition_rules.py)
+# structure also by the paper's translation residual, for comparison: worse on the jack
+# silhouettes (0.89 against 0.98 by its own cost), walking, the real frames and the tennis
+# renders (the report; benchmarks/recognition_rules.py)
 RESIDUAL_TOO = ("order",)
 FRAME_CASES = {"quick": (("eli_jack", "eli_jack"), ("ido_walk", "ido_walk")),
                "full": (("eli_jack", "eli_jack"), ("ido_walk", "ido_walk"),

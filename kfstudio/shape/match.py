@@ -25,7 +25,7 @@ FAST_RHO = 0.25
 # every pair [benchmarks/recognition_rules.py, the report's Weizmann tables]: Weizmann jack
 # cycles across actors F1 0.55 -> 0.81, walking steps 0.94 -> 0.97, real Weizmann frames
 # 0.73 -> 1.00; tennis renders unchanged on the held-out ones (mean 0.54 -> 0.54), 0.55 ->
-# 0.59 on the tuning ones.
+# 0.59 on the tuning ones (figures before minima near a clip's ends counted: jack 0.98 since).
 OWN_INLIER = 0.05
 
 

@@ -16,9 +16,7 @@ smoothed variance: exp(-sd / (``confident_sd`` x box height)).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -69,42 +67,28 @@ def _grey(image: np.ndarray, scale: float) -> np.ndarray:
         if scale < 1 else g
 
 
-def joint_motions(frames: Callable[[int, int], Iterable[np.ndarray]], points: np.ndarray,
-                  heights: np.ndarray, config: FusionConfig,
-                  workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.ndarray,
+                  config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
     """Measured motion (N-1, J, 2) of ``points`` (N, J, 2) from each frame to the next and
     its variance (N-1, J) (px^2), from forward-backward LK of each point and its ring.
 
-    ``frames(start, stop)`` yields frames start..stop-1. With ``workers`` > 1 the steps are
-    split into that many runs of consecutive frames, measured in threads (OpenCV's decoder
-    and LK release the GIL); every step is measured the same way whatever the split."""
+    One pass over ``frames``, all joints of a step at once (``joint_motions_reference`` does
+    it joint by joint). Splitting the pass into runs of frames in threads was measured
+    no faster on 2 cores: OpenCV's LK and the decoder already use both
+    [benchmarks/default_speed.py]."""
     n, n_j = points.shape[:2]
     u = np.zeros((n - 1, n_j, 2))
     q = np.zeros((n - 1, n_j))
-    if n < 2:
-        return u, q
-    bounds = np.unique(np.linspace(0, n - 1, max(int(workers), 1) + 1).round().astype(int))
-
-    def run(a: int, b: int) -> None:  # the steps a..b-1, from frames a..b
-        prev, scale = None, 1.0
-        for t, image in enumerate(frames(a, b + 1), start=a):
-            if prev is None:
-                scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
-            grey = _grey(image, scale)
-            if prev is not None:
-                u[t - 1], q[t - 1] = _step(prev, grey, points[t - 1], heights[t - 1], scale,
-                                           config)
-            prev = grey
-            if t == b:
-                break
-
-    runs = [(int(a), int(b)) for a, b in pairwise(bounds)]
-    if len(runs) == 1:
-        run(*runs[0])
-    else:
-        with ThreadPoolExecutor(len(runs)) as pool:
-            for f in [pool.submit(run, a, b) for a, b in runs]:
-                f.result()
+    prev, scale = None, 1.0
+    for t, image in enumerate(frames):
+        if t == 0:
+            scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
+        grey = _grey(image, scale)
+        if prev is not None:
+            u[t - 1], q[t - 1] = _step(prev, grey, points[t - 1], heights[t - 1], scale, config)
+        prev = grey
+        if t == n - 1:
+            break
     return u, q
 
 
@@ -173,14 +157,12 @@ def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
     return u, q
 
 
-def fuse_joints(frames: Callable[[int, int], Iterable[np.ndarray]], joints: np.ndarray,
+def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
                 provenance: np.ndarray, boxes: np.ndarray,
-                config: FusionConfig | None = None,
-                workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                config: FusionConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Joints (N, J, 4) fused over time, and their smoothed sd (N, J) in px.
 
-    frames: ``frames(start, stop)`` yields the video's frames start..stop-1 (all of them
-        are read ``iterations`` times; with ``workers`` > 1 in that many runs at once).
+    frames: returns a fresh iterator over the video's frames (read ``iterations`` times).
     joints: (N, J, 4) x, y, visible, confidence per frame (matched, key frame or user).
     provenance: (N, J) index into PROVENANCE; key-frame and user joints are anchors and are
         returned as they are.
@@ -207,7 +189,7 @@ def fuse_joints(frames: Callable[[int, int], Iterable[np.ndarray]], joints: np.n
         return joints.copy(), np.full((n, n_j), np.inf)
     estimate = _filled(joints[:, :, :2], np.isfinite(r[:, ::2]))
     for _ in range(max(config.iterations, 1)):
-        u, q = joint_motions(frames, estimate, heights, config, workers)
+        u, q = joint_motions(frames(), estimate, heights, config)
         mean, var, _ = robust_smooth(y, r, u.reshape(n - 1, 2 * n_j),
                                      np.repeat(q, 2, axis=1), fixed=fixed, groups=2)
         estimate = mean.reshape(n, n_j, 2)
