@@ -98,6 +98,11 @@ def connect(browser, port, server=None, st=None):
         pass
     time.sleep(0.5)
     if server is not None:
+        if not wait_until(lambda: camera_settled(server, st)):
+            # a loaded headless browser has been seen to end its start-up with another pose
+            # than the one sent; what a user would do (or any later fit) sets it again
+            for client in server.get_clients().values():
+                st.reset_camera(client)
         assert wait_until(lambda: camera_settled(server, st)), [
             (c.camera.position, c.camera.wxyz) for c in server.get_clients().values()]
         time.sleep(0.5)

@@ -49,6 +49,17 @@ def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: 
 
 def _welcome(studio, client) -> None:
     studio.reset_camera(client)
+    first = [True]
+
+    def fit_again(_camera) -> None:
+        # the client's first camera report may carry its own start pose, sent before ours
+        # arrived (seen in a loaded headless browser: the view stayed tilted); fit once
+        # more then, now that its viewport's aspect is known too
+        if first[0]:
+            first[0] = False
+            studio.reset_camera(client)
+
+    client.camera.on_update(fit_again)
     for line in studio.session.recovery:  # what opening the project had to skip
         studio.notify("Project recovered", line, client, color="yellow")
 
