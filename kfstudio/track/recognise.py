@@ -50,10 +50,13 @@ def find_minima(curve: np.ndarray, *, min_separation: int = 10,
     peaks = peaks[(flat["left_edges"] > 1) & (flat["right_edges"] < len(c))]
     # as find_peaks(distance=, prominence=) does it: the deepest of minima closer than
     # min_separation first, then the prominence of those kept
+    sep = max(int(min_separation), 1)
     keep = np.zeros(len(peaks), bool)
+    blocked = np.zeros(len(padded), bool)  # frames closer than sep to a minimum kept
     for i in np.argsort(-padded[peaks], kind="stable"):
-        if not np.any(keep & (np.abs(peaks - peaks[i]) < max(int(min_separation), 1))):
+        if not blocked[peaks[i]]:
             keep[i] = True
+            blocked[max(peaks[i] - sep + 1, 0):peaks[i] + sep] = True
     peaks = peaks[keep]
     if len(peaks):
         peaks = peaks[peak_prominences(padded, peaks)[0] >= prominence * spread]
