@@ -78,26 +78,33 @@ def canny_colour(image: np.ndarray, low: float, high: float) -> np.ndarray:
     return cv2.Canny(gx, gy, low, high, L2gradient=True)
 
 
+def _region_contours(image, box, region, low, high):
+    """Canny edges of the region's crop and their contours (all pixels), with the crop's
+    offset; None when the region is too small."""
+    h, w = image.shape[:2]
+    x0, y0, x1, y1 = region_box(box if box is not None else (0, 0, w, h), region)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return None
+    edge_map = canny_colour(np.ascontiguousarray(image[y0:y1, x0:x1]), low, high)
+    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    return contours, edge_map, (x0, y0)
+
+
 def edge_chains(image: np.ndarray, box=None, *, region: str = "whole", low: float = 60,
                 high: float = 150, min_chain: int = 8) -> list[np.ndarray]:
     """Canny edge pixels inside a region of interest, traced into chains (full-image px).
 
     Each chain is (m, 2) int; every edge pixel belongs to at most one chain.
     """
-    h, w = image.shape[:2]
-    x0, y0, x1, y1 = region_box(box if box is not None else (0, 0, w, h), region)
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-    if x1 - x0 < 3 or y1 - y0 < 3:
+    found = _region_contours(image, box, region, low, high)
+    if found is None or not found[0]:
         return []
-    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
-    edge_map = canny_colour(crop, low, high)
-    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return []
+    contours, edge_map, offset = found
     pixels = np.concatenate([c[:, 0, :] for c in contours]).astype(np.int64)
     starts = np.cumsum([0] + [len(c) for c in contours])
     taken, bounds = unvisited_runs(pixels, starts, np.zeros_like(edge_map, dtype=bool))
-    taken += (x0, y0)
+    taken += offset
     return [taken[a:b] for a, b in pairwise(bounds) if b - a >= min_chain]
 
 
@@ -105,19 +112,16 @@ def edge_chains_reference(image: np.ndarray, box=None, *, region: str = "whole",
                           low: float = 60, high: float = 150,
                           min_chain: int = 8) -> list[np.ndarray]:
     """``edge_chains`` contour by contour in Python (its check)."""
-    h, w = image.shape[:2]
-    x0, y0, x1, y1 = region_box(box if box is not None else (0, 0, w, h), region)
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-    if x1 - x0 < 3 or y1 - y0 < 3:
+    found = _region_contours(image, box, region, low, high)
+    if found is None:
         return []
-    edge_map = canny_colour(np.ascontiguousarray(image[y0:y1, x0:x1]), low, high)
-    contours, _ = cv2.findContours(edge_map, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    contours, edge_map, offset = found
     visited = np.zeros_like(edge_map, dtype=bool)
     chains = []
     for contour in contours:
         for run in _split_unvisited_reference(contour[:, 0, :], visited):
             if len(run) >= min_chain:
-                chains.append(run + (x0, y0))
+                chains.append(run + offset)
     return chains
 
 

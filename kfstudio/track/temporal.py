@@ -76,6 +76,19 @@ def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.
     it joint by joint). Splitting the pass into runs of frames in threads was measured
     no faster on 2 cores: OpenCV's LK and the decoder already use both
     [benchmarks/default_speed.py]."""
+    return _motions(frames, points, heights, config, _step)
+
+
+def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
+                            heights: np.ndarray, config: FusionConfig
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """``joint_motions`` joint by joint (its check)."""
+    return _motions(frames, points, heights, config, _step_reference)
+
+
+def _motions(frames, points, heights, config, step) -> tuple[np.ndarray, np.ndarray]:
+    """One pass over the frames (downscaled to WORK_SIDE), ``step`` on each pair of
+    neighbours."""
     n, n_j = points.shape[:2]
     u = np.zeros((n - 1, n_j, 2))
     q = np.zeros((n - 1, n_j))
@@ -85,18 +98,16 @@ def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.
             scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
         grey = _grey(image, scale)
         if prev is not None:
-            u[t - 1], q[t - 1] = _step(prev, grey, points[t - 1], heights[t - 1], scale, config)
+            u[t - 1], q[t - 1] = step(prev, grey, points[t - 1], heights[t - 1], scale, config)
         prev = grey
         if t == n - 1:
             break
     return u, q
 
 
-def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
-          scale: float, config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Motion (J, 2) and its variance (J,) of ``points`` (J, 2) from ``prev`` to ``grey``:
-    the median over the joint and its ring of the points whose round trip holds (at least
-    two), else no motion with the "lost" spread."""
+def _round_trip(prev, grey, points, height, scale, config):
+    """LK of each joint and its ring forwards and back: displacements (J, R, 2) px, the
+    round-trip error (J, R) px and which points held (J, R)."""
     n_j = len(points)
     p0 = (points[:, None, :] + config.ring * height * RING[None]).reshape(-1, 2) * scale
     p0 = p0.astype(np.float32).reshape(-1, 1, 2)
@@ -106,10 +117,18 @@ def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
     d = (p1 - p0).reshape(n_j, len(RING), 2) / scale
     ok = ((st1.ravel() > 0) & (st2.ravel() > 0) & np.isfinite(fb)
           & (fb <= config.fb_max)).reshape(n_j, len(RING))
-    fb = fb.reshape(n_j, len(RING))
+    return d, fb.reshape(n_j, len(RING)), ok
+
+
+def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
+          scale: float, config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Motion (J, 2) and its variance (J,) of ``points`` (J, 2) from ``prev`` to ``grey``:
+    the median over the joint and its ring of the points whose round trip holds (at least
+    two), else no motion with the "lost" spread."""
+    d, fb, ok = _round_trip(prev, grey, points, height, scale, config)
     held = ok.sum(axis=1) >= 2
-    u = np.zeros((n_j, 2))
-    sd = np.full(n_j, config.lost_sd * height)
+    u = np.zeros((len(points), 2))
+    sd = np.full(len(points), config.lost_sd * height)
     if held.any():
         with np.errstate(invalid="ignore"):
             u[held] = np.nanmedian(np.where(ok[held, :, None], d[held], np.nan), axis=1)
@@ -119,41 +138,18 @@ def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
     return u, sd**2
 
 
-def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
-                            heights: np.ndarray, config: FusionConfig
-                            ) -> tuple[np.ndarray, np.ndarray]:
-    """``joint_motions`` in one pass over ``frames``, joint by joint (its check)."""
-    n, n_j = points.shape[:2]
-    u = np.zeros((n - 1, n_j, 2))
-    q = np.zeros((n - 1, n_j))
-    prev, scale = None, 1.0
-    for t, image in enumerate(frames):
-        if t == 0:
-            scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
-        grey = _grey(image, scale)
-        if prev is not None:
-            s = t - 1
-            r = config.ring * heights[s]
-            p0 = (points[s][:, None, :] + r * RING[None]).reshape(-1, 2) * scale
-            p0 = p0.astype(np.float32).reshape(-1, 1, 2)
-            p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, grey, p0, None, **LK)
-            p2, st2, _ = cv2.calcOpticalFlowPyrLK(grey, prev, p1, None, **LK)
-            fb = np.hypot(*(p2 - p0).reshape(-1, 2).T) / scale
-            d = (p1 - p0).reshape(n_j, len(RING), 2) / scale
-            ok = ((st1.ravel() > 0) & (st2.ravel() > 0) & np.isfinite(fb)
-                  & (fb <= config.fb_max)).reshape(n_j, len(RING))
-            fb = fb.reshape(n_j, len(RING))
-            for j in range(n_j):
-                if ok[j].sum() >= 2:
-                    u[s, j] = np.median(d[j, ok[j]], axis=0)
-                    sd = (config.flow_sd + np.median(fb[j, ok[j]])
-                          + config.flow_rel * np.hypot(*u[s, j]))
-                else:
-                    sd = config.lost_sd * heights[s]
-                q[s, j] = sd**2
-        prev = grey
-        if t == n - 1:
-            break
+def _step_reference(prev, grey, points, height, scale, config):
+    """``_step`` joint by joint."""
+    d, fb, ok = _round_trip(prev, grey, points, height, scale, config)
+    u = np.zeros((len(points), 2))
+    q = np.zeros(len(points))
+    for j in range(len(points)):
+        if ok[j].sum() >= 2:
+            u[j] = np.median(d[j, ok[j]], axis=0)
+            sd = config.flow_sd + np.median(fb[j, ok[j]]) + config.flow_rel * np.hypot(*u[j])
+        else:
+            sd = config.lost_sd * height
+        q[j] = sd**2
     return u, q
 
 
