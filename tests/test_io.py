@@ -128,3 +128,33 @@ def test_cached_correspondences_round_trip_exactly_and_damage_is_a_miss(tmp_path
     assert cache.load_keyframe("k", n + 1) is None  # another video length: a miss
     (cache.dir / "kf-k.npz").write_bytes(b"PK\x03\x04 damaged")
     assert cache.load_keyframe("k", n) is None
+
+
+def test_the_subject_is_followed_past_a_bystander_and_a_split_detection():
+    from kfstudio.io.shared import follow_person
+
+    rng = np.random.default_rng(3)
+    base = rng.uniform(0, 100, (25, 2))
+
+    def person(shift, conf, joints=slice(None)):
+        k = np.zeros((25, 3))
+        k[:, :2] = base + shift
+        k[joints, 2] = conf
+        return k
+
+    bystander = person((900.0, 0.0), 0.5)
+    frames = [
+        [person((0.0, 0.0), 0.7), bystander],
+        [bystander, person((3.0, 1.0), 0.4)],                       # bystander more confident
+        [],                                                         # nobody detected
+        [person((6.0, 2.0), 0.6, slice(0, 12)), bystander,          # the subject split in two
+         person((6.0, 2.0), 0.6, slice(12, 25))],
+    ]
+    out = follow_person(frames)
+    assert out[2] is None
+    np.testing.assert_array_equal(out[0], frames[0][0])
+    np.testing.assert_array_equal(out[1], frames[1][1])
+    assert (out[3][:, 2] == 0.6).all()  # every joint from one of the subject's halves
+    np.testing.assert_allclose(out[3][:, :2], base + (6.0, 2.0))
+    # choosing by confidence alone would have taken the bystander in frame 1
+    assert max(frames[1], key=lambda p: p[:, 2].mean()) is bystander

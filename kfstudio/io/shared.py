@@ -111,12 +111,55 @@ def pose2sim_video(cam: int = 1) -> Path:
     return path
 
 
+def follow_person(frames: list[list[np.ndarray]], min_confidence: float = MIN_CONFIDENCE,
+                  gate: float = 0.25) -> list[np.ndarray | None]:
+    """The subject's keypoints (K, 3) in each frame (None where nobody is).
+
+    ``frames``: per frame, each detected person's keypoints (K, 3) as x, y, confidence.
+    The subject starts as the person with the highest mean confidence in the first frame
+    anyone is seen. In later frames it is every detection near where the subject was last
+    seen - the median distance of the joints both saw confidently within ``gate`` x the
+    subject's extent, or else the nearest detection - each joint from the most confident of
+    them: a bystander detected more confidently for a frame is not taken for the subject,
+    and a subject the detector split in two (upper and lower body as two people) is joined
+    again. Both happen in the Pose2Sim demo's cam01 at frame 37, where choosing by
+    confidence alone jumped to the bystander and back."""
+    out: list[np.ndarray | None] = []
+    last = None
+    for people in frames:
+        if not people:
+            out.append(None)
+            continue
+        if last is None:
+            subject = max(people, key=lambda p: float(p[:, 2].mean()))
+        else:
+            seen = last[last[:, 2] >= min_confidence, :2]
+            extent = float(np.ptp(seen, axis=0).max()) if len(seen) >= 2 else 0.0
+            offsets = [_offset(p, last, min_confidence) for p in people]
+            near = [p for p, o in zip(people, offsets, strict=True) if o <= gate * extent]
+            if not near:
+                near = [people[int(np.argmin(offsets))]]
+            stack = np.stack(near)  # (people, K, 3)
+            subject = stack[np.argmax(stack[:, :, 2], axis=0), np.arange(stack.shape[1])]
+        out.append(subject)
+        last = np.where((subject[:, 2] >= min_confidence)[:, None], subject,
+                        last if last is not None else subject)
+    return out
+
+
+def _offset(person: np.ndarray, last: np.ndarray, min_confidence: float) -> float:
+    both = (person[:, 2] >= min_confidence) & (last[:, 2] >= min_confidence)
+    if not both.any():
+        return float("inf")
+    return float(np.median(np.hypot(*(person[both, :2] - last[both, :2]).T)))
+
+
 def read_pose2sim_keypoints(cam: int, fps: float, size: tuple[int, int],
                             scale: float = 1.0) -> Truth:
     """OpenPose BODY_25B keypoints of one camera as a Truth marked as an estimator's output.
 
-    Per frame the person with the highest mean confidence is kept (a bystander is visible in
-    cam01 and cam02); joints under MIN_CONFIDENCE get v = 0.
+    The subject is followed from frame to frame (``follow_person``: a bystander is visible
+    in cam01 and cam02); joints under MIN_CONFIDENCE get v = 0.
     """
     folder = shared_data_dir() / "pose2sim" / "pose_openpose_body25b"
     cam_dirs = sorted(folder.glob(f"cam{cam}_json")) or sorted(folder.glob(f"cam{cam:02d}*"))
@@ -126,12 +169,12 @@ def read_pose2sim_keypoints(cam: int, fps: float, size: tuple[int, int],
     skeleton = Skeleton.person()
     idx = [BODY25B.index(POSE2SIM_MAP[name]) for name in skeleton.joints]
     joints = np.zeros((len(files), len(idx), 3))
-    for f, path in enumerate(files):
-        people = json.loads(path.read_text())["people"]
-        if not people:
+    frames = [[np.asarray(p["pose_keypoints_2d"], float).reshape(-1, 3)
+               for p in json.loads(path.read_text())["people"]] for path in files]
+    for f, subject in enumerate(follow_person(frames)):
+        if subject is None:
             continue
-        kps = [np.asarray(p["pose_keypoints_2d"], float).reshape(-1, 3) for p in people]
-        best = max(kps, key=lambda k: k[:, 2].mean())[idx]
+        best = subject[idx]
         joints[f, :, :2] = best[:, :2] * scale
         joints[f, :, 2] = np.where(best[:, 2] >= MIN_CONFIDENCE, 2, 0)
     boxes = np.zeros((len(files), 4))
