@@ -25,22 +25,21 @@ from kfstudio.evaluation.cases import trimmed
 from kfstudio.io.library import read_library
 from kfstudio.model import Library
 from kfstudio.track.pipeline import PipelineOptions
+from stage_clock import StageClock
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
 
 
-def run(video, library, cache, workers, level="full") -> tuple[float, dict]:
-    totals: dict[str, int] = {}
-
-    def note(stage, done, total):
-        totals[stage] = total
-
-    t0 = time.perf_counter()
+def run(video, library, cache, workers, level="full") -> tuple[float, dict, dict]:
+    clock = StageClock()
+    t0 = clock.mark = time.perf_counter()
     a = analyse(video, library, PipelineOptions(prune=level != "transfer"), workers=workers,
-                cache_dir=cache, progress=note)
-    track(a, library, level=level, workers=workers, progress=note)
-    return time.perf_counter() - t0, {**totals, "key frames matched": len(a.recomputed),
-                                      "transferred again": len(a.retransferred)}
+                cache_dir=cache, progress=clock)
+    clock.mark = time.perf_counter()
+    track(a, library, level=level, workers=workers, progress=clock)
+    return (time.perf_counter() - t0,
+            {**clock.totals, "key frames matched": len(a.recomputed),
+             "transferred again": len(a.retransferred)}, clock.seconds())
 
 
 def main() -> None:
@@ -69,23 +68,25 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         video, _ = trimmed(SAMPLE, Path(tmp) / "clip", args.frames)
         cache = Path(tmp) / "cache"
-        cold, c_tot = run(video, library, cache, args.workers)
-        again, a_tot = run(video, library, cache, args.workers)
-        edit, e_tot = run(video, edited, cache, args.workers)
-        back, b_tot = run(video, library, cache, args.workers)
-        joint, j_tot = run(video, one_joint, cache, args.workers)
+        cold, c_tot, c_sec = run(video, library, cache, args.workers)
+        again, a_tot, a_sec = run(video, library, cache, args.workers)
+        edit, e_tot, e_sec = run(video, edited, cache, args.workers)
+        back, b_tot, b_sec = run(video, library, cache, args.workers)
+        joint, j_tot, j_sec = run(video, one_joint, cache, args.workers)
         run(video, library, cache, args.workers)
-        level, l_tot = run(video, library, cache, args.workers, level="chain")
+        level, l_tot, l_sec = run(video, library, cache, args.workers, level="chain")
         size = sum(p.stat().st_size for p in cache.rglob("*") if p.is_file())
     print(f"{args.frames} frames of the sample, {args.workers} workers, default level (full)")
-    for label, secs, tot in (("cold", cold, c_tot), ("cached, nothing edited", again, a_tot),
-                             (f"one key frame edited ({kf.name})", edit, e_tot),
-                             ("edit undone", back, b_tot),
-                             ("one joint moved (r_wrist, 8 px)", joint, j_tot),
-                             ("level full -> chain", level, l_tot)):
+    for label, secs, tot, sec in (
+            ("cold", cold, c_tot, c_sec), ("cached, nothing edited", again, a_tot, a_sec),
+            (f"one key frame edited ({kf.name})", edit, e_tot, e_sec),
+            ("edit undone", back, b_tot, b_sec),
+            ("one joint moved (r_wrist, 8 px)", joint, j_tot, j_sec),
+            ("level full -> chain", level, l_tot, l_sec)):
         parts = ", ".join(f"{s} {n}" for s, n in tot.items())
+        stages = ", ".join(f"{s} {t:.1f}" for s, t in sec.items())
         print(f"  {label:34s} {secs:7.1f} s  ratio to cold {secs / cold:5.3f}  (frames "
-              f"recomputed: {parts})")
+              f"recomputed: {parts}; seconds per stage: {stages})")
     print(f"  cache on disk: {size / 2**20:.1f} MiB")
 
 

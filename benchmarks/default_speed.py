@@ -23,23 +23,9 @@ from kfstudio.io import open_video, read_truth
 from kfstudio.io.library import read_library
 from kfstudio.track.baselines import lucas_kanade
 from kfstudio.track.pipeline import PipelineOptions
+from stage_clock import StageClock
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
-
-
-class StageClock:
-    """Seconds between the first and last report of each stage."""
-
-    def __init__(self) -> None:
-        self.start: dict[str, float] = {}
-        self.end: dict[str, float] = {}
-        self.mark = time.perf_counter()
-
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if stage not in self.start:
-            self.start[stage] = self.mark  # the stage began when the one before ended
-        self.end[stage] = self.mark = now
 
 
 def main() -> None:

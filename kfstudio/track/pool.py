@@ -3,13 +3,26 @@ picklable factory, so this package never opens files itself) and runs chunks of 
 
 spawn, not fork: forking a process that runs threads (the histogram kernel's pool, a Dask
 client, the studio's server) can deadlock the children.
+
+The pool outlives a job: starting a spawned worker (the interpreter, numpy, OpenCV, numba's
+cached kernels) costs 1.5-3 s on 2 cores, which every stage of every run paid before
+(matching, then the chain pass; in the studio, every re-run after an edit). A job is
+told to a worker once: what it needs (the reader's factory and the job's init) is pickled
+once into a file in the temporary folder, and a worker reads it with its first chunk of
+that job. A pool whose job was cancelled is stopped and a fresh one starts next time.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import multiprocessing
+import os
+import pickle
 import sys
+import tempfile
+import threading
+import uuid
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
@@ -22,6 +35,10 @@ MEMORY_BUDGET = 1 << 30
 MAIN_BASE, MAIN_FRAMES = 200 << 20, 20
 WORKER_BASE, WORKER_FRAMES = 180 << 20, 10
 
+_SHARED: dict = {}  # "pool": the live ProcessPoolExecutor, "workers": its size
+_SHARED_LOCK = threading.Lock()
+_BUSY = threading.Lock()  # one job at a time uses the shared pool; others get their own
+
 
 def memory_workers(workers: int, size: tuple[int, int], budget: int = MEMORY_BUDGET) -> int:
     """How many of ``workers`` fit in ``budget`` bytes for frames of ``size`` (W, H)."""
@@ -32,7 +49,11 @@ def memory_workers(workers: int, size: tuple[int, int], budget: int = MEMORY_BUD
 
 
 def _init(open_frames: Callable, init: Callable | None, init_args: tuple) -> None:
+    old = WORKER.get("frames")
     WORKER.clear()
+    close = getattr(old, "close", None)
+    if close is not None:
+        close()
     WORKER["frames"] = open_frames()
     if init is not None:
         init(WORKER, *init_args)
@@ -45,7 +66,8 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
     finishes (an exception it raises cancels the pending chunks).
 
     open_frames: returns a random-access reader of the video's frames (reader[t]).
-    init: ``init(WORKER, *init_args)`` once per process (e.g. prepare the key frames).
+    init: ``init(WORKER, *init_args)`` once per process and job (e.g. prepare the key
+    frames).
     """
     out = []
     if workers <= 1:
@@ -55,12 +77,15 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
             if done:
                 done(i, out[-1])
         return out
-    ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
-                               initargs=(open_frames, init, init_args))
+    shared = _BUSY.acquire(blocking=False)  # a second concurrent job starts its own pool
+    pool = _shared_pool(workers) if shared else _new_pool(workers)
+    fd, job = tempfile.mkstemp(prefix="kfstudio-job-", suffix=".pickle")
     try:
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump((open_frames, init, init_args), f, protocol=pickle.HIGHEST_PROTOCOL)
+        token = uuid.uuid4().hex
         with _main_not_rerun():
-            futures = [pool.submit(_call, fn, c) for c in chunks]
+            futures = [pool.submit(_call, token, job, fn, c) for c in chunks]
         for i, fut in enumerate(futures):
             out.append(fut.result())
             if done:
@@ -69,9 +94,55 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
         # cancelled (done raised), interrupted or failed: stop the workers now rather than
         # wait for the chunks they are running (which can take many seconds)
         _stop(pool)
+        if shared:
+            _forget(pool)
         raise
-    pool.shutdown(wait=True)
+    finally:
+        with contextlib.suppress(OSError):
+            os.remove(job)
+        if shared:
+            _BUSY.release()
+    if not shared:
+        pool.shutdown(wait=True)
     return out
+
+
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _shared_pool(workers: int) -> ProcessPoolExecutor:
+    """The process-wide pool of ``workers`` processes (a fresh one if the size differs or
+    the last one broke)."""
+    with _SHARED_LOCK:
+        pool = _SHARED.get("pool")
+        if pool is not None and (_SHARED["workers"] != workers or _broken(pool)):
+            pool.shutdown(wait=False, cancel_futures=True)
+            pool = None
+        if pool is None:
+            pool = _new_pool(workers)
+            _SHARED.update(pool=pool, workers=workers)
+        return pool
+
+
+def _broken(pool: ProcessPoolExecutor) -> bool:
+    return bool(getattr(pool, "_broken", False)) or bool(getattr(pool, "_shutdown_thread", False))
+
+
+def _forget(pool: ProcessPoolExecutor) -> None:
+    with _SHARED_LOCK:
+        if _SHARED.get("pool") is pool:
+            _SHARED.clear()
+
+
+@atexit.register
+def shutdown_pool() -> None:
+    """Stop the shared pool's workers (at exit; tests and long-lived callers may call it)."""
+    with _SHARED_LOCK:
+        pool = _SHARED.pop("pool", None)
+        _SHARED.clear()
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -107,5 +178,10 @@ def _main_not_rerun():
         main.__file__ = path
 
 
-def _call(fn: Callable, chunk: tuple):
+def _call(token: str, job: str, fn: Callable, chunk: tuple):
+    if WORKER.get("job") != token:  # this worker's first chunk of the job
+        with open(job, "rb") as f:
+            open_frames, init, init_args = pickle.load(f)
+        _init(open_frames, init, init_args)
+        WORKER["job"] = token
     return fn(WORKER, *chunk)
