@@ -275,7 +275,7 @@ def test_bad_parameters():
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_listed_csr_kernel_equals_the_numpy_form(seed):
+def test_listed_csc_kernel_equals_the_numpy_form(seed):
     from kfstudio.shape import histogram as hist_mod
 
     rng = np.random.default_rng(200 + seed)
@@ -292,8 +292,7 @@ def test_listed_csr_kernel_equals_the_numpy_form(seed):
     np.testing.assert_array_equal(c1[order], c2)
     cols = (order[:, None] * 4 + np.arange(4)).ravel()
     np.testing.assert_array_equal(h1.toarray()[:, cols], h2.toarray())
-    np.testing.assert_array_equal(h1.indptr, h2.indptr)
-    assert h1.shape == h2.shape
+    assert h1.nnz == h2.nnz and h1.shape == h2.shape
 
 
 def test_code_lookup_equals_intersect1d():

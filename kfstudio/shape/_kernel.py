@@ -357,46 +357,49 @@ def _flush_row(counts, buf, x, row_index, count):
 
 
 @njit(cache=True, nogil=True)
-def sparse_votes(a_ptr, a_rows, a_vals, n_a, to_a, b_ptr, b_cols, b_vals):
-    """V^T (n_b, n_a) float64 from H_A by column (CSC: a_ptr, a_rows, a_vals) and H_B by row
-    (CSR: b_ptr, b_cols, b_vals); ``to_a[t]`` is the type index in A of B's type t, or -1.
+def sparse_votes(a_ptr, a_rows, a_vals, n_a, to_a, b_ptr, b_rows, b_vals, n_b):
+    """V^T (n_b, n_a) float64 from H_A and H_B both by column (CSC: ptr, rows, vals);
+    ``to_a[t]`` is the type index in A of B's type t, or -1.
 
-    V[a, b] = sum over (type, position) of H_A[a, .] H_B[b, .]: every stored count of B meets
-    the counts of A's column of the same type and position (sums of integers: exact)."""
-    n_b = len(b_ptr) - 1
+    V[a, b] = sum over (type, position) of H_A[a, .] H_B[b, .]: type by type, every stored
+    count of B's column meets the counts of A's column of the same type and position (sums
+    of integers: exact in any order). A type A lacks costs one lookup, not one per count."""
     out = np.zeros((n_b, n_a), np.float64)
-    for b in range(n_b):
-        row = out[b]
-        for e in range(b_ptr[b], b_ptr[b + 1]):
-            col = b_cols[e]
-            t = to_a[col >> 2]
-            if t < 0:
+    for c in range(len(to_a)):
+        t = to_a[c]
+        if t < 0:
+            continue
+        for r in range(4):
+            lo, hi = a_ptr[4 * t + r], a_ptr[4 * t + r + 1]
+            if lo == hi:
                 continue
-            ca = 4 * t + (col & 3)
-            v = b_vals[e]
-            for f in range(a_ptr[ca], a_ptr[ca + 1]):
-                row[a_rows[f]] += a_vals[f] * v
+            for e in range(b_ptr[4 * c + r], b_ptr[4 * c + r + 1]):
+                row = out[b_rows[e]]
+                v = b_vals[e]
+                for f in range(lo, hi):
+                    row[a_rows[f]] += a_vals[f] * v
     return out
 
 
 @njit(cache=True, nogil=True)
-def listed_csr(sub_codes, labels, n):
-    """H in CSR form from listed subsets (code (k,), point of each canonical position
-    (k, 4)): (distinct codes (m,) in first-seen order, indptr (n + 1,), indices, data),
-    column 4 c + r for code index c and position r, duplicates summed (one stored value
-    per row and column; columns in first-seen order within a row, not sorted).
+def listed_csc(sub_codes, labels, n):
+    """H in CSC form from listed subsets (code (k,), point of each canonical position
+    (k, 4)): (distinct codes (m,) in first-seen order, indptr (4 m + 1,), row indices,
+    data), column 4 c + r for code index c and position r, duplicates summed (one stored
+    value per row and column; rows in first-seen order within a column, not sorted).
 
-    No sort: codes get their column from a hash table, entries are bucketed by row, and a
-    row's repeated columns are found through a per-column mark."""
+    No sort: codes get their column from a hash table, entries are bucketed by column, and
+    a column's repeated rows are found through a per-row mark (n entries: it stays in
+    the fastest cache, where a per-column mark of the CSR form did not)."""
     k = len(sub_codes)
     bits = 12
     while (1 << bits) < 2 * k + 2:
         bits += 1
     mask = (1 << bits) - 1
     keys = np.full(1 << bits, -1, np.int64)
-    vals = np.zeros(1 << bits, np.int64)
+    vals = np.zeros(1 << bits, np.int32)
     codes = np.empty(k, np.int64)
-    col_of = np.empty(k, np.int64)
+    col_of = np.empty(k, np.int32)
     m = 0
     for s in range(k):
         code = sub_codes[s]
@@ -409,39 +412,39 @@ def listed_csr(sub_codes, labels, n):
             codes[m] = code
             m += 1
         col_of[s] = vals[h]
-    # bucket the 4 k (row, column) entries by row
-    ptr = np.zeros(n + 1, np.int64)
+    # bucket the 4 k (column, row) entries by column
+    ptr = np.zeros(4 * m + 1, np.int64)
     for s in range(k):
         for r in range(4):
-            ptr[labels[s, r] + 1] += 1
-    for row in range(n):
-        ptr[row + 1] += ptr[row]
-    cols = np.empty(4 * k, np.int64)
+            ptr[4 * col_of[s] + r + 1] += 1
+    for c in range(4 * m):
+        ptr[c + 1] += ptr[c]
+    rows = np.empty(4 * k, np.int32)
     fill = ptr[:-1].copy()
     for s in range(k):
         for r in range(4):
-            row = labels[s, r]
-            cols[fill[row]] = 4 * col_of[s] + r
-            fill[row] += 1
-    # per row: one stored value per column, counted
-    mark = np.full(4 * m, -1, np.int64)
-    where = np.empty(4 * m, np.int64)
-    indptr = np.zeros(n + 1, np.int32)
+            c = 4 * col_of[s] + r
+            rows[fill[c]] = labels[s, r]
+            fill[c] += 1
+    # per column: one stored value per row, counted
+    mark = np.full(n, -1, np.int64)
+    where = np.empty(n, np.int64)
+    indptr = np.zeros(4 * m + 1, np.int32)
     indices = np.empty(4 * k, np.int32)
     data = np.empty(4 * k, np.float64)
     e = 0
-    for row in range(n):
-        for x in range(ptr[row], ptr[row + 1]):
-            c = cols[x]
-            if mark[c] != row:
-                mark[c] = row
-                where[c] = e
-                indices[e] = c
+    for c in range(4 * m):
+        for x in range(ptr[c], ptr[c + 1]):
+            row = rows[x]
+            if mark[row] != c:
+                mark[row] = c
+                where[row] = e
+                indices[e] = row
                 data[e] = 1.0
                 e += 1
             else:
-                data[where[c]] += 1.0
-        indptr[row + 1] = e
+                data[where[row]] += 1.0
+        indptr[c + 1] = e
     return codes[:m], indptr, indices[:e], data[:e]
 
 

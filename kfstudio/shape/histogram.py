@@ -31,7 +31,8 @@ class TypeHistogram:
         n_subsets: number of subsets counted.
         dense: (n, m, 4) int32 or None; dense[i, c, r] = subsets of type codes[c] in which
             point i has canonical position r. ``dense.reshape(n, 4 m)`` is H.
-        sparse: H as a scipy.sparse CSR matrix (n, 4 m) of float64, or None.
+        sparse: H as a scipy.sparse matrix (n, 4 m) of float64, CSC (as listed subsets
+            build it) or CSR, or None.
     """
 
     edges: EdgeSet
@@ -60,17 +61,20 @@ class TypeHistogram:
         return self._cache["dense"]
 
     def csr(self) -> sp.csr_matrix:
-        """H as a sparse (n, 4 m) float64 matrix."""
-        if self.sparse is not None:
+        """H as a sparse (n, 4 m) float64 matrix by row, cached."""
+        if isinstance(self.sparse, sp.csr_matrix):
             return self.sparse
         if "csr" not in self._cache:
-            self._cache["csr"] = sp.csr_matrix(
-                self.dense.reshape(self.n_points, -1).astype(np.float64))
+            self._cache["csr"] = (self.sparse.tocsr() if self.sparse is not None else
+                                  sp.csr_matrix(self.dense.reshape(self.n_points, -1)
+                                                .astype(np.float64)))
         return self._cache["csr"]
 
     def csc(self) -> sp.csc_matrix:
-        """H as a sparse (n, 4 m) float64 matrix by column, cached (the key frame side of the
-        sparse vote kernel)."""
+        """H as a sparse (n, 4 m) float64 matrix by column, cached (what the sparse vote
+        kernel reads on both sides)."""
+        if isinstance(self.sparse, sp.csc_matrix):
+            return self.sparse
         if "csc" not in self._cache:
             h = self.csr().tocsc()
             h.sort_indices()
@@ -100,7 +104,8 @@ class TypeHistogram:
         if "norms" not in self._cache:
             if self.dense is None:
                 h = self.sparse  # one stored value per (row, column)
-                rows = np.repeat(np.arange(self.n_points), np.diff(h.indptr))
+                rows = (h.indices if isinstance(h, sp.csc_matrix)
+                        else np.repeat(np.arange(self.n_points), np.diff(h.indptr)))
                 norms = np.sqrt(np.bincount(rows, weights=h.data * h.data,
                                             minlength=self.n_points))
             else:
@@ -231,13 +236,13 @@ def type_histogram(
 
 
 def _sparse_from_lists(results, n: int):
-    """Codes (first-seen order) and H in CSR form from the listed subsets, one stored
-    value per (row, column) but columns unsorted within a row (``_kernel.listed_csr``; what
-    reads H needs no order: the vote kernel, row norms, column slices, ``toarray``)."""
+    """Codes (first-seen order) and H in CSC form from the listed subsets, one stored
+    value per (row, column) but rows unsorted within a column (``_kernel.listed_csc``; what
+    reads H needs no order: the vote kernel, row norms, ``tocsr``, ``toarray``)."""
     sub_codes = np.concatenate([r[3] for r in results])
     labels = np.concatenate([r[4] for r in results])
-    codes, indptr, indices, data = _kernel.listed_csr(sub_codes, labels, n)
-    h = sp.csr_matrix((data, indices, indptr), shape=(n, 4 * len(codes)))
+    codes, indptr, indices, data = _kernel.listed_csc(sub_codes, labels, n)
+    h = sp.csc_matrix((data, indices, indptr), shape=(n, 4 * len(codes)))
     h.has_sorted_indices = False
     return codes, h
 

@@ -20,10 +20,10 @@ def vote_matrix(ha: TypeHistogram, hb: TypeHistogram, *, dtype=np.float64) -> np
     if ha.parts != hb.parts:
         raise ValueError(f"histograms use different type parts: {ha.parts} vs {hb.parts}")
     if ha.dense is None or hb.dense is None:
-        a, b = ha.csc(), hb.csr()
+        a, b = ha.csc(), hb.csc()
         to_a = _kernel.look_up_codes(hb.codes, *ha.code_table())
         votes_t = _kernel.sparse_votes(a.indptr, a.indices, a.data, ha.n_points, to_a,
-                                       b.indptr, b.indices, b.data)
+                                       b.indptr, b.indices, b.data, hb.n_points)
         return np.ascontiguousarray(votes_t.T, dtype=dtype)
     _, ia, ib = np.intersect1d(ha.codes, hb.codes, assume_unique=True, return_indices=True)
     ta, tb = ha.by_type(dtype), hb.by_type(dtype)
