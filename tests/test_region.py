@@ -205,6 +205,23 @@ def test_joint_motions_equal_the_joint_by_joint_reference():
     np.testing.assert_array_equal(got[1], ref[1])
 
 
+def test_held_median_is_the_median_of_the_held_entries():
+    from kfstudio.track.temporal import held_median
+
+    rng = np.random.default_rng(11)
+    for trial in range(400):
+        j, r = int(rng.integers(1, 15)), int(rng.integers(1, 7))
+        values = rng.normal(0, 3, (j, r, 2))
+        if trial % 3 == 0:
+            values = np.round(values)  # ties
+        held = rng.random((j, r)) < rng.uniform(0.2, 1.0)
+        held[np.arange(j), rng.integers(0, r, j)] = True  # at least one per row
+        got, got_1d = held_median(values, held), held_median(values[:, :, 0], held)
+        for x in range(j):
+            np.testing.assert_array_equal(got[x], np.median(values[x, held[x]], axis=0))
+            assert got_1d[x] == np.median(values[x, held[x], 0])
+
+
 # -- baselines --------------------------------------------------------------------------------
 def test_anchored_lucas_kanade_and_interpolation():
     frames, truth = _moving_square(21)

@@ -130,12 +130,24 @@ def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
     u = np.zeros((len(points), 2))
     sd = np.full(len(points), config.lost_sd * height)
     if held.any():
-        with np.errstate(invalid="ignore"):
-            u[held] = np.nanmedian(np.where(ok[held, :, None], d[held], np.nan), axis=1)
-            sd[held] = (config.flow_sd + np.nanmedian(np.where(ok[held], fb[held], np.nan),
-                                                      axis=1)
-                        + config.flow_rel * np.hypot(*u[held].T))
+        u[held] = held_median(d[held], ok[held])
+        sd[held] = (config.flow_sd + held_median(fb[held], ok[held])
+                    + config.flow_rel * np.hypot(*u[held].T))
     return u, sd**2
+
+
+def held_median(values: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Median along axis 1 of ``values`` (J, R) or (J, R, 2) over the entries ``held``
+    (J, R) marks (at least one per row): np.median's value (the middle one, or the mean of
+    the middle two), without the masked arrays np.nanmedian takes for small inputs (which
+    were a fifth of the fusion's time)."""
+    mask = held if values.ndim == 2 else held[..., None]
+    ordered = np.sort(np.where(mask, values, np.nan), axis=1)  # the held ones first
+    k = held.sum(axis=1)
+    shape = (len(k), 1) + (1,) * (values.ndim - 2)
+    low = np.take_along_axis(ordered, ((k - 1) // 2).reshape(shape), axis=1)[:, 0]
+    high = np.take_along_axis(ordered, (k // 2).reshape(shape), axis=1)[:, 0]
+    return (low + high) / 2
 
 
 def _step_reference(prev, grey, points, height, scale, config):
