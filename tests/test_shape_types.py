@@ -205,6 +205,32 @@ def test_total_votes_are_four_per_equal_type_pair(seed, n, grid):
     assert v.sum() == 4 * _equal_type_pairs(a, b)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_sampled_local_subsets_are_exactly_those_the_hash_keeps(seed):
+    # every subset the kernel lists is one keep_subset_reference keeps, and none is missed
+    rng = np.random.default_rng(40 + seed)
+    e = random_edges(rng, 40)
+    radius, rho = 70.0, 0.35
+    h = type_histogram(e, rho=rho, radius=radius, seed=seed, representation="sparse")
+    pts = e.points
+    expected = {c for c in itertools.combinations(range(len(e)), 4)
+                if all(np.hypot(*(pts[x] - pts[y])) <= radius
+                       for x, y in itertools.combinations(c, 2))
+                and keep_subset_reference(c, seed, rho)}
+    assert h.n_subsets == len(expected) > 0
+    from kfstudio.shape import _kernel
+    from kfstudio.shape import histogram as hist_mod
+
+    parts = hist_mod.normalise_parts(None)
+    order, ph, q, pd, pw, ttable = hist_mod.kernel_inputs(e, parts)
+    nbr, n_nbr, adj = hist_mod._neighbours(ph[:, :2], radius)
+    *_, labels = _kernel.build_counts(
+        ph, q, pd, pw, ttable, order, np.arange(len(e)), nbr, n_nbr, adj, True,
+        hist_mod._seed_mix(seed), hist_mod.sample_threshold(rho), True, 64, True, 64)
+    assert {tuple(sorted(int(x) for x in row)) for row in labels} == expected
+    assert len(labels) == len(expected)
+
+
 def test_sampling_is_deterministic_unbiased_and_follows_the_hash():
     rng = np.random.default_rng(3)
     e = random_edges(rng, 16)
