@@ -73,3 +73,11 @@ def test_no_job_file_is_left_behind(tmp_path, monkeypatch):
         _run(1, 0, workers=2, done=lambda i, r: (_ for _ in ()).throw(KeyboardInterrupt()))
     assert not list(tmp_path.glob("kfstudio-job-*"))
     pool.shutdown_pool()
+
+
+def test_an_in_process_job_releases_the_idle_workers():
+    pool.shutdown_pool()
+    _run(1, 0, workers=2)
+    assert pool._SHARED.get("pool") is not None
+    assert [v for v, _ in _run(1, 4, workers=1)] == [t + 4 for t in range(24)]
+    assert pool._SHARED.get("pool") is None  # their memory is not kept beside this job's

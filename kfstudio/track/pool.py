@@ -9,7 +9,9 @@ cached kernels) costs 1.5-3 s on 2 cores, which every stage of every run paid be
 (matching, then the chain pass; in the studio, every re-run after an edit). A job is
 told to a worker once: what it needs (the reader's factory and the job's init) is pickled
 once into a file in the temporary folder, and a worker reads it with its first chunk of
-that job. A pool whose job was cancelled is stopped and a fresh one starts next time.
+that job. A pool whose job was cancelled is stopped and a fresh one starts next time; a
+job run in this process (one worker: large frames, see ``memory_workers``) first stops the
+idle pool, whose processes would otherwise count against its memory budget.
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
     """
     out = []
     if workers <= 1:
+        _release_idle()  # idle workers' memory counts against the budget of an in-process run
         _init(open_frames, init, init_args)
         for i, c in enumerate(chunks):
             out.append(fn(WORKER, *c))
@@ -133,6 +136,15 @@ def _forget(pool: ProcessPoolExecutor) -> None:
     with _SHARED_LOCK:
         if _SHARED.get("pool") is pool:
             _SHARED.clear()
+
+
+def _release_idle() -> None:
+    """Stop the shared pool unless a job is using it."""
+    if _BUSY.acquire(blocking=False):
+        try:
+            shutdown_pool()
+        finally:
+            _BUSY.release()
 
 
 @atexit.register
