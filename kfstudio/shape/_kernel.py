@@ -389,8 +389,8 @@ def listed_csc(sub_codes, labels, n):
     value per row and column; rows in first-seen order within a column, not sorted).
 
     No sort: codes get their column from a hash table, entries are bucketed by column, and
-    a column's repeated rows are found through a per-row mark (n entries: it stays in
-    the fastest cache, where a per-column mark of the CSR form did not)."""
+    a column's repeated rows are found through a per-row mark (n entries, so it stays in
+    the fastest cache)."""
     k = len(sub_codes)
     bits = 12
     while (1 << bits) < 2 * k + 2:
