@@ -330,7 +330,8 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
             if old_quads is None or old_quads.shape != quads.shape:
                 moved[:] = True
             else:
-                moved |= (old_quads != quads).reshape(n, -1).any(axis=1)
+                same = (old_quads == quads) | (np.isnan(old_quads) & np.isnan(quads))
+                moved |= ~same.reshape(n, -1).all(axis=1)
         if moved.any():
             stale[i] = np.flatnonzero(moved)
         if j_key != joint_keys[i]:  # the same matches, other joints: transfer them again
@@ -434,7 +435,9 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
                    "region_confidence": np.round(regions.confidence, 3).tolist(),
                    "empty_frames": analysis.empty_frames().tolist()})
     if analysis.quads is not None:
-        t.meta["quads"] = np.round(analysis.quads, 2).tolist()
+        q = np.round(analysis.quads, 2).astype(object)
+        q[~np.isfinite(analysis.quads)] = None  # a region not found in that frame
+        t.meta["quads"] = q.tolist()
     return t
 
 

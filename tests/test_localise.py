@@ -12,6 +12,7 @@ from kfstudio.io import open_video, read_truth
 from kfstudio.io.library import read_library
 from kfstudio.io.params import ParamsFormatError, read_params, write_params
 from kfstudio.track.bodytrack import (
+    _fitting,
     _segment_distances,
     allowed_pairs,
     prunable_sides,
@@ -73,6 +74,14 @@ def test_allowed_pairs_equals_a_loop_over_pairs():
                 want = np.linalg.norm(p - (a + t * (b - a))) <= 10.0
             assert got[i, j] == want
     assert allowed_pairs(sides, pts, np.full((2, 4, 2), np.nan), 10.0) is None
+    # a region the frame lacks (its colours did not fit): its points are not pruned, the
+    # other region's are as before
+    no_head = quads.copy()
+    no_head[0] = np.nan
+    part = allowed_pairs(sides, pts, no_head, 10.0)
+    head = (sides >= 0) & (sides < 4)
+    assert part[head].all() and head.any()
+    np.testing.assert_array_equal(part[~head], got[~head])
     np.testing.assert_allclose(_segment_distances(np.array([[0.0, 5.0]]), np.zeros((1, 2)),
                                                   np.array([[10.0, 0.0]])), [[5.0]])
 
@@ -111,6 +120,41 @@ def test_quadrangles_follow_the_true_head_and_body(sample):
         err.append(np.linalg.norm(quads[t] - want, axis=-1).mean())
     height = np.median(boxes[:, 3] - boxes[:, 1])
     assert np.median(err) < 0.08 * height, np.median(err)
+
+
+def test_quadrangles_are_not_reported_on_a_player_in_other_colours(sample):
+    # the reference key frame's colours are one person's: on frames whose colours are not
+    # theirs (here the sample with its colour channels swapped) nothing fits, and pruning
+    # with a region that follows nothing would remove the true pairs
+    library, _ = sample
+    n = 40
+    with open_video(SAMPLE / "video.mp4") as video:
+        frames = [video[t] for t in range(n)]
+    boxes, _ = localise(iter(frames), templates_from_keyframes(library.keyframes,
+                                                               library.skeleton))
+    cfg = LocaliseConfig()
+    seen = track_quadrangles(iter(frames), boxes, library.keyframes, library.skeleton, cfg)
+    assert np.isfinite(seen).all()
+    other = [f[..., ::-1].copy() for f in frames]
+    lost = track_quadrangles(iter(other), boxes, library.keyframes, library.skeleton, cfg)
+    assert np.isnan(lost).all()
+    # without the colour check the same filter reports quadrangles there
+    loose = track_quadrangles(iter(other), boxes, library.keyframes, library.skeleton,
+                              LocaliseConfig(body_fit=1.0))
+    assert np.isfinite(loose).all()
+
+
+def test_a_region_is_dropped_where_its_colours_do_not_fit():
+    quads = np.arange(5 * 2 * 4 * 2, dtype=float).reshape(5, 2, 4, 2)
+    fits = np.array([[0.001, 0.02], [0.02, 0.03], [0.002, 0.001], [0.001, 0.04],
+                     [np.inf, np.inf]])
+    out = _fitting(quads, fits, 0.01)
+    # head: the median frame fits, so it is kept where it fits; body: the median frame does
+    # not (someone else's colours), so it is dropped everywhere, also where it happened to fit
+    np.testing.assert_array_equal(np.isfinite(out).all(axis=(2, 3)),
+                                  [[True, False], [False, False], [True, False],
+                                   [True, False], [False, False]])
+    np.testing.assert_array_equal(out[0, 0], quads[0, 0])
 
 
 def test_the_chain_pulls_an_outlier_back(sample):

@@ -337,9 +337,9 @@ class Studio:
         if self.analysis is None or self.analysis.quads is None or not self.gui.show_quads.value:
             return np.zeros((0, 2, 3), np.float32)
         q = self.analysis.quads[t]
-        if not np.isfinite(q).all():
-            return np.zeros((0, 2, 3), np.float32)
-        return np.concatenate([polyline_segments(self.view, q[r], True) for r in range(2)])
+        found = [polyline_segments(self.view, q[r], True) for r in range(len(q))
+                 if np.isfinite(q[r]).all()]  # a region whose colours did not fit is absent
+        return np.concatenate(found) if found else np.zeros((0, 2, 3), np.float32)
 
     def _edge_points(self, t, image, box):
         if not self.gui.show_edges.value or box is None:

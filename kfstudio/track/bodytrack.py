@@ -7,7 +7,11 @@ exp(-SSD / T), SSD the mean squared RGB difference between the reference's colou
 grid of points inside the quadrangle and the frame's colours at the same points mapped by
 the particle. Particles follow a random walk, and a share is drawn around the coarse
 localisation of the frame (the key frames' head-and-torso templates, ``localise``), which
-initialises the filters without user help and lets a lost one recover.
+initialises the filters without user help and lets a lost one recover. A region is
+reported in a frame only where its estimate's colours fit the reference's (SSD at most
+``body_fit``) and in a video only where the median frame's do: a player in other clothes
+than the reference key frame's has no region to follow, and pruning with one that follows
+nothing removes the true pairs.
 """
 
 from __future__ import annotations
@@ -75,7 +79,9 @@ def reference_keyframe(keyframes: Iterable[Keyframe], skeleton: Skeleton):
 def track_quadrangles(frames: Iterable[np.ndarray], boxes: np.ndarray,
                       keyframes: Iterable[Keyframe], skeleton: Skeleton,
                       cfg: LocaliseConfig) -> np.ndarray:
-    """(N, 2, 4, 2) head and body quadrangles per frame (NaN when no key frame shows them)."""
+    """(N, 2, 4, 2) head and body quadrangles per frame: NaN when no key frame shows them,
+    and a region's NaN where its estimate does not fit the reference's colours
+    (``cfg.body_fit``; ``_fitting``)."""
     boxes = np.asarray(boxes, dtype=np.float64)
     ref, ref_q = reference_keyframe(keyframes, skeleton)
     out = np.full((len(boxes), 2, 4, 2), np.nan)
@@ -89,6 +95,7 @@ def track_quadrangles(frames: Iterable[np.ndarray], boxes: np.ndarray,
     templates = [sample_colours(ref.crop, g - corner) for g in grids]
     states = [None, None]
     n = cfg.body_particles
+    fits = np.full((len(boxes), 2), np.inf)  # colour SSD of each region's estimate
     for f, image in enumerate(frames):
         if f >= len(boxes):
             break
@@ -112,8 +119,24 @@ def track_quadrangles(frames: Iterable[np.ndarray], boxes: np.ndarray,
             w = np.exp(logw - logw.max())
             w /= w.sum()
             est = w @ x
+            fits[f, r] = ((sample_colours(image, _similarity(grids[r], centres[r], est[None])[0])
+                           - templates[r]) ** 2).mean()
             out[f, r] = _similarity(ref_q[r], centres[r], est[None])[0]
             states[r] = x[_systematic(w, rng)]
+    return _fitting(out, fits, cfg.body_fit)
+
+
+def _fitting(quads: np.ndarray, fits: np.ndarray, limit: float) -> np.ndarray:
+    """The quadrangles with a region NaN in the frames where its colour SSD is above
+    ``limit``, and in every frame when the median frame's is (the reference is someone
+    else: a frame that happens to fit is chance)."""
+    out = quads.copy()
+    seen = np.isfinite(fits)
+    for r in range(fits.shape[1]):
+        bad = fits[:, r] > limit
+        if seen[:, r].any() and np.median(fits[seen[:, r], r]) > limit:
+            bad[:] = True
+        out[bad, r] = np.nan
     return out
 
 
@@ -165,12 +188,14 @@ def prunable_sides(keyframe: Keyframe, skeleton: Skeleton, tolerance: float) -> 
 def allowed_pairs(sides: np.ndarray, frame_points: np.ndarray, quads: np.ndarray,
                   tolerance_px: float) -> np.ndarray | None:
     """(n_A, n_B) bool: may key-frame point i match frame point j? None if nothing is pruned
-    (no quadrangles in this frame)."""
-    if not np.isfinite(quads).all() or len(frame_points) == 0:
+    (no quadrangle in this frame); a key-frame point on a region the frame lacks (NaN) is not
+    pruned."""
+    seen = np.isfinite(quads).reshape(len(quads), -1).all(axis=1)  # per region
+    if not seen.any() or len(frame_points) == 0:
         return None
-    d = _segment_distances(frame_points, *_sides(quads))  # (n_B, 8)
-    near = d <= tolerance_px
+    d = _segment_distances(frame_points, *_sides(np.where(seen[:, None, None], quads, 0.0)))
+    near = d <= tolerance_px  # (n_B, 8): 4 sides per region, head's first
     allowed = np.ones((len(sides), len(frame_points)), bool)
-    on = sides >= 0
+    on = (sides >= 0) & seen[np.clip(sides, 0, None) // 4]
     allowed[on] = near[:, sides[on]].T
     return allowed
