@@ -162,6 +162,50 @@ def test_link_kernels_equal_the_numpy_density(seed):
     assert np.all(link_message(xp, xc, none, *args) == -np.inf)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_fused_backward_draw_equals_the_numpy_draw(seed):
+    # the numpy path of backward_draws, written out: normalise each row, cumulative sum,
+    # invert at u x its total
+    from kfstudio.track._chain_kernel import draw_children
+    from kfstudio.track.chain import log_link_reference
+    from kfstudio.track.smoother import logsumexp
+
+    rng = np.random.default_rng(100 + seed)
+    xp = rng.normal(50, 30, (int(rng.integers(1, 120)), 2))
+    xc = rng.normal(60, 30, (int(rng.integers(2, 200)), 2))
+    args = (float(rng.uniform(5, 40)), float(rng.uniform(-3.5, 3.5)),
+            float(rng.uniform(0.5, 8)), float(rng.uniform(0.1, 1.0)))
+    logw = rng.normal(0, 3, len(xc))
+    logw[rng.random(len(xc)) < 0.3] = -np.inf
+    u = rng.random(len(xp))
+    logp = log_link_reference(xp, xc, *args) + logw[None, :]
+    logp -= logsumexp(logp, axis=1, keepdims=True)
+    cdf = np.cumsum(np.exp(logp), axis=1)
+    want = np.minimum((cdf < u[:, None] * cdf[:, -1:]).sum(axis=1), len(xc) - 1)
+    got = draw_children(xp, xc, logw, u, *args)
+    # equal wherever u is not within rounding of a step of the cumulative sum
+    clear = np.abs(cdf / cdf[:, -1:] - u[:, None]).min(axis=1) > 1e-9
+    assert clear.mean() > 0.9
+    np.testing.assert_array_equal(got[clear], want[clear])
+    # every term -inf: the first particle, as the numpy path gives
+    none = np.full(len(xc), -np.inf)
+    assert np.all(draw_children(xp, xc, none, u, *args) == 0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_patch_cost_kernel_equals_numpy(seed):
+    from kfstudio.track._chain_kernel import patch_costs
+    from kfstudio.track.chain import patch_cost_reference
+
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, 256, (40, 60, 3), dtype=np.uint8)
+    x = rng.uniform(-10, 70, (150, 2))  # some patches reach over the border (clamped)
+    x[:5] = np.round(x[:5]) + 0.5  # exact halves round to even, as np.rint does
+    want = rng.integers(0, 256, (9, 9, 3)).astype(np.float32) / np.float32(255.0)
+    np.testing.assert_allclose(patch_costs(image, x, want),
+                               patch_cost_reference(image, x, want), rtol=1e-5, atol=1e-7)
+
+
 @pytest.mark.parametrize("shape, axis, keep", [((7,), None, False), ((5, 9), 1, True),
                                                ((5, 9), 0, False), ((3, 4), 1, False)])
 def test_logsumexp_equals_scipy(shape, axis, keep):

@@ -1,5 +1,7 @@
-"""Numba kernels of the chain prior's link density (the numpy form in ``chain.log_link``
-is their reference; tests compare them on random particles)."""
+"""Numba kernels of the chain pass: the link density (its numpy form
+``chain.log_link_reference`` is the reference), the backward draw down a link (reference: the
+numpy path of ``smoother.backward_draws``) and the colour patch cost (reference:
+``chain.patch_cost_reference``); tests compare each with its reference on random input."""
 
 from __future__ import annotations
 
@@ -57,4 +59,58 @@ def link_message(xp, xc, logw, length, angle, s, dl):
         for j in range(n_c):
             total += math.exp(row[j] - top)
         out[i] = top + math.log(total)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def draw_children(xp, xc, logw, u, length, angle, s, dl):
+    """(P,) index of the child particle drawn for each parent position: j with probability
+    proportional to exp(logw_j) f(x_child_j | x_parent_i), by inverting the cumulative sum at
+    u_i x its total (u (P,) uniform in [0, 1)); 0 where every term is -inf."""
+    floor = 0.05 * length
+    const = -math.log(_TWO_PI * s * dl)
+    n_c = xc.shape[0]
+    row = np.empty(n_c)
+    out = np.zeros(xp.shape[0], np.int64)
+    for i in range(xp.shape[0]):
+        top = -np.inf
+        for j in range(n_c):
+            v = _link(xp[i, 0], xp[i, 1], xc[j, 0], xc[j, 1], length, angle, s, dl, floor,
+                      const) + logw[j]
+            row[j] = v
+            if v > top:
+                top = v
+        if top == -np.inf:
+            continue
+        total = 0.0
+        for j in range(n_c):
+            total += math.exp(row[j] - top)
+            row[j] = total
+        target = u[i] * total
+        k = 0
+        while k < n_c - 1 and row[k] < target:
+            k += 1
+        out[i] = k
+    return out
+
+
+@njit(cache=True, nogil=True)
+def patch_costs(image, x, want):
+    """(n,) mean squared difference between ``want`` (L, L, C) float32 colours in [0, 1] and
+    the frame's L x L patches (nearest pixel, clamped) centred at x (n, 2) of ``image``
+    (H, W, C) uint8."""
+    h, w = image.shape[0], image.shape[1]
+    size, ch = want.shape[0], want.shape[2]
+    half = size // 2
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        total = 0.0
+        for a in range(size):
+            yi = min(max(np.rint(x[i, 1] + (a - half)), 0.0), h - 1.0)
+            for b in range(size):
+                xi = min(max(np.rint(x[i, 0] + (b - half)), 0.0), w - 1.0)
+                for c in range(ch):
+                    d = np.float32(image[int(yi), int(xi), c]) / np.float32(255.0) - want[a, b, c]
+                    total += d * d
+        out[i] = total / (size * size * ch)
     return out

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from ..model import PROVENANCE, Keyframe, Library, Skeleton
-from ._chain_kernel import link_message, log_link_matrix
+from ._chain_kernel import draw_children, link_message, log_link_matrix, patch_costs
 from .config import LocaliseConfig
 from .keyframes import half_joints
 from .pool import map_chunks
@@ -56,6 +56,16 @@ def _isotropic_logpdf(centre: np.ndarray, gamma: float) -> Callable[[np.ndarray]
     centre = np.asarray(centre, np.float64)
     const = -np.log(2 * np.pi * gamma * gamma)
     return lambda x: const - 0.5 * np.sum((x - centre) ** 2, axis=1) / (gamma * gamma)
+
+
+def patch_cost_reference(image: np.ndarray, x: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """(n,) mean squared difference between ``want`` (L, L, 3) in [0, 1] and the frame's
+    L x L patches centred at x (n, 2), in plain numpy (the check of ``patch_costs``)."""
+    size = want.shape[0]
+    off = np.arange(size) - size // 2
+    grid = np.stack(np.meshgrid(off, off, indexing="xy"), axis=-1)  # (L, L, 2) as x, y
+    got = sample_colours(image, x[:, None, None, :] + grid[None])
+    return ((got - want[None]) ** 2).mean(axis=(1, 2, 3))
 
 
 def log_link_reference(x_parent: np.ndarray, x_child: np.ndarray, length: float,
@@ -138,13 +148,18 @@ class SkeletonChain:
 
     def patch_cost(self, k: int, x: np.ndarray) -> np.ndarray:
         """(n,) mean squared RGB difference in [0, 1] between the key frame's patch at joint
-        k and the frame's patches at x (n, 2)."""
-        want = self.key.patches[k].astype(np.float32) / 255.0
-        size = want.shape[0]
-        off = np.arange(size) - size // 2
-        grid = np.stack(np.meshgrid(off, off, indexing="xy"), axis=-1)  # (L, L, 2) as x, y
-        got = sample_colours(self.image, x[:, None, None, :] + grid[None])
-        return ((got - want[None]) ** 2).mean(axis=(1, 2, 3))
+        k and the frame's patches at x (n, 2) (``patch_cost_reference`` in numba)."""
+        want = self.key.patches[k].astype(np.float32) / np.float32(255.0)
+        return patch_costs(self.image, np.ascontiguousarray(x, np.float64), want)
+
+    def draw_given_parent(self, c: int, x_parent: np.ndarray, x_child: np.ndarray,
+                          logw: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """(P,) child particle indices, one drawn per parent position with probability
+        proportional to w_j f_c(x_child_j | x_parent_i), u (P,) uniform (fused, for
+        ``smoother.backward_draws``)."""
+        return draw_children(np.ascontiguousarray(x_parent, np.float64),
+                             np.ascontiguousarray(x_child, np.float64),
+                             np.ascontiguousarray(logw, np.float64), u, *self._link_args(c))
 
     def log_link(self, c: int, x_parent: np.ndarray, x_child: np.ndarray) -> np.ndarray:
         return log_link_matrix(np.ascontiguousarray(x_parent, np.float64),

@@ -149,8 +149,11 @@ def backward_draws(model: TreeModel, parents: np.ndarray, filtered: dict[int, Fi
     for k in order:
         f = filtered[k]
         p = int(parents[k])
+        fused = getattr(model, "draw_given_parent", None)
         if p < 0 or p not in filtered:
             idx = rng.choice(len(f.x), size=draws, p=np.exp(f.logw))
+        elif fused is not None:  # the same draw in one pass (the model's kernel)
+            idx = fused(k, picked[p], f.x, f.logw, rng.random(draws))
         else:
             logp = model.log_link(k, picked[p], f.x) + f.logw[None, :]  # (draws, N)
             logp -= logsumexp(logp, axis=1, keepdims=True)
