@@ -392,3 +392,27 @@ def test_track_stages_are_cached_and_keyed_by_what_changes_them(clip, analysed, 
     after, totals = run(replace(moved, cache_dir=str(tmp_path / "c")), lib=edited)
     chose = int(((first.chosen == 2) | (after.chosen == 2)).any(axis=1).sum())
     assert 0 < totals["chain"] <= chose < matched
+
+
+def test_a_player_in_other_colours_is_matched_unpruned_and_cached(clip, tmp_path):
+    # the clip with its colour channels swapped: the head/body filters' reference (the
+    # library's first key frame, in the clip's own colours) fits nothing there, so no
+    # quadrangle is reported, V is not pruned, and a re-run recomputes nothing
+    from kfstudio.io.video import open_video, write_video
+
+    library = read_library(clip / "lib.kfl")
+    with open_video(clip / "video.mp4") as video:
+        frames = [video[t][..., ::-1].copy() for t in range(60)]
+        fps, size = video.fps, video.size
+    other = tmp_path / "other.mp4"
+    write_video(other, frames, fps, size)
+    cache = tmp_path / "cache"
+    pruned = analyse(other, library, PipelineOptions(), cache_dir=cache)
+    assert pruned.quads is not None and np.isnan(pruned.quads).all()
+    plain = analyse(other, library, PipelineOptions(prune=False))
+    np.testing.assert_array_equal(pruned.results.distances, plain.results.distances)
+    stages = {}
+    again = analyse(other, library, PipelineOptions(), cache_dir=cache,
+                    progress=lambda stage, done, total: stages.__setitem__(stage, total))
+    assert again.recomputed == () and stages.get("match", 0) == 0
+    np.testing.assert_array_equal(again.results.distances, pruned.results.distances)
