@@ -188,7 +188,8 @@ def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analys
     moved = (again.boxes != first.boxes).any(axis=1)
     # an anchor reaches as far as the flow carries it; frames held by the key frames stay
     assert moved[t] and 0 < moved.sum() < len(moved)
-    quads = (again.quads != first.quads).reshape(len(moved), -1).any(axis=1)
+    same = (again.quads == first.quads) | (np.isnan(again.quads) & np.isnan(first.quads))
+    quads = ~same.reshape(len(moved), -1).all(axis=1)  # a region absent in both is unchanged
     assert stages["match"] == (moved | quads).sum()  # only those frames were matched again
     fresh = analyse(clip / "video.mp4", library, PipelineOptions(), user_boxes={t: box})
     np.testing.assert_allclose(again.boxes, fresh.boxes)
