@@ -205,6 +205,23 @@ def test_joint_motions_equal_the_joint_by_joint_reference():
     np.testing.assert_array_equal(got[1], ref[1])
 
 
+def test_region_motions_in_threads_equal_one_after_the_other():
+    from kfstudio.track.region import RegionConfig, _motions, _motions_reference
+
+    with open_video(SAMPLE / "video.mp4") as video:
+        greys = [cv2.cvtColor(video[t], cv2.COLOR_BGR2GRAY) for t in range(100, 140)]
+    rng = np.random.default_rng(3)
+    x0 = rng.uniform(120, 180, len(greys))
+    y0 = rng.uniform(50, 90, len(greys))
+    boxes = np.column_stack([x0, y0, x0 + 150, y0 + 240])
+    boxes[7] = [0, 0, 2, 2]  # too small to hold points: no motion, the lost spread
+    cfg = RegionConfig()
+    got, ref = _motions(greys, boxes, cfg, 1.0), _motions_reference(greys, boxes, cfg, 1.0)
+    assert (ref[0] != 0).any()
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
+
+
 def test_held_median_is_the_median_of_the_held_entries():
     from kfstudio.track.temporal import held_median
 

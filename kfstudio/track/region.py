@@ -20,7 +20,9 @@ detector's windows are mapped to them with ratios measured on a rendered trainin
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -377,12 +379,30 @@ def _initial_path(obs: np.ndarray, var: np.ndarray) -> np.ndarray:
 
 
 def _motions(greys, boxes_work: np.ndarray, config: RegionConfig, scale: float):
-    """Motion u (N-1, 4) of the state and its variance q, measured at ``boxes_work``."""
+    """Motion u (N-1, 4) of the state and its variance q, measured at ``boxes_work``.
+
+    The frame pairs are independent, so they run in threads (OpenCV releases the GIL and
+    runs these small LK problems on one core): 3.5 -> 1.4 ms per pair on 2 cores, the same
+    motions as one after the other (``_motions_reference``)."""
     n = len(greys)
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        found = list(pool.map(lambda t: median_flow(greys[t], greys[t + 1], boxes_work[t],
+                                                    config.fb_max), range(n - 1)))
+    return _motion_arrays(found, boxes_work, config, scale)
+
+
+def _motions_reference(greys, boxes_work: np.ndarray, config: RegionConfig, scale: float):
+    """``_motions`` one pair after the other (its check)."""
+    found = [median_flow(greys[t], greys[t + 1], boxes_work[t], config.fb_max)
+             for t in range(len(greys) - 1)]
+    return _motion_arrays(found, boxes_work, config, scale)
+
+
+def _motion_arrays(found: list, boxes_work: np.ndarray, config: RegionConfig, scale: float):
+    n = len(found) + 1
     u = np.zeros((n - 1, 4))
     q = np.zeros((n - 1, 4))
-    for t in range(n - 1):
-        m = median_flow(greys[t], greys[t + 1], boxes_work[t], config.fb_max)
+    for t, m in enumerate(found):
         h = boxes_work[t, 3] - boxes_work[t, 1]
         if m.ok:
             u[t] = [m.dx / scale, m.dy / scale, m.dlog, m.dlog]
