@@ -435,9 +435,9 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
                    "region_confidence": np.round(regions.confidence, 3).tolist(),
                    "empty_frames": analysis.empty_frames().tolist()})
     if analysis.quads is not None:
-        q = np.round(analysis.quads, 2).astype(object)
-        q[~np.isfinite(analysis.quads)] = None  # a region not found in that frame
-        t.meta["quads"] = q.tolist()
+        q = np.round(analysis.quads, 2)
+        t.meta["quads"] = [[r.tolist() if np.isfinite(r).all() else None for r in f]
+                           for f in q]  # None: the region was not found in that frame
     return t
 
 

@@ -417,3 +417,6 @@ def test_a_player_in_other_colours_is_matched_unpruned_and_cached(clip, tmp_path
                     progress=lambda stage, done, total: stages.__setitem__(stage, total))
     assert again.recomputed == () and stages.get("match", 0) == 0
     np.testing.assert_array_equal(again.results.distances, pruned.results.distances)
+    # the track says so: no region in any frame (JSON null)
+    meta = track(pruned, library, level="prune", fuse=False).meta
+    assert len(meta["quads"]) == 60 and all(f == [None, None] for f in meta["quads"])
