@@ -53,12 +53,12 @@ class LocaliseConfig:
             mean squared RGB difference in [0, 1] units.
         body_fit: a quadrangle is trusted in a frame only where the SSD of its estimate is
             at most this, and in a video only where the median frame's is; elsewhere it
-            is not reported and V is not pruned with it. The
-            template is one person's colours: on a player in other clothes the filter
-            follows nothing (its estimate sits 0.2-0.7 x the person's height from the
-            true head and body) and pruning with it removes the true pairs (own cost
-            about 1, no match). Measured (benchmark renders, the colour SSD of the
-            estimate, median per video): 0.001-0.003 where the clothes are the key
+            is not reported and V is not pruned with it. The template is one person's
+            colours: on a player in other clothes the filter follows nothing (its
+            estimate sits 0.07-0.7 x the person's height from the true head and body)
+            and pruning with it removes the true pairs (own cost about 1, no match).
+            Measured (benchmark renders, the colour SSD of the estimate, median per
+            video): 0.001-0.003 where the clothes are the key
             frame's (at most 0.0094 in any frame), 0.017-0.032 in other clothes (down to
             0.005 in some frames); the default is the temperature, where the likelihood
             has fallen to 1/e of a perfect fit.
