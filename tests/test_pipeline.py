@@ -420,3 +420,18 @@ def test_a_player_in_other_colours_is_matched_unpruned_and_cached(clip, tmp_path
     # the track says so: no region in any frame (JSON null)
     meta = track(pruned, library, level="prune", fuse=False).meta
     assert len(meta["quads"]) == 60 and all(f == [None, None] for f in meta["quads"])
+
+
+def test_the_studio_summary_says_where_no_head_body_region_was_found():
+    from types import SimpleNamespace
+
+    from kfstudio.studio.app import run_summary
+
+    quads = np.zeros((5, 2, 4, 2))
+    quads[1:3, 1] = np.nan
+    analysis = SimpleNamespace(recomputed=(), retransferred=(), quads=quads,
+                               empty_frames=lambda: np.zeros(0, np.int64))
+    library = SimpleNamespace(keyframes=(1, 2))
+    assert "head/body regions not found on 2 frames" in run_summary(analysis, library, {}, 0)
+    analysis.quads = np.zeros((5, 2, 4, 2))
+    assert "head/body" not in run_summary(analysis, library, {}, 0)

@@ -56,6 +56,11 @@ def run_summary(analysis, library, redone: dict[str, int], n_detections: int) ->
     empty = len(analysis.empty_frames())
     if empty:
         parts.append(f"{empty} frames without edge points in the region")
+    if analysis.quads is not None:
+        lost = int((~np.isfinite(analysis.quads).all(axis=(2, 3))).any(axis=1).sum())
+        if lost:  # the reference key frame's colours did not fit there (other clothes)
+            parts.append(f"head/body regions not found on {lost} frames (their colours do "
+                         "not fit the key frame's): matched unpruned there")
     return "; ".join(parts)
 
 
