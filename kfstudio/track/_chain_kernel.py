@@ -34,6 +34,19 @@ def _setup(length, angle, s, dl):
             -math.log(_TWO_PI * s * dl))
 
 
+@njit(cache=True, inline="always")
+def _weighted_row(px, py, xc, logw, row, length, c, sn, inv_s, inv_dl, floor, const):
+    """row_j = logw_j + log f(x_child_j | parent at (px, py)) for every child; its maximum."""
+    top = -np.inf
+    for j in range(xc.shape[0]):
+        v = _link(px, py, xc[j, 0], xc[j, 1], length, c, sn, inv_s, inv_dl, floor,
+                  const) + logw[j]
+        row[j] = v
+        if v > top:
+            top = v
+    return top
+
+
 @njit(cache=True, nogil=True)
 def log_link_matrix(xp, xc, length, angle, s, dl):
     """(P, C) log f(x_child | x_parent) of the scaled prismatic link for every pair."""
@@ -55,13 +68,8 @@ def link_message(xp, xc, logw, length, angle, s, dl):
     row = np.empty(n_c)
     out = np.empty(xp.shape[0])
     for i in range(xp.shape[0]):
-        top = -np.inf
-        for j in range(n_c):
-            v = _link(xp[i, 0], xp[i, 1], xc[j, 0], xc[j, 1], length, c, sn, inv_s, inv_dl,
-                      floor, const) + logw[j]
-            row[j] = v
-            if v > top:
-                top = v
+        top = _weighted_row(xp[i, 0], xp[i, 1], xc, logw, row, length, c, sn, inv_s,
+                            inv_dl, floor, const)
         if top == -np.inf:
             out[i] = -np.inf
             continue
@@ -82,13 +90,8 @@ def draw_children(xp, xc, logw, u, length, angle, s, dl):
     row = np.empty(n_c)
     out = np.zeros(xp.shape[0], np.int64)
     for i in range(xp.shape[0]):
-        top = -np.inf
-        for j in range(n_c):
-            v = _link(xp[i, 0], xp[i, 1], xc[j, 0], xc[j, 1], length, c, sn, inv_s, inv_dl,
-                      floor, const) + logw[j]
-            row[j] = v
-            if v > top:
-                top = v
+        top = _weighted_row(xp[i, 0], xp[i, 1], xc, logw, row, length, c, sn, inv_s,
+                            inv_dl, floor, const)
         if top == -np.inf:
             continue
         total = 0.0
