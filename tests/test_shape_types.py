@@ -352,3 +352,59 @@ def test_neighbour_kernel_equals_all_pairs(seed):
     want = hist_mod.neighbours_numpy(pts, radius)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("n", [63, 64, 65, 130, 200])
+def test_listed_local_subsets_across_several_words(n):
+    # the listing reads its candidates from 64-bit adjacency words: with more points than
+    # one word holds (and at the words' edges) it lists exactly the local subsets the hash
+    # keeps, each once, as a plain enumeration over the neighbour sets finds them
+    from kfstudio.shape import _kernel
+    from kfstudio.shape import histogram as hist_mod
+
+    rng = np.random.default_rng(500 + n)
+    e = EdgeSet(np.round(rng.uniform(0, 160, (n, 2))), rng.uniform(-np.pi, np.pi, n))
+    radius, rho, seed = 30.0, 0.5, n
+    pts = e.points
+    near = [{y for y in range(n) if y != x and np.hypot(*(pts[x] - pts[y])) <= radius}
+            for x in range(n)]
+    expected = {c for i in range(n) for j in near[i] if j > i for k in near[i] & near[j]
+                if k > j for l in near[i] & near[j] & near[k] if l > k
+                for c in [(i, j, k, l)] if keep_subset_reference(c, seed, rho)}
+    h = type_histogram(e, rho=rho, radius=radius, seed=seed, representation="sparse")
+    assert h.n_subsets == len(expected) > 0
+    parts = hist_mod.normalise_parts(None)
+    order, ph, q, pd, pw, ttable = hist_mod.kernel_inputs(e, parts)
+    nbr, n_nbr, adj = hist_mod._neighbours(ph[:, :2], radius)
+    bits = _kernel.adjacency_bits(nbr, n_nbr, n)
+    unpacked = np.unpackbits(bits.view(np.uint8), axis=1, bitorder="little")[:, :n]
+    np.testing.assert_array_equal(unpacked.astype(bool), adj & ~np.eye(n, dtype=bool))
+    # a capacity too small for them: the kernel says so and build_counts calls it again
+    kept, _, labels = _kernel.list_subsets(
+        ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr, adj, True,
+        hist_mod._seed_mix(seed), hist_mod.sample_threshold(rho), True, len(expected))
+    assert kept == len(expected)
+    assert _kernel.list_subsets(
+        ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr, adj, True,
+        hist_mod._seed_mix(seed), hist_mod.sample_threshold(rho), True, len(expected) - 1)[0] == -1
+    *_, again = _kernel.build_counts(
+        ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr, adj, True,
+        hist_mod._seed_mix(seed), hist_mod.sample_threshold(rho), True, 64, True, 8)
+    assert {tuple(sorted(int(x) for x in row)) for row in labels} == expected
+    np.testing.assert_array_equal(again, labels)
+    # the counting path (no adjacency words) counts the same histogram
+    dense = type_histogram(e, rho=rho, radius=radius, seed=seed, representation="dense")
+    np.testing.assert_array_equal(h.counts[:, np.argsort(h.codes)],
+                                  dense.counts[:, np.argsort(dense.codes)])
+
+
+def test_sampled_listing_without_radius_equals_counting():
+    # without a radius every pair is adjacent: the listing's words hold all later points
+    rng = np.random.default_rng(77)
+    e = random_edges(rng, 70)
+    kw = dict(rho=0.05, seed=5)
+    listed = type_histogram(e, representation="sparse", **kw)
+    counted = type_histogram(e, representation="dense", **kw)
+    assert listed.n_subsets == counted.n_subsets > 0
+    np.testing.assert_array_equal(listed.counts[:, np.argsort(listed.codes)],
+                                  counted.counts[:, np.argsort(counted.codes)])

@@ -199,6 +199,26 @@ def keep_subset(a, b, c, d, seed_mix, threshold):
     return (h >> np.uint64(11)) < threshold
 
 
+# trailing zeros of a 64-bit word with one bit set: de Bruijn multiply and table
+_DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
+_CTZ = np.zeros(64, np.int64)
+for _b in range(64):
+    _CTZ[(((1 << _b) * 0x03F79D71B4CB0A89) & ((1 << 64) - 1)) >> 58] = _b
+
+
+@njit(cache=True, nogil=True)
+def adjacency_bits(nbr, n_nbr, n):
+    """(n, ceil(n / 64)) uint64: bit y of row x set when x and y are neighbours (the
+    relation ``nbr``/``n_nbr`` lists by higher rank, made symmetric; no diagonal)."""
+    out = np.zeros((n, (n + 63) >> 6), np.uint64)
+    for x in range(n):
+        for a in range(n_nbr[x]):
+            y = nbr[x, a]
+            out[x, y >> 6] |= np.uint64(1) << np.uint64(y & 63)
+            out[y, x >> 6] |= np.uint64(1) << np.uint64(x & 63)
+    return out
+
+
 @njit(cache=True)
 def _rehash(keys, vals, bits):
     size = 1 << bits
@@ -216,6 +236,119 @@ def _rehash(keys, vals, bits):
     return new_keys, new_vals
 
 
+@njit(cache=True, inline="always")
+def _triple(ph, q, i, j, k, cij_p, cij_q):
+    """What every subset (i, j, k, .) shares: the digits of the triple i, j, k (as the
+    base of the triple table's index, and o_ijk that picks the case) and the cross
+    products the fourth point is read against."""
+    o_ijk = _digit(_dot(ph[k], cij_p), EPS_DET)
+    l_ijk = _digit(_dot(q[k], cij_q), EPS_DET)
+    return (o_ijk, o_ijk * (27 * 81) + l_ijk * 27, _cross(ph[i], ph[k]),
+            _cross(ph[j], ph[k]), _cross(q[i], q[k]), _cross(q[j], q[k]))
+
+
+@njit(cache=True, inline="always")
+def _candidates(cand, nbr, n_nbr, adjw, use_radius, i, j, k, w_last):
+    """Fill ``cand`` with the points l > k that may complete the subset (i, j, k, l);
+    their number. With a radius: the points adjacent to i, j and k at once, one 64-bit
+    word of the three adjacency rows at a time (their AND holds only the local subsets,
+    about a fifth of k's neighbours); else every later point (rank order either way)."""
+    if not use_radius:
+        for c in range(n_nbr[k]):
+            cand[c] = nbr[k, c]
+        return n_nbr[k]
+    n_cand = 0
+    w = (k + 1) >> 6
+    if w > w_last:
+        return 0
+    word = adjw[i, w] & adjw[j, w] & adjw[k, w] & ~(
+        (np.uint64(1) << np.uint64((k + 1) & 63)) - np.uint64(1))
+    while True:
+        while word != 0:
+            low = word & (~word + np.uint64(1))
+            cand[n_cand] = (w << 6) + _CTZ[(low * _DEBRUIJN) >> np.uint64(58)]
+            n_cand += 1
+            word ^= low
+        if w == w_last:
+            return n_cand
+        w += 1
+        word = adjw[i, w] & adjw[j, w] & adjw[k, w]
+
+
+@njit(cache=True, inline="always")
+def _code(ph, q, pd, pw, ttable, i, j, k, l, cij_p, cij_q, t):
+    """Type code of the subset (i, j, k, l) of rank-ordered points and the canonical labels
+    of j, k, l; ``t`` is ``_triple`` of (i, j, k)."""
+    o_ijk, base, cik_p, cjk_p, cik_q, cjk_q = t
+    pl, ql = ph[l], q[l]
+    o1 = _digit(_dot(pl, cij_p), EPS_DET)
+    o2 = _digit(_dot(pl, cik_p), EPS_DET)
+    o3 = _digit(_dot(pl, cjk_p), EPS_DET)
+    d1 = _digit(_dot(ql, cij_q), EPS_DET)
+    d2 = _digit(_dot(ql, cik_q), EPS_DET)
+    d3 = _digit(_dot(ql, cjk_q), EPS_DET)
+    case = (o_ijk >= 1) * 4 + (o1 >= 1) * 2 + (o2 >= 1)
+    pj, pk, pl_ = POS[case, 0], POS[case, 1], POS[case, 2]
+    code = (
+        ttable[base + (o1 * 9 + o2 * 3 + o3) * 81 + d1 * 9 + d2 * 3 + d3]
+        + pw[OPIDX[0, pj], pd[i, j]]
+        + pw[OPIDX[0, pk], pd[i, k]]
+        + pw[OPIDX[0, pl_], pd[i, l]]
+        + pw[OPIDX[pj, pk], pd[j, k]]
+        + pw[OPIDX[pj, pl_], pd[j, l]]
+        + pw[OPIDX[pk, pl_], pd[k, l]]
+    )
+    return code, pj, pk, pl_
+
+
+@njit(cache=True, nogil=True)
+def list_subsets(ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, adj, use_radius,
+                 seed_mix, threshold, sample, capacity):
+    """Every kept subset whose leftmost point is in ``i_values``, listed (the sparse
+    form's input): (number kept, codes (k,), original point indices in canonical order
+    (k, 4)), in the enumeration order of ``build_counts``; (-1, ...) when more than
+    ``capacity`` are kept (call again with more).
+
+    Candidates come from the adjacency bits also without a radius (then every pair is
+    adjacent: the listed form is only built for histograms small enough), and the arrays
+    are never grown in the loop: a flag or a reassigned array in the innermost loop each
+    cost a sixth of its time."""
+    n = ph.shape[0]
+    sub_codes = np.empty(capacity, np.int64)
+    sub_labels = np.empty((capacity, 4), np.int32)
+    adjw = adjacency_bits(nbr, n_nbr, n)
+    cand = np.empty(n, np.int64)
+    kept = 0
+    for i in i_values:
+        # every point of i's subsets is its neighbour: none lies past its last one
+        w_last = (nbr[i, n_nbr[i] - 1] if n_nbr[i] > 0 else i) >> 6
+        for a in range(n_nbr[i]):
+            j = nbr[i, a]
+            cij_p, cij_q = _cross(ph[i], ph[j]), _cross(q[i], q[j])
+            for b in range(n_nbr[j]):
+                k = nbr[j, b]
+                if not (adjw[i, k >> 6] >> np.uint64(k & 63)) & np.uint64(1):
+                    continue
+                t = _triple(ph, q, i, j, k, cij_p, cij_q)
+                for c in range(_candidates(cand, nbr, n_nbr, adjw, True, i, j, k, w_last)):
+                    l = cand[c]
+                    if sample and not keep_subset(
+                        orig[i], orig[j], orig[k], orig[l], seed_mix, threshold
+                    ):
+                        continue
+                    if kept == capacity:
+                        return -1, sub_codes[:0], sub_labels[:0]
+                    code, pj, pk, pl_ = _code(ph, q, pd, pw, ttable, i, j, k, l, cij_p,
+                                              cij_q, t)
+                    sub_codes[kept] = code
+                    sub_labels[kept, 0] = orig[i]
+                    sub_labels[kept, pj] = orig[j]
+                    sub_labels[kept, pk] = orig[k]
+                    sub_labels[kept, pl_] = orig[l]
+                    kept += 1
+    return kept, sub_codes[:kept], sub_labels[:kept]
+
+
 @njit(cache=True, nogil=True)
 def build_counts(
     ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, adj, use_radius, seed_mix, threshold,
@@ -229,14 +362,19 @@ def build_counts(
 
     Returns (codes (m,) int64 in first-seen order, counts (n, m, 4) int32 with rows by
     original point index ``orig[rank]``, number of subsets kept, and when ``listing``
-    instead of counting: every kept subset's code (k,) and original point indices in
-    canonical order (k, 4)).
+    instead of counting (``list_subsets``; codes and counts empty): every kept subset's
+    code (k,) and original point indices in canonical order (k, 4)).
     """
     n = ph.shape[0]
-    sub_codes = np.empty(list_capacity if listing else 0, np.int64)
-    sub_labels = np.empty((list_capacity if listing else 0, 4), np.int32)
     if listing:
-        capacity = 1
+        kept, sub_codes, sub_labels = -1, np.empty(0, np.int64), np.empty((0, 4), np.int32)
+        while kept < 0:
+            kept, sub_codes, sub_labels = list_subsets(
+                ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, adj, use_radius,
+                seed_mix, threshold, sample, list_capacity)
+            list_capacity = 2 * list_capacity + 1024
+        return (np.empty(0, np.int64), np.zeros((n, 0, 4), np.int32), kept, sub_codes,
+                sub_labels)
     bits = 12
     while (1 << bits) < 2 * capacity:
         bits += 1
@@ -248,68 +386,29 @@ def build_counts(
     # row at a time (rows are indexed by the original point index, so no reordering later).
     buf = np.empty((n, _FLUSH), np.int32)
     fill = np.zeros(n, np.int64)
+    adjw = adjacency_bits(nbr, n_nbr, n) if use_radius else np.zeros((1, 1), np.uint64)
+    cand = np.empty(n, np.int64)
     m = 0
     kept = 0
     for i in i_values:
-        pi, qi = ph[i], q[i]
+        w_last = (nbr[i, n_nbr[i] - 1] if n_nbr[i] > 0 else i) >> 6
         for a in range(n_nbr[i]):
             j = nbr[i, a]
-            cij_p = _cross(pi, ph[j])
-            cij_q = _cross(qi, q[j])
+            cij_p, cij_q = _cross(ph[i], ph[j]), _cross(q[i], q[j])
             for b in range(n_nbr[j]):
                 k = nbr[j, b]
                 if use_radius and not adj[i, k]:
                     continue
-                o_ijk = _digit(_dot(ph[k], cij_p), EPS_DET)
-                l_ijk = _digit(_dot(q[k], cij_q), EPS_DET)
-                base = o_ijk * (27 * 81) + l_ijk * 27
-                cik_p = _cross(pi, ph[k])
-                cjk_p = _cross(ph[j], ph[k])
-                cik_q = _cross(qi, q[k])
-                cjk_q = _cross(q[j], q[k])
-                for c in range(n_nbr[k]):
-                    l = nbr[k, c]
-                    if use_radius and not (adj[i, l] and adj[j, l]):
-                        continue
+                t = _triple(ph, q, i, j, k, cij_p, cij_q)
+                for c in range(_candidates(cand, nbr, n_nbr, adjw, use_radius, i, j, k,
+                                           w_last)):
+                    l = cand[c]
                     if sample and not keep_subset(
                         orig[i], orig[j], orig[k], orig[l], seed_mix, threshold
                     ):
                         continue
-                    pl, ql = ph[l], q[l]
-                    o1 = _digit(_dot(pl, cij_p), EPS_DET)
-                    o2 = _digit(_dot(pl, cik_p), EPS_DET)
-                    o3 = _digit(_dot(pl, cjk_p), EPS_DET)
-                    d1 = _digit(_dot(ql, cij_q), EPS_DET)
-                    d2 = _digit(_dot(ql, cik_q), EPS_DET)
-                    d3 = _digit(_dot(ql, cjk_q), EPS_DET)
-                    c = (o_ijk >= 1) * 4 + (o1 >= 1) * 2 + (o2 >= 1)
-                    pj = POS[c, 0]
-                    pk = POS[c, 1]
-                    pl_ = POS[c, 2]
-                    code = (
-                        ttable[base + (o1 * 9 + o2 * 3 + o3) * 81 + d1 * 9 + d2 * 3 + d3]
-                        + pw[OPIDX[0, pj], pd[i, j]]
-                        + pw[OPIDX[0, pk], pd[i, k]]
-                        + pw[OPIDX[0, pl_], pd[i, l]]
-                        + pw[OPIDX[pj, pk], pd[j, k]]
-                        + pw[OPIDX[pj, pl_], pd[j, l]]
-                        + pw[OPIDX[pk, pl_], pd[k, l]]
-                    )
-                    if listing:
-                        if kept == len(sub_codes):
-                            more_c = np.empty(2 * kept + 1024, np.int64)
-                            more_c[:kept] = sub_codes
-                            sub_codes = more_c
-                            more_l = np.empty((2 * kept + 1024, 4), np.int32)
-                            more_l[:kept] = sub_labels
-                            sub_labels = more_l
-                        sub_codes[kept] = code
-                        sub_labels[kept, 0] = orig[i]
-                        sub_labels[kept, pj] = orig[j]
-                        sub_labels[kept, pk] = orig[k]
-                        sub_labels[kept, pl_] = orig[l]
-                        kept += 1
-                        continue
+                    code, pj, pk, pl_ = _code(ph, q, pd, pw, ttable, i, j, k, l, cij_p,
+                                              cij_q, t)
                     # open-addressing lookup of the column of this code
                     mask = (1 << bits) - 1
                     h = np.int64((np.uint64(code) * _GOLDEN) >> np.uint64(64 - bits))
@@ -346,7 +445,7 @@ def build_counts(
     for x in range(n):
         _flush_row(counts, buf, x, orig[x], fill[x])
     counts_out = np.ascontiguousarray(counts[:, : 4 * m]).reshape(n, m, 4)
-    return codes[:m], counts_out, kept, sub_codes[:kept], sub_labels[:kept]
+    return codes[:m], counts_out, kept, np.empty(0, np.int64), np.empty((0, 4), np.int32)
 
 
 @njit(cache=True, inline="always")
