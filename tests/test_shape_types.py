@@ -408,3 +408,30 @@ def test_sampled_listing_without_radius_equals_counting():
     assert listed.n_subsets == counted.n_subsets > 0
     np.testing.assert_array_equal(listed.counts[:, np.argsort(listed.codes)],
                                   counted.counts[:, np.argsort(counted.codes)])
+
+
+@pytest.mark.parametrize("radius", [None, 25.0])
+def test_listed_pair_digits_are_the_full_tables_on_the_pairs_read(radius):
+    # the histogram computes pair digits only for the pairs its kernel reads: those equal
+    # the full table's, and the histogram equals one built from the full table
+    from kfstudio.shape import _kernel
+    from kfstudio.shape import histogram as hist_mod
+
+    rng = np.random.default_rng(9)
+    e = random_edges(rng, 90)
+    parts = hist_mod.normalise_parts(None)
+    order, ph, q, full, pw, ttable = hist_mod.kernel_inputs(e, parts)
+    *_, listed, _, _, (nbr, n_nbr, adj) = hist_mod.kernel_inputs(e, parts, radius,
+                                                                  neighbours=True)
+    rows = np.repeat(np.arange(len(e)), n_nbr)
+    cols = np.concatenate([nbr[x, : n_nbr[x]] for x in range(len(e))])
+    np.testing.assert_array_equal(listed[rows, cols], full[rows, cols])
+    assert (listed[~np.isin(np.arange(len(e))[:, None] * len(e) + np.arange(len(e)),
+                            rows * len(e) + cols)] == 0).all()
+    args = (ph, q, None, pw, ttable, order, np.arange(len(e)), nbr, n_nbr, adj,
+            radius is not None, hist_mod._seed_mix(1), hist_mod.sample_threshold(0.3), True,
+            64, True, 64)
+    with_full = _kernel.build_counts(*args[:2], full, *args[3:])
+    with_listed = _kernel.build_counts(*args[:2], listed, *args[3:])
+    for a, b in zip(with_full, with_listed, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -101,12 +101,26 @@ def pair_digits(psi, ph, q, eps_angle):
     out = np.empty((n, n), np.int8)
     for x in range(n):
         for y in range(n):
-            diff = psi[x] - psi[y]
-            dd = 1 + (diff > eps_angle) - (diff < -eps_angle)
-            s_xy = _digit(_dot(ph[x], q[y]), EPS_DET)
-            s_yx = _digit(_dot(ph[y], q[x]), EPS_DET)
-            out[x, y] = dd * 9 + s_xy * 3 + s_yx
+            out[x, y] = _pair_digit(psi, ph, q, eps_angle, x, y)
     return out
+
+
+@njit(cache=True)
+def pair_digits_listed(psi, ph, q, eps_angle, nbr, n_nbr):
+    """``pair_digits`` only for the pairs (x, nbr[x, a]) the lists hold, 0 elsewhere."""
+    n = len(psi)
+    out = np.zeros((n, n), np.int8)
+    for x in range(n):
+        for a in range(n_nbr[x]):
+            out[x, nbr[x, a]] = _pair_digit(psi, ph, q, eps_angle, x, nbr[x, a])
+    return out
+
+
+@njit(cache=True, inline="always")
+def _pair_digit(psi, ph, q, eps_angle, x, y):
+    diff = psi[x] - psi[y]
+    dd = 1 + (diff > eps_angle) - (diff < -eps_angle)
+    return dd * 9 + _digit(_dot(ph[x], q[y]), EPS_DET) * 3 + _digit(_dot(ph[y], q[x]), EPS_DET)
 
 
 def pair_tables(psi, ph, q, weights, eps_angle):

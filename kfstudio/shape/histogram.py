@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -128,18 +129,34 @@ def _check_edges(edges: EdgeSet) -> None:
         raise ValueError(f"at most {MAX_POINTS} points are supported, got {len(edges)}")
 
 
-def kernel_inputs(edges: EdgeSet, parts: tuple[str, ...]):
+def kernel_inputs(edges: EdgeSet, parts: tuple[str, ...], radius: float | None = None,
+                  *, neighbours: bool = False):
     """What the kernel reads: the rank order (by x, y, index), the rank-sorted homogeneous
-    points and tangent lines, the pair digits and weights, the triple table."""
+    points and tangent lines, the pair digits and weights, the triple table; with
+    ``neighbours`` also the neighbour lists ``_neighbours`` gives for ``radius``, and then
+    only the pairs the kernel reads (x before y in rank order, y a neighbour of x) have
+    their digits (the local pairs: a tenth of all on a frame, whose pair digits were a
+    twentieth of its histogram's time)."""
     n = len(edges)
     order = np.lexsort((np.arange(n), edges.points[:, 1], edges.points[:, 0])).astype(np.int64)
     pts = edges.points[order]
     angles = edges.angles[order]
     ph = np.ascontiguousarray(np.column_stack([pts, np.ones(n)]))
     q = np.ascontiguousarray(tangent_lines(pts, angles))
-    pd = _kernel.pair_digits(np.ascontiguousarray(wrap_angle(angles)), ph, q, EPS_ANGLE)
-    pw = _kernel.pair_weights(digit_weights(parts))
-    return order, ph, q, pd, pw, _kernel.triple_table_cached(parts)
+    psi = np.ascontiguousarray(wrap_angle(angles))
+    pw, ttable = _pair_weights_cached(parts), _kernel.triple_table_cached(parts)
+    if not neighbours:
+        return order, ph, q, _kernel.pair_digits(psi, ph, q, EPS_ANGLE), pw, ttable
+    nbr, n_nbr, adj = _neighbours(ph[:, :2], radius)
+    pd = _kernel.pair_digits_listed(psi, ph, q, EPS_ANGLE, nbr, n_nbr)
+    return order, ph, q, pd, pw, ttable, (nbr, n_nbr, adj)
+
+
+@functools.lru_cache(maxsize=16)
+def _pair_weights_cached(parts: tuple[str, ...]) -> np.ndarray:
+    table = _kernel.pair_weights(digit_weights(parts))
+    table.setflags(write=False)
+    return table
 
 
 def _subsets_of(n_nbr: np.ndarray) -> np.ndarray:
@@ -198,8 +215,8 @@ def type_histogram(
         raise ValueError(f"radius must be positive or None, got {radius}")
     parts = normalise_parts(parts)
     n = len(edges)
-    order, ph, q, pd, pw, ttable = kernel_inputs(edges, parts)
-    nbr, n_nbr, adj = _neighbours(ph[:, :2], radius)
+    order, ph, q, pd, pw, ttable, (nbr, n_nbr, adj) = kernel_inputs(edges, parts, radius,
+                                                                    neighbours=True)
     # upper bound of the subsets enumerated: those whose later points are all neighbours
     work = int(_subsets_of(n_nbr).sum())
     workers = workers or min(2, os.cpu_count() or 1)
