@@ -381,11 +381,11 @@ def test_listed_local_subsets_across_several_words(n):
     np.testing.assert_array_equal(unpacked.astype(bool), adj & ~np.eye(n, dtype=bool))
     # a capacity too small for them: the kernel says so and build_counts calls it again
     kept, _, labels = _kernel.list_subsets(
-        ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr, adj, True,
+        ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr,
         hist_mod._seed_mix(seed), hist_mod.sample_threshold(rho), True, len(expected))
     assert kept == len(expected)
     assert _kernel.list_subsets(
-        ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr, adj, True,
+        ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr,
         hist_mod._seed_mix(seed), hist_mod.sample_threshold(rho), True, len(expected) - 1)[0] == -1
     *_, again = _kernel.build_counts(
         ph, q, pd, pw, ttable, order, np.arange(n), nbr, n_nbr, adj, True,

@@ -316,8 +316,8 @@ def _code(ph, q, pd, pw, ttable, i, j, k, l, cij_p, cij_q, t):
 
 
 @njit(cache=True, nogil=True)
-def list_subsets(ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, adj, use_radius,
-                 seed_mix, threshold, sample, capacity):
+def list_subsets(ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, seed_mix, threshold,
+                 sample, capacity):
     """Every kept subset whose leftmost point is in ``i_values``, listed (the sparse
     form's input): (number kept, codes (k,), original point indices in canonical order
     (k, 4)), in the enumeration order of ``build_counts``; (-1, ...) when more than
@@ -384,8 +384,8 @@ def build_counts(
         kept, sub_codes, sub_labels = -1, np.empty(0, np.int64), np.empty((0, 4), np.int32)
         while kept < 0:
             kept, sub_codes, sub_labels = list_subsets(
-                ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, adj, use_radius,
-                seed_mix, threshold, sample, list_capacity)
+                ph, q, pd, pw, ttable, orig, i_values, nbr, n_nbr, seed_mix, threshold,
+                sample, list_capacity)
             list_capacity = 2 * list_capacity + 1024
         return (np.empty(0, np.int64), np.zeros((n, 0, 4), np.int32), kept, sub_codes,
                 sub_labels)
