@@ -404,6 +404,8 @@ def build_counts(
     cand = np.empty(n, np.int64)
     m = 0
     kept = 0
+    # the enumeration of list_subsets, kept apart from it: one loop serving both with a
+    # listing flag made the listing (the sampled frames' path) a third slower
     for i in i_values:
         w_last = (nbr[i, n_nbr[i] - 1] if n_nbr[i] > 0 else i) >> 6
         for a in range(n_nbr[i]):
