@@ -78,7 +78,7 @@ def main() -> None:
                 browser = p.chromium.launch(executable_path=chromium,
                                             args=["--no-sandbox", "--disable-gpu"])
                 page = browser.new_page(viewport={"width": 1600, "height": 1000})
-                page.goto(f"http://127.0.0.1:{server.get_port()}/")
+                page.goto(st.url)
                 page.wait_for_function(
                     "() => window.__viserSceneTree && window.__viserSceneTree.getState()"
                     "['/frame']", timeout=60_000)

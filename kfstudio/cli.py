@@ -34,7 +34,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         raise CliError(f"the sample is missing: {SAMPLE}/video.mp4")
     return serve_forever([str(SAMPLE / "video.mp4")], library=str(SAMPLE / "library.kfl"),
                          project=args.project, host=args.host, port=args.port,
-                         workers=args.workers, level=args.localise)
+                         workers=args.workers, level=args.localise, token=not args.no_token)
 
 
 def _cmd_studio(args: argparse.Namespace) -> int:
@@ -44,7 +44,7 @@ def _cmd_studio(args: argparse.Namespace) -> int:
         raise CliError("give at least one video to open (or run kfstudio demo)")
     return serve_forever(args.videos, library=args.library, project=args.project,
                          host=args.host, port=args.port, workers=args.workers,
-                         level=args.localise, track=args.track)
+                         level=args.localise, track=args.track, token=not args.no_token)
 
 
 def _add_server_options(p) -> None:
@@ -53,6 +53,9 @@ def _add_server_options(p) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=port, default=8080, help="port (the next free one if busy)")
+    p.add_argument("--no-token", action="store_true",
+                   help="serve without the per-run access token in the URL (any program on "
+                        "this machine, or on the network with --host, can then drive it)")
     p.add_argument("--project", default=None,
                    help="project folder for autosave (default: the per-user data folder, "
                         "~/.local/share/kfstudio/projects/ on Linux)")

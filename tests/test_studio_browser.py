@@ -83,7 +83,7 @@ def camera_settled(server, st) -> bool:
 
 def connect(browser, port, server=None, st=None):
     page = browser.new_page(viewport={"width": 1280, "height": 720}, accept_downloads=True)
-    page.goto(f"http://127.0.0.1:{port}/")
+    page.goto(st.url if st is not None else f"http://127.0.0.1:{port}/")
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
                            timeout=30_000)
     page.wait_for_function("() => window.__viserMutable && window.__viserMutable.camera",

@@ -79,9 +79,11 @@ class Studio:
         self.skeleton = (read_library(library).skeleton if library else
                          self.imported.skeleton if self.imported else Skeleton.person())
         self.workers, self.level = workers, level
+        self.url: str | None = None  # the address to open, token included (serve.start)
         self.lock = threading.RLock()
         self.job: threading.Thread | None = None
         self.cancel = threading.Event()
+        self._drags: dict = {}  # client id -> what its drag started on (see _drag_handler)
         server.scene.configure_environment_map(None)
         self.gui = build_gui(self)
         self.open_video(self.videos[0])
@@ -89,7 +91,10 @@ class Studio:
     # -- video and session ---------------------------------------------------------------------
     def open_video(self, path: str) -> None:
         """Switch to ``path``: the new video and its project are opened first, and the old
-        ones are closed only when that worked (a bad video leaves the current one open)."""
+        ones are closed only when that worked (a bad video leaves the current one open).
+        Only a video the studio was started with can be opened: the path comes from a client."""
+        if str(path) not in self.videos:
+            raise ValueError(f"{path}: not one of the videos this studio was started with")
         with self.lock:
             reader = open_video(path)  # VideoError for a bad file: nothing has changed yet
             project = (Path(self.project_root) / Path(path).stem if self.project_root
@@ -617,26 +622,67 @@ class Studio:
 
     def _drag_handler(self, j: int):
         async def on_drag(ev) -> None:
+            # the target (video, frame, key frame, joint by name) is fixed when the drag
+            # starts: another client may scrub, delete the key frame or edit the skeleton
+            # meanwhile, and the drag must edit what was dragged or nothing
+            who = ev.client.client_id if ev.client is not None else None
+            if ev.phase == "start" or who not in self._drags:
+                self._drags[who] = self._drag_target(j)
+            target = self._drags[who]
+            if ev.phase == "end":
+                self._drags.pop(who, None)
             cam = np.asarray(ev.client.camera.position, float)
             ray = np.asarray(ev.end_position, float) - cam
             p = cam + (Z_JOINT - cam[2]) / ray[2] * ray
             x, y = self.view.to_pixel(p)
-            spec = self.current_keyframe()
-            if spec:
-                op, args = "set_joint", {"name": spec["name"], "joint": j, "x": x, "y": y}
-            else:
-                op, args = "correct_joint", {"frame": self.frame, "joint": j, "x": x, "y": y}
-            who = ev.client.client_id if ev.client is not None else None
-            if ev.phase == "end":
-                try:
+            try:
+                op, args = self._drag_edit(target, x, y)
+                if ev.phase == "end":
                     self.session.end_drag(op, client=who, **args)
-                except ValueError as exc:  # e.g. the key frame was deleted by another client
+                    return
+            except ValueError as exc:  # the target is gone, or the edit was refused
+                self.session.cancel_drag(who)
+                if ev.phase == "end" or not target.get("told"):
+                    target["told"] = True
                     self.notify("Edit refused", str(exc), ev.client, color="red")
-                    self.redraw()
-            else:
-                ev.target.position = tuple(p)
-                self.session.drag(op, client=who, **args)
+                self.redraw()
+                return
+            if target["frame"] == self.frame:
+                try:
+                    ev.target.position = tuple(p)
+                except Exception:  # the marker was rebuilt meanwhile (skeleton edited)
+                    pass
+            self.session.drag(op, client=who, **args)
         return on_drag
+
+    def _drag_target(self, j: int) -> dict:
+        spec = self.current_keyframe()
+        joints = self.session.skeleton.joints
+        return {"session": self.session, "frame": self.frame,
+                "keyframe": spec["name"] if spec else None,
+                "joint": joints[j] if j < len(joints) else None}
+
+    def _drag_edit(self, target: dict, x: float, y: float) -> tuple[str, dict]:
+        """The edit a drag of ``target`` to pixel (x, y) makes; ValueError where the target
+        is gone (another video open, the key frame deleted, the joint removed)."""
+        if target["session"] is not self.session:
+            raise ValueError("another video was opened during the drag: nothing was changed")
+        joints = self.session.skeleton.joints
+        if target["joint"] not in joints:
+            raise ValueError(f"{target['joint']} was removed from the skeleton during the "
+                             "drag: nothing was changed")
+        j = joints.index(target["joint"])
+        name = target["keyframe"]
+        if name is None:
+            return "correct_joint", {"frame": target["frame"], "joint": j, "x": x, "y": y}
+        try:
+            spec = self.session.spec(name)
+        except KeyError:
+            spec = None
+        if spec is None or spec["frame"] != target["frame"]:
+            raise ValueError(f"key frame {name!r} was deleted during the drag: nothing was "
+                             "changed")
+        return "set_joint", {"name": name, "joint": j, "x": x, "y": y}
 
     def make_keyframe(self, name: str, half: str) -> None:
         joints, _ = self.frame_joints(self.frame)

@@ -24,17 +24,19 @@ def port_is_free(host: str, port: int) -> bool:
 
 
 def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: int = 8080,
-          workers: int = 1, level: str = "full", track=None):
+          workers: int = 1, level: str = "full", track=None, token: bool = True):
     """(server, studio) running in the background; viser moves to the next free port when
-    ``port`` is busy, and the port taken is ``server.get_port()``."""
-    import viser
-
+    ``port`` is busy, and the port taken is ``server.get_port()``. Only requests from the
+    studio's own origin and host names, with the run's token (unless ``token`` is False),
+    get through: ``studio.url`` is the address to open (see access.py)."""
+    from .access import Access, open_server
     from .app import Studio
 
     for v in videos:
         if not Path(v).exists():
             raise FileNotFoundError(f"{v}: no such video")
-    server = viser.ViserServer(host=host, port=port, verbose=False)
+    access = Access.new(host, token=token)
+    server = open_server(access, port)
     server.gui.configure_theme(control_width="medium", show_share_button=False)
     # docked at the right edge the panel takes its width from the canvas instead of covering
     # the frame; its minimize control folds it to a rail
@@ -43,6 +45,7 @@ def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: 
     panel.set_width(PANEL_PX)
     studio = Studio(server, videos, library=library, project=project, workers=workers,
                     level=level, track=track)
+    studio.url = access.url(server.get_port())
     server.on_client_connect(lambda client: _welcome(studio, client))
     return server, studio
 
@@ -74,8 +77,11 @@ def serve_forever(videos, **kwargs) -> int:
         print(f"port {wanted} is busy; the studio took port {port}")
     for line in studio.session.recovery:
         print(f"kfstudio studio: project recovered: {line}", flush=True)
-    print(f"kfstudio studio: http://{host}:{port}  (ctrl+C to stop; work is autosaved to "
+    print(f"kfstudio studio: {studio.url}  (ctrl+C to stop; work is autosaved to "
           f"{studio.session.project})", flush=True)
+    if kwargs.get("token", True) is False:
+        print("kfstudio studio: no access token (--no-token): any program on this machine "
+              "can drive the studio", flush=True)
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 

@@ -205,6 +205,7 @@ class Session:
     # -- applying operations -----------------------------------------------------------------
     def _apply(self, op: str, args: dict, record: bool = True, notify: bool = True) -> None:
         with self.lock:
+            before = self.state
             if op == "undo":
                 if not self.undo_stack:
                     return
@@ -236,6 +237,8 @@ class Session:
                 del self.undo_stack[:-UNDO_LIMIT]
                 self.redo_stack.clear()
                 self.state = new
+            if self.state.get("skeleton") != before.get("skeleton"):
+                self._previews.clear()  # their joints are indices of the old skeleton
             self._live = None
             if record:
                 self._record(op, args)
