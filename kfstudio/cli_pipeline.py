@@ -153,6 +153,25 @@ def _cmd_library_info(args) -> int:
     return 0
 
 
+def _cmd_library_merge(args) -> int:
+    from .io.library import read_library, write_library
+    from .track.keyframes import merge_libraries
+
+    if len(args.libraries) < 2:
+        raise CliError("give two or more libraries to merge")
+    try:
+        merged, notes = merge_libraries([read_library(p) for p in args.libraries])
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    for note in notes:
+        print(f"note: {note}")
+    write_library(args.out, merged)
+    sources = sorted({Path(k.source).name for k in merged.keyframes})
+    print(f"wrote {len(merged.keyframes)} key frames from {len(sources)} videos "
+          f"({', '.join(sources)}) to {args.out}")
+    return 0
+
+
 def _cmd_library_make(args) -> int:
     from .analysis import library_from_truth
     from .io.library import write_library
@@ -396,6 +415,15 @@ def add_pipeline_commands(sub) -> None:
                       help="a key frame (half: upper, lower or whole); repeat, in stroke order")
     make.add_argument("--out", required=True)
     make.set_defaults(func=_cmd_library_make)
+    merge = lsub.add_parser(
+        "merge", help="one library of several (e.g. several people's key frames of a phase)",
+        formatter_class=fmt,
+        epilog="example:\n  kfstudio library merge golfer_a.kfl golfer_b.kfl --out golf.kfl\n"
+               "A name already taken gets its source video's name appended; every frame is "
+               "matched to every key frame and takes the best of each half.")
+    merge.add_argument("libraries", nargs="+", metavar="LIBRARY")
+    merge.add_argument("--out", required=True)
+    merge.set_defaults(func=_cmd_library_merge)
 
     det = sub.add_parser(
         "detect", help="find the action: minima of the key frames' distance curves",

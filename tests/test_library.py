@@ -65,3 +65,64 @@ def test_not_a_library(tmp_path):
     (tmp_path / "x.kfl").write_bytes(b"plain text")
     with pytest.raises(LibraryFormatError, match="not a zip"):
         read_library(tmp_path / "x.kfl")
+
+
+def _renamed_source(lib, source):
+    from dataclasses import replace
+
+    from kfstudio.model import Library
+
+    return Library(lib.skeleton, tuple(replace(k, source=source) for k in lib.keyframes))
+
+
+def test_merge_keeps_every_key_frame_and_renames_taken_names(tmp_path):
+    from kfstudio.cli import main
+    from kfstudio.track.keyframes import merge_libraries
+
+    a = _renamed_source(read_library(FIXTURE), "golfer_a.mp4")
+    b = _renamed_source(read_library(FIXTURE), "golfer b.mp4")
+    merged, notes = merge_libraries([a, b, b])
+    assert merged.names() == ["fixture_upper", "fixture_lower", "fixture_upper_golfer_b",
+                              "fixture_lower_golfer_b", "fixture_upper_golfer_b_2",
+                              "fixture_lower_golfer_b_2"]
+    assert len(notes) == 4 and "renamed fixture_upper_golfer_b" in notes[0]
+    np.testing.assert_array_equal(merged.keyframes[2].joints, b.keyframes[0].joints)
+    write_library(tmp_path / "a.kfl", a)
+    write_library(tmp_path / "b.kfl", b)
+    assert main(["library", "merge", str(tmp_path / "a.kfl"), str(tmp_path / "b.kfl"),
+                 "--out", str(tmp_path / "ab.kfl")]) == 0
+    again = read_library(tmp_path / "ab.kfl")
+    assert again.names() == merged.names()[:4]
+    assert {k.source for k in again.keyframes} == {"golfer_a.mp4", "golfer b.mp4"}
+
+
+def test_merge_reorders_joints_of_the_same_skeleton_and_refuses_another(tmp_path):
+    from dataclasses import replace
+
+    from kfstudio.cli import main
+    from kfstudio.model import Library, Skeleton
+    from kfstudio.track.keyframes import merge_libraries
+
+    a = read_library(FIXTURE)
+    sk = a.skeleton
+    order = list(range(len(sk.joints)))[::-1]
+    back = [order.index(i) for i in range(len(order))]
+    rev = Skeleton(tuple(sk.joints[i] for i in order),
+                   tuple((back[i], back[j]) for i, j in sk.edges),
+                   tuple(-1 if sk.parents[i] < 0 else back[sk.parents[i]] for i in order),
+                   tuple(sorted(back[i] for i in sk.upper)),
+                   tuple(sorted(back[i] for i in sk.lower)),
+                   tuple(back[sk.mirror[i]] for i in order))
+    b = Library(rev, tuple(replace(k, name=f"{k.name}_rev", joints=k.joints[order],
+                                   support=tuple(k.support[i] for i in order),
+                                   patches=k.patches[order]) for k in a.keyframes))
+    merged, _ = merge_libraries([a, b])
+    for k, kb in zip(merged.keyframes[2:], a.keyframes, strict=True):
+        np.testing.assert_array_equal(k.joints, kb.joints)
+        assert [list(s) for s in k.support] == [list(s) for s in kb.support]
+    other = Library(Skeleton(("a", "b"), ((0, 1),), (-1, 0), (0, 1), (), (1, 0)), ())
+    with pytest.raises(ValueError, match="cannot be merged"):
+        merge_libraries([a, other])
+    write_library(tmp_path / "a.kfl", a)
+    assert main(["library", "merge", str(tmp_path / "a.kfl"), "--out",
+                 str(tmp_path / "x.kfl")]) == 2

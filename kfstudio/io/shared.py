@@ -188,3 +188,72 @@ def read_pose2sim_keypoints(cam: int, fps: float, size: tuple[int, int],
     source = {"kind": "estimator", "estimator": "OpenPose BODY_25B (from Pose2Sim demo)",
               "note": "a pose estimator's output: a reference, not ground truth"}
     return Truth(fps, size[0], size[1], skeleton.joints, skeleton.edges, joints, boxes, (), source)
+
+
+# -- golf swings (MediaPipe Pose landmarks, hand-labelled phases) ----------------------------
+GOLF_SWINGS = (1, 2, 3)  # the labelled swings, three golfers
+GOLF_PHASES = ("Takeaway", "Backswing", "Downswing", "Follow-through")  # phase starts
+# kfstudio joint -> MediaPipe Pose landmark (33; 0 nose, 11/12 left/right shoulder, ...);
+# the neck is the shoulders' midpoint, as OpenPose's is
+MEDIAPIPE_MAP = {"head": 0, "r_shoulder": 12, "l_shoulder": 11, "r_elbow": 14, "l_elbow": 13,
+                 "r_wrist": 16, "l_wrist": 15, "r_hip": 24, "l_hip": 23, "r_knee": 26,
+                 "l_knee": 25, "r_ankle": 28, "l_ankle": 27}
+MEDIAPIPE_VISIBLE = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class GolfSwing:
+    """One labelled swing: its video, the pose estimator's joints as a Truth (the phase
+    starts as its events) and the phase starts by name (0-based frames)."""
+
+    number: int
+    video: Path
+    truth: Truth
+    phases: dict[str, int]
+
+
+def read_golf_swing(number: int) -> GolfSwing:
+    """``golf_swings/swingN``: MediaPipe's 33 landmarks (x, y normalised to the image) mapped
+    to the person skeleton; a landmark under MEDIAPIPE_VISIBLE visibility gets v = 0."""
+    import csv
+
+    import cv2
+
+    folder = shared_data_dir() / "golf_swings"
+    video, labels = folder / f"swing{number}.mp4", folder / f"swing{number}_labeled.csv"
+    if not video.exists() or not labels.exists():
+        raise DataMissing(f"golf swing {number} is not in {folder}")
+    cap = cv2.VideoCapture(str(video))
+    w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
+    cap.release()
+    with open(labels, newline="") as f:
+        rows = list(csv.DictReader(f))
+    skeleton = Skeleton.person()
+    joints = np.zeros((len(rows), len(skeleton.joints), 3))
+    phase = []
+    for t, row in enumerate(rows):
+        lm = {i: (float(row[f"x_{i}"]) * w, float(row[f"y_{i}"]) * h, float(row[f"v_{i}"]))
+              for i in (0, *range(11, 17), *range(23, 29))}
+        for j, name in enumerate(skeleton.joints):
+            if name == "neck":
+                a, b = lm[11], lm[12]
+                x, y, v = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2, min(a[2], b[2])
+            else:
+                x, y, v = lm[MEDIAPIPE_MAP[name]]
+            joints[t, j] = (x, y, 2 if v >= MEDIAPIPE_VISIBLE else 0)
+        phase.append(row.get("phase", ""))
+    starts = {p: next((t for t, q in enumerate(phase) if q == p), -1) for p in GOLF_PHASES}
+    boxes = np.zeros((len(rows), 4))
+    for t in range(len(rows)):
+        seen = joints[t, joints[t, :, 2] > 0, :2]
+        if len(seen):
+            lo, hi = seen.min(axis=0), seen.max(axis=0)
+            pad = 0.15 * (hi - lo).max()
+            boxes[t] = [max(lo[0] - pad, 0), max(lo[1] - pad, 0), min(hi[0] + pad, w),
+                        min(hi[1] + pad, h)]
+    events = tuple((f, p) for p, f in starts.items() if f >= 0)
+    source = {"kind": "estimator", "estimator": "MediaPipe Pose (golf_swings)",
+              "note": "a pose estimator's output: a reference, not ground truth"}
+    truth = Truth(fps, w, h, skeleton.joints, skeleton.edges, joints, boxes, events, source)
+    return GolfSwing(number, video, truth, starts)

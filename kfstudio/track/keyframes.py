@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
-from ..model import EdgeSet, Keyframe, Skeleton
+from ..model import EdgeSet, Keyframe, Library, Skeleton
 from ..shape.edges import edge_chains, edges_from_chains, step_for
 
 SUPPORT_RADIUS = 0.12  # x the box height: edge points this near a joint move it
@@ -169,3 +171,48 @@ def with_mirrors(library, skeleton: Skeleton | None = None):
     extra = tuple(mirror_keyframe(k, sk) for k in library.keyframes
                   if not k.mirrored and f"{k.name}_mirrored" not in names)
     return Library(library.skeleton, library.keyframes + extra)
+
+
+def merge_libraries(libraries) -> tuple[Library, list[str]]:
+    """One library of every key frame of ``libraries`` (several people's exemplars of each
+    phase: the key-frame choice picks one per frame), and notes of what was renamed.
+
+    The skeletons must have the same joints (in any order: key frames are reordered to the
+    first's). A key frame whose name is taken gets its source video's name appended
+    (``upper_top`` -> ``upper_top_swing2``), a number after that if needed; its stroke (the
+    key frames of its source) stays together, as detection reads it."""
+    from dataclasses import replace
+
+    libraries = list(libraries)
+    if not libraries:
+        raise ValueError("give at least one library to merge")
+    first = libraries[0].skeleton
+    out, notes, taken = [], [], set()
+    for n, lib in enumerate(libraries):
+        order = _joint_order(first, lib.skeleton, n)
+        for k in lib.keyframes:
+            if order is not None:
+                k = replace(k, joints=k.joints[order], support=tuple(k.support[i] for i in order),
+                            patches=None if k.patches is None else k.patches[order])
+            name = k.name
+            if name in taken:
+                stem = "".join(c if c.isalnum() or c in "-_" else "_"
+                               for c in Path(k.source).stem) or f"library{n + 1}"
+                name, i = f"{k.name}_{stem}", 2
+                while name in taken:
+                    name, i = f"{k.name}_{stem}_{i}", i + 1
+                notes.append(f"{k.name} of library {n + 1} ({k.source}:{k.frame}) renamed "
+                             f"{name}: the name was taken")
+            taken.add(name)
+            out.append(replace(k, name=name) if name != k.name else k)
+    return Library(first, tuple(out)), notes
+
+
+def _joint_order(first: Skeleton, other: Skeleton, n: int) -> list[int] | None:
+    """Indices that put ``other``'s joints in ``first``'s order (None: already so)."""
+    if tuple(other.joints) == tuple(first.joints):
+        return None
+    if sorted(other.joints) != sorted(first.joints):
+        raise ValueError(f"library {n + 1}'s skeleton has joints {list(other.joints)}, the "
+                         f"first's {list(first.joints)}: they cannot be merged")
+    return [other.joints.index(j) for j in first.joints]

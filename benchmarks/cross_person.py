@@ -1,0 +1,104 @@
+"""A library made on one person's video, used on other people's: real golf swings.
+
+For each labelled golfer of ../shared/data/golf_swings, a library of 4 key frames at its phase
+starts (takeaway, backswing, downswing = top, follow-through; upper and lower, with the pose
+estimator's joints), used on every golfer (its own swing too, for reference). Prints per pair
+the upper-body PCK@0.2 of `kfstudio track` against the estimator's joints, the fit measure
+(`kfstudio.track.fit`) and its verdict, and the top of the backswing found by `detect`.
+
+    .venv/bin/python benchmarks/cross_person.py [--libraries 1 2 3] [--targets 1 2 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kfstudio.analysis import analyse, detect, library_from_truth, track
+from kfstudio.io import write_truth
+from kfstudio.io.shared import GOLF_PHASES, read_golf_swing
+from kfstudio.model import Library
+from kfstudio.track.fit import library_fit
+from kfstudio.track.metrics import pck
+
+TOP = "Downswing"  # the top of the backswing: where the downswing starts
+TOLERANCE = 4  # frames either side of a labelled event
+
+
+def golf_library(number: int, work: Path) -> Library:
+    swing = read_golf_swing(number)
+    truth = work / f"truth{number}.json"
+    write_truth(truth, swing.truth)
+    short = {"Takeaway": "takeaway", "Backswing": "backswing", "Downswing": "top",
+             "Follow-through": "follow"}
+    specs = [(f"{half}_{short[p]}", swing.phases[p], half)
+             for half in ("upper", "lower") for p in GOLF_PHASES]
+    return library_from_truth(swing.video, truth, None, specs)
+
+
+def f1(found: list[int], true: list[int], tol: int = TOLERANCE) -> float:
+    hit = sum(any(abs(f - t) <= tol for f in found) for t in true)
+    good = sum(any(abs(f - t) <= tol for t in true) for f in found)
+    p = good / len(found) if found else 0.0
+    r = hit / len(true) if true else 0.0
+    return 0.0 if p + r == 0 else 2 * p * r / (p + r)
+
+
+def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -> dict:
+    swing = read_golf_swing(target)
+    t0 = time.perf_counter()
+    a = analyse(swing.video, lib, workers=workers, cache_dir=cache)
+    t = track(a, lib, workers=workers)
+    seconds = time.perf_counter() - t0
+    frames = np.arange(swing.truth.n_frames)
+    if lib_no == target:  # its own key frames are not scored
+        frames = np.setdiff1d(frames, list(swing.phases.values()))
+    sk = lib.skeleton
+    score = pck(t.joints[frames], swing.truth.joints[frames], swing.truth.boxes[frames], 0.2,
+                sk.upper)
+    fit = library_fit(a, lib)
+    events = detect(a, lib, "upper_top")
+    found = [int(e["frame"]) for e in events]
+    return {"library": lib_no, "target": target, "pck20_upper": round(score, 3),
+            "fit": round(fit.share, 3), "verdict": fit.verdict, "top": swing.phases[TOP],
+            "top_found": found, "top_scores": [round(float(e["score"]), 3) for e in events],
+            "top_f1": round(f1(found, [swing.phases[TOP]]), 3), "seconds": round(seconds, 1),
+            "frame_fit": np.round(fit.per_frame, 3).tolist(),
+            "frame_ok": (_frame_pck(t.joints, swing.truth, sk.upper) >= 0.5).tolist()}
+
+
+def _frame_pck(joints, truth, ids) -> np.ndarray:
+    return np.array([pck(joints[f:f + 1], truth.joints[f:f + 1], truth.boxes[f:f + 1], 0.2, ids)
+                     for f in range(len(joints))])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--libraries", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--targets", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--json", default=None, help="write every pair's figures here")
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        for lib_no in args.libraries:
+            lib = golf_library(lib_no, work)
+            for target in args.targets:
+                row = run_pair(lib_no, target, lib, str(work / "cache"), args.workers)
+                rows.append(row)
+                print(f"library golfer {lib_no} -> golfer {target}: upper PCK@0.2 "
+                      f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
+                      f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f}  "
+                      f"({row['seconds']} s)", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()

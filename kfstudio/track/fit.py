@@ -1,0 +1,2 @@
+"""placeholder"""
+def library_fit(*a): raise NotImplementedError
