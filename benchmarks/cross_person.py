@@ -61,12 +61,14 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
     sk = lib.skeleton
     score = pck(t.joints[frames], swing.truth.joints[frames], swing.truth.boxes[frames], 0.2,
                 sk.upper)
-    fit = library_fit(a, lib)
-    events = detect(a, lib, "upper_top")
+    fit = library_fit(a.results.own_costs, a.results.n_edges, lib)
+    out = detect(a, lib, "upper_top")
+    events = out["detections"]
     found = [int(e["frame"]) for e in events]
     return {"library": lib_no, "target": target, "pck20_upper": round(score, 3),
             "fit": round(fit.share, 3), "verdict": fit.verdict, "top": swing.phases[TOP],
-            "top_found": found, "top_scores": [round(float(e["score"]), 3) for e in events],
+            "top_found": found, "top_scores": [e.get("score") for e in events],
+            "top_left_out": [int(e["frame"]) for e in out["rejected"]],
             "top_f1": round(f1(found, [swing.phases[TOP]]), 3), "seconds": round(seconds, 1),
             "frame_fit": np.round(fit.per_frame, 3).tolist(),
             "frame_ok": (_frame_pck(t.joints, swing.truth, sk.upper) >= 0.5).tolist()}
@@ -94,7 +96,8 @@ def main() -> None:
                 rows.append(row)
                 print(f"library golfer {lib_no} -> golfer {target}: upper PCK@0.2 "
                       f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
-                      f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f}  "
+                      f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f} "
+                      f"(left out {len(row['top_left_out'])})  "
                       f"({row['seconds']} s)", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows))

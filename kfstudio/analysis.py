@@ -11,10 +11,11 @@ import numpy as np
 
 from .io.cache import ResultCache, digest, keyframe_digest, match_digest
 from .io.video import open_video
-from .model import Keyframe, Library, Track
+from .model import PROVENANCE, Keyframe, Library, Track
 from .track.bodytrack import prunable_sides, reference_keyframe, track_quadrangles
 from .track.chain import refine_track_joints
 from .track.config import LocaliseConfig, check_level
+from .track.fit import FIT_PAIRS, confidence_factor, keyframe_pairs, library_fit
 from .track.keyframes import half_joints
 from .track.localise import localise, templates_from_keyframes
 from .track.pipeline import (
@@ -397,7 +398,8 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
           score: str = "residual", level: str = "full",
           config: LocaliseConfig | None = None, fuse: bool = True,
           fusion: FusionConfig | None = None, workers: int = 1,
-          progress: Callable[[str, int, int], None] | None = None) -> Track:
+          progress: Callable[[str, int, int], None] | None = None,
+          fit_weight: bool = True) -> Track:
     """The track of an analysed video; ``level`` chain or full smooths the transferred
     joints with the chain prior (full: with colour) across ``workers`` processes; ``fuse``
     then fuses each joint over time with its optical flow (``track.temporal``).
@@ -415,6 +417,14 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         smoothed = _chain_pass(analysis, t, library, config or LocaliseConfig(), level,
                                workers, tick, cache)
         t = replace(t, joints=smoothed.astype(np.float32), meta=dict(t.meta))
+    # how the library fits this video (track.fit); with ``fit_weight`` a matched joint counts
+    # less, and says so in its confidence, where the frame's key frames do not agree
+    fit = library_fit(analysis.results.own_costs, analysis.results.n_edges, library)
+    if fit_weight:
+        matched = t.provenance == PROVENANCE.index("matched")
+        joints = t.joints.copy()
+        joints[:, :, 3] *= np.where(matched, confidence_factor(fit.per_frame)[:, None], 1.0)
+        t = replace(t, joints=joints, meta=dict(t.meta))
     if fuse:
         key = digest("fuse", t.joints, t.provenance, analysis.boxes, repr(fusion))
         hit = cache.load_array("fuse", key) if cache else None
@@ -433,7 +443,10 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
                    "fused": bool(fuse), "boxes": np.round(analysis.boxes, 2).tolist(),
                    "region_source": regions.source_names(),
                    "region_confidence": np.round(regions.confidence, 3).tolist(),
-                   "empty_frames": analysis.empty_frames().tolist()})
+                   "empty_frames": analysis.empty_frames().tolist(),
+                   "fit": {"share": round(fit.share, 4), "verdict": fit.verdict,
+                           "message": fit.message(),
+                           "per_frame": np.round(fit.per_frame, 3).tolist()}})
     if analysis.quads is not None:
         q = np.round(analysis.quads, 2)
         t.meta["quads"] = [[r.tolist() if np.isfinite(r).all() else None for r in f]
@@ -580,11 +593,24 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
     for d in found:
         d.update({"keyframe": chosen, "distance": float(analysis.results.distances[d["frame"],
                                                                                   col])})
+    # where the stroke's key frames do not agree with the frames, a minimum is noise: a
+    # detection stands only where one of them has FIT_PAIRS agreeing pairs (track.fit)
+    idx, offsets = stroke_keyframes(library, chosen)
+    pairs = [keyframe_pairs(analysis.results.own_costs, analysis.results.n_edges, library, i)
+             for i in idx]
+    n = len(analysis.results.own_costs)
+    for d in found:
+        speed = d.get("speed", 1.0) or 1.0
+        at = [p[int(np.clip(d["frame"] + round(o / speed), 0, n - 1))]
+              for p, o in zip(pairs, offsets, strict=True)]
+        d["fit"] = round(float(min(max(at, default=0.0) / FIT_PAIRS, 1.0)), 3)
+    rejected = [d for d in found if d["fit"] < 1.0]
+    found = [d for d in found if d["fit"] >= 1.0]
     curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
               for i, n in enumerate(names)}
-    idx, offsets = stroke_keyframes(library, chosen)
     return {"keyframe": chosen, "score": score, "mirrored": chosen != name,
-            "span": int(max(offsets, default=0)), "detections": found, "curves": curves}
+            "span": int(max(offsets, default=0)), "detections": found,
+            "rejected": rejected, "curves": curves}
 
 
 def merge_events(per_library: dict[str, dict]) -> list[dict]:

@@ -178,6 +178,10 @@ def main(argv: list[str] | None = None) -> int:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"kfstudio {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except OSError as exc:  # the disk or a path the checks could not foresee: one line
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"kfstudio {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"kfstudio {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -59,6 +59,24 @@ def finite_float(text: str) -> float:
     return v
 
 
+def output_file(text: str) -> str:
+    """A file to write: not empty, not a folder, in a folder that exists and is writable
+    (checked before any work is done, so a long run never ends in an unwritable path)."""
+    import os
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must name a file to write, got an empty path")
+    path = Path(text).expanduser()
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; name a file inside it")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise argparse.ArgumentTypeError(f"{text}: not writable here")
+    return text
+
+
 def port(text: str) -> int:
     v = count(text)
     if not 0 < v < 65536:

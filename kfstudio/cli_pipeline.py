@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli_common import CliError, count, positive_int
+from .cli_common import CliError, count, output_file, positive_int
 from .track.config import LEVEL_HELP, LEVELS
 
 MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
@@ -33,6 +33,9 @@ def _analyse(args, library):
     from .io.video import open_video
     from .track.keyframes import with_mirrors
 
+    if not library.keyframes:
+        raise CliError(f"{getattr(args, 'library', 'the library')}: the library has no key "
+                       "frames (make them in the studio, or with kfstudio library make)")
     if args.mirror:
         library = with_mirrors(library)
     from .track.pool import memory_workers
@@ -230,6 +233,7 @@ def _cmd_detect(args) -> int:
     from .analysis import detect, merge_events
     from .io.atomic import write_text_atomic
     from .io.library import read_library
+    from .track.fit import FIT_PAIRS
 
     if len(args.library) > 1 and args.keyframe:
         raise CliError("--keyframe names one library's key frame; give one --library with it")
@@ -241,6 +245,12 @@ def _cmd_detect(args) -> int:
         per_library[str(path)] = out
         print(f"{len(out['detections'])} detections of {out['keyframe']} ({path}): "
               + ", ".join(_detection(d) for d in out["detections"]))
+        if out["rejected"]:
+            print(f"  {len(out['rejected'])} more minima left out: the key frames do not agree "
+                  "with the frames there (fewer than "
+                  f"{FIT_PAIRS:.0f} agreeing points; frames "
+                  + ", ".join(str(d["frame"]) for d in out["rejected"][:12])
+                  + (" ..." if len(out["rejected"]) > 12 else "") + ")")
     events = merge_events(per_library)
     result = dict(next(iter(per_library.values()))) if len(per_library) == 1 else {}
     result.update({"events": events, "libraries": per_library if len(per_library) > 1
@@ -298,6 +308,8 @@ def _cmd_track(args) -> int:
           f"{float(conf.mean()):.2f}; recomputed {len(analysis.recomputed)} key frames"
           + (f", joints of {len(analysis.retransferred)} transferred again"
              if analysis.retransferred else "") + ")")
+    print(("warning: " if result.meta["fit"]["verdict"] != "fits" else "")
+          + result.meta["fit"]["message"])
     return 0
 
 
@@ -340,12 +352,28 @@ def _cmd_matrix(args) -> int:
 
 def _cmd_batch(args) -> int:
     from .batch import run_batch
+    from .io.library import read_library
+
+    if not read_library(args.library).keyframes:
+        raise CliError(f"{args.library}: the library has no key frames (make them in the "
+                       "studio, or with kfstudio library make)")
 
     done = run_batch(args.folder, args.library, args.out, _options(args), workers=args.workers,
                      scheduler=args.scheduler, level=args.localise, config=_config(args),
                      boxes_dir=args.boxes, region=_region(args), fuse=not args.no_fuse,
                      cache_dir=_cache(args), stages=_stages, say=print)
     print(f"{len(done)} videos done -> {args.out}")
+    from .io.track import read_track
+
+    unfit = []
+    for path in done:  # how the library fits each video, said where it does not
+        fit = read_track(path).meta.get("fit") or {}
+        if fit.get("verdict", "fits") != "fits":
+            unfit.append(path)
+            print(f"warning: {Path(path).stem}: {fit['message']}")
+    if unfit:
+        print(f"the library does not fully fit {len(unfit)} of {len(done)} videos: their "
+              "skeletons are guesses where it does not (see the warnings above)")
     return 0
 
 
@@ -413,7 +441,7 @@ def add_pipeline_commands(sub) -> None:
     make.add_argument("--masks", help="masks.npz: keep only edges on the person")
     make.add_argument("--keyframe", action="append", required=True, metavar="NAME:FRAME:HALF",
                       help="a key frame (half: upper, lower or whole); repeat, in stroke order")
-    make.add_argument("--out", required=True)
+    make.add_argument("--out", required=True, type=output_file)
     make.set_defaults(func=_cmd_library_make)
     merge = lsub.add_parser(
         "merge", help="one library of several (e.g. several people's key frames of a phase)",
@@ -422,7 +450,7 @@ def add_pipeline_commands(sub) -> None:
                "A name already taken gets its source video's name appended; every frame is "
                "matched to every key frame and takes the best of each half.")
     merge.add_argument("libraries", nargs="+", metavar="LIBRARY")
-    merge.add_argument("--out", required=True)
+    merge.add_argument("--out", required=True, type=output_file)
     merge.set_defaults(func=_cmd_library_merge)
 
     det = sub.add_parser(
@@ -447,7 +475,7 @@ def add_pipeline_commands(sub) -> None:
                           "tennis, and loses back-to-back cycles)")
     det.add_argument("--single", action="store_true",
                      help="minima of that key frame's curve alone (the paper's rule)")
-    det.add_argument("--out", required=True)
+    det.add_argument("--out", required=True, type=output_file)
     _add_run_options(det)
     det.set_defaults(func=_cmd_detect)
 
@@ -456,7 +484,7 @@ def add_pipeline_commands(sub) -> None:
                                 "--out clip.kft --workers 2")
     trk.add_argument("video")
     trk.add_argument("--library", required=True)
-    trk.add_argument("--out", required=True, help="track file (.kft)")
+    trk.add_argument("--out", required=True, type=output_file, help="track file (.kft)")
     trk.add_argument("--score", default="residual", choices=["residual", "own", "combined"],
                      help="score that chooses the key frame (default residual)")
     trk.add_argument("--markov", action="store_true",
@@ -469,7 +497,7 @@ def add_pipeline_commands(sub) -> None:
                                         "DeepLabCut's CSV")
     exp.add_argument("track")
     exp.add_argument("--format", required=True, choices=["coco", "cvat", "csv", "dlc"])
-    exp.add_argument("--out", required=True)
+    exp.add_argument("--out", required=True, type=output_file)
     exp.set_defaults(func=_cmd_export)
 
     imp = sub.add_parser(
@@ -480,7 +508,7 @@ def add_pipeline_commands(sub) -> None:
     imp.add_argument("poses", help="COCO keypoints .json, CVAT for video 1.1 .xml, "
                                    "DeepLabCut .csv or a folder of OpenPose .json")
     imp.add_argument("--video", required=True, help="the video the poses belong to")
-    imp.add_argument("--out", required=True, help="track file (.kft)")
+    imp.add_argument("--out", required=True, type=output_file, help="track file (.kft)")
     imp.add_argument("--format", default="auto",
                      choices=["auto", "coco", "cvat", "dlc", "openpose"])
     imp.add_argument("--skeleton", default=None, help="kfstudio-skeleton JSON (default person)")
@@ -498,7 +526,7 @@ def add_pipeline_commands(sub) -> None:
     mat.add_argument("--against", default="self", choices=["self", "keyframes"])
     mat.add_argument("--half", default="upper", choices=["upper", "lower", "whole"])
     mat.add_argument("--score", default="residual", choices=["residual", "own", "combined"])
-    mat.add_argument("--out", required=True, help=".npy file")
+    mat.add_argument("--out", required=True, type=output_file, help=".npy file")
     _add_run_options(mat)
     mat.set_defaults(func=_cmd_matrix)
 
@@ -513,7 +541,7 @@ def add_pipeline_commands(sub) -> None:
                      help="also learn the links from this many Penn Action forehands")
     lrn.add_argument("--params", default=None, help="start from these parameters")
     lrn.add_argument("--workers", type=positive_int, default=2)
-    lrn.add_argument("--out", required=True, help="parameter file (.json)")
+    lrn.add_argument("--out", required=True, type=output_file, help="parameter file (.json)")
     lrn.set_defaults(func=_cmd_learn)
 
     bat = sub.add_parser("batch", help="track every video in a folder (skips finished ones)")

@@ -22,6 +22,8 @@ import numpy as np
 from kfstudio.io.boxes import BoxesFormatError, read_boxes
 from kfstudio.io.library import LibraryFormatError, read_library
 from kfstudio.io.params import ParamsFormatError, read_params, write_params
+from kfstudio.io.poses import PosesFormatError, read_poses
+from kfstudio.io.skeleton import SkeletonFormatError, read_skeleton, write_skeleton
 from kfstudio.io.track import TrackFormatError, read_track, write_track
 from kfstudio.io.truth import (
     Truth,
@@ -110,6 +112,62 @@ def _project_bytes() -> bytes:
                  "".join(json.dumps(e) + "\n" for e in journal).encode())
 
 
+def _skeleton_bytes(tmp: Path) -> bytes:
+    write_skeleton(tmp / "s.json", Skeleton.person())
+    return (tmp / "s.json").read_bytes()
+
+
+POSE_JOINTS = ("nose", "l_wrist", "r_wrist")
+
+
+def _coco_bytes() -> bytes:
+    return json.dumps({
+        "images": [{"id": 1, "file_name": "frame_000000.png", "frame_index": 0},
+                   {"id": 2, "file_name": "frame_000004.png", "frame_index": 4}],
+        "categories": [{"id": 1, "name": "person", "keypoints": list(POSE_JOINTS),
+                        "skeleton": [[1, 2], [1, 3]]}],
+        "annotations": [{"id": 1, "image_id": 1, "category_id": 1,
+                         "keypoints": [10, 20, 2, 30, 40, 2, 50, 60, 1]},
+                        {"id": 2, "image_id": 2, "category_id": 1,
+                         "keypoints": [11, 21, 2, 31, 41, 0, 51, 61, 2]}]}).encode()
+
+
+def _cvat_bytes() -> bytes:
+    points = "".join(
+        f'<skeleton frame="{f}" keyframe="1" outside="0" occluded="0">'
+        + "".join(f'<points label="{n}" outside="0" occluded="0" points="{10 + f},{20 + i}"/>'
+                  for i, n in enumerate(POSE_JOINTS)) + "</skeleton>" for f in (0, 3))
+    labels = "".join(f"<label><name>{n}</name><type>points</type><parent>person</parent>"
+                     "</label>" for n in POSE_JOINTS)
+    return ('<?xml version="1.0" encoding="utf-8"?><annotations><version>1.1</version><meta>'
+            '<task><labels><label><name>person</name><type>skeleton</type></label>'
+            f"{labels}</labels></task></meta>"
+            f'<track id="0" label="person">{points}</track></annotations>').encode()
+
+
+def _dlc_bytes() -> bytes:
+    head = ["scorer"] + ["me"] * 6, ["bodyparts"] + [n for n in POSE_JOINTS[:2] for _ in (0, 1, 2)], \
+        ["coords"] + ["x", "y", "likelihood"] * 2
+    rows = [",".join(h) for h in head]
+    rows += [f"{f},{10 + f},20,0.9,30,40,0.8" for f in range(4)]
+    return ("\n".join(rows) + "\n").encode()
+
+
+def _openpose_bytes() -> bytes:
+    kp = [float(v) for i in range(25) for v in (10 + i, 20 + i, 0.9)]
+    return json.dumps({"version": 1.3, "people": [{"pose_keypoints_2d": kp}]}).encode()
+
+
+def _load_openpose(path: Path):
+    folder = path.with_suffix(".d")
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir()
+    (folder / "clip_000000000000_keypoints.json").write_bytes(path.read_bytes())
+    (folder / "clip_000000000001_keypoints.json").write_bytes(_openpose_bytes())
+    return read_poses(folder, "openpose")
+
+
 def _wrap(project: bytes, journal: bytes) -> bytes:
     """The fuzzer's own container of a project's two files (kept valid by the mutations)."""
     return json.dumps({"project": project.decode("latin-1"),
@@ -149,6 +207,16 @@ def loaders(tmp: Path) -> list[Loader]:
         Loader("boxes", ".csv", BoxesFormatError, [csv, coco], False, read_boxes),
         Loader("project", ".pjson", ProjectFormatError, [_project_bytes()], False,
                _load_project),
+        Loader("skeleton", ".json", SkeletonFormatError, [_skeleton_bytes(tmp)], False,
+               read_skeleton),
+        Loader("coco", ".json", PosesFormatError, [_coco_bytes()], False,
+               lambda p: read_poses(p, "coco")),
+        Loader("cvat", ".xml", PosesFormatError, [_cvat_bytes()], False,
+               lambda p: read_poses(p, "cvat")),
+        Loader("dlc", ".csv", PosesFormatError, [_dlc_bytes()], False,
+               lambda p: read_poses(p, "dlc")),
+        Loader("openpose", ".json", PosesFormatError, [_openpose_bytes()], False,
+               _load_openpose),
     ]
 
 

@@ -324,3 +324,63 @@ def test_points_added_in_the_studio_reach_the_library_and_the_track(tmp_path):
     finally:
         st.close()
         server.stop()
+
+
+COCO_HEAD = ('{"categories": [{"id": 1, "name": "person", "keypoints": ["a", "b"]}], '
+             '"images": [{"id": 1, "frame_index": FRAME}], "annotations": [{"id": 1, '
+             '"image_id": 1, "category_id": 1, "keypoints": [KP, 2, 2, 3, 4, 2]}]}')
+
+
+@pytest.mark.parametrize("text, fmt, message", [
+    # a frame number far beyond any video: refused before an array is allocated
+    (COCO_HEAD.replace("FRAME", "1000000000").replace("KP", "1"), "coco", "frame joints"),
+    ("scorer,s,s\nbodyparts,a,a\ncoords,x,y\n999999999,1,2\n", "dlc", "frame joints"),
+    # a keypoint no video has (it became inf in float32 and the track could not be exported)
+    (COCO_HEAD.replace("FRAME", "0").replace("KP", "1e39"), "coco", "beyond"),
+    # a CVAT label without its <name>
+    ("<annotations><meta><task><labels><label><type>skeleton</type></label><label><type>"
+     "points</type></label></labels></task></meta></annotations>", "cvat", "skeleton|name"),
+])
+def test_pose_files_that_would_grow_or_break_say_what_is_wrong(tmp_path, text, fmt, message):
+    import tracemalloc
+
+    path = tmp_path / ("f.xml" if fmt == "cvat" else "f.csv" if fmt == "dlc" else "f.json")
+    path.write_text(text)
+    tracemalloc.start()
+    with pytest.raises(PosesFormatError, match=message):
+        read_poses(path, fmt)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 50 * 2**20
+
+
+def test_frames_beyond_the_video_are_left_out_with_a_note(tmp_path):
+    path = tmp_path / "f.json"
+    path.write_text(COCO_HEAD.replace("FRAME", "40").replace("KP", "1"))
+    poses = read_poses(path, "coco", n_frames=10)
+    assert poses.n_frames == 10 and any("outside the video" in n for n in poses.notes)
+
+
+@pytest.mark.parametrize("doc", [
+    {"joints": ["a", "b"], "edges": [[["a"], "b"]]},
+    {"joints": ["a", "b"], "parents": {"b": ["a"]}},
+    {"joints": ["a", "b"], "upper": "ab"},
+    {"joints": ["a", "b"], "upper": [["a"]]},
+    {"joints": ["a", "b"], "mirror": ["a", "b"]},
+    {"joints": ["a", "b"], "mirror": {"a": {}}},
+    ["a", "b"],
+    "skeleton",
+])
+def test_any_malformed_skeleton_is_a_format_error(tmp_path, doc):
+    from kfstudio.cli import main
+    from kfstudio.io.skeleton import SkeletonFormatError, read_skeleton, skeleton_from_spec
+
+    with pytest.raises(ValueError):
+        skeleton_from_spec(doc)
+    if isinstance(doc, dict):
+        path = tmp_path / "s.json"
+        path.write_text(json.dumps({"format": "kfstudio-skeleton", "format_version": 1, **doc}))
+        with pytest.raises(SkeletonFormatError):
+            read_skeleton(path)
+        assert main(["library", "make", "v.mp4", "--truth", "t.json", "--skeleton", str(path),
+                     "--keyframe", "a:0:upper", "--out", str(tmp_path / "x.kfl")]) == 2

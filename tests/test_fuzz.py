@@ -30,7 +30,7 @@ def all_loaders(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["library", "track", "truth", "masks", "params", "boxes",
-                                  "project"])
+                                  "project", "skeleton", "coco", "cvat", "dlc", "openpose"])
 def test_mutated_files_end_in_the_formats_own_error(all_loaders, tmp_path, name):
     loader = all_loaders[name]
     assert run_case(loader, loader.seeds[0], tmp_path / f"seed{loader.suffix}") is None

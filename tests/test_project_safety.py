@@ -200,8 +200,18 @@ def test_a_snapshot_naming_a_file_outside_the_project_is_refused(tmp_path):
     doc = json.loads((s.project / "project.json").read_text())
     doc["state"]["keyframes"][0]["imported"] = {"file": "../../secret.kfl", "name": "k"}
     (s.project / "project.json").write_text(json.dumps(doc))
+    # refused as a snapshot: the project opens from the previous one and its journal, with
+    # the refused file kept aside and the reason said
+    again = reopen(s)
+    assert any("plain .kfl name" in line and "previous snapshot" in line
+               for line in again.recovery)
+    assert [k["name"] for k in again.state["keyframes"]] == ["k"]
+    assert again.state["keyframes"][0].get("imported") is None
+    again.close()
+    (s.project / "project.prev.json").unlink()
+    (s.project / "project.json").write_text(json.dumps(doc))
     with pytest.raises(ProjectFormatError, match=r"plain \.kfl name"):
-        reopen(s)
+        reopen(s)  # with nothing to fall back on: refused
 
 
 def test_undo_history_reopens_as_it_was_live(tmp_path):
@@ -330,3 +340,92 @@ def test_stopping_during_a_matcher_run_saves_and_returns_within_2_s(two_video_st
     assert time.perf_counter() - t < 2.0
     assert (st.session.project / "project.json").exists()
     assert read_library(SAMPLE / "library.kfl")
+
+
+@pytest.mark.parametrize("damage", [b"", b'{"format": "kfstudio-pro', b"\xff\xfe{}", b"[1, 2]",
+                                    None])
+def test_a_damaged_snapshot_opens_from_the_previous_one_and_the_journals(tmp_path, damage):
+    s = Session(VIDEO, tmp_path / "p")
+    s.edit("add_keyframe", frame=1, name="a", half="upper")
+    s.snapshot()  # generation 1
+    s.edit("set_joint", name="a", joint=2, x=5.0, y=6.0)
+    s.edit("add_keyframe", frame=4, name="b", half="lower")
+    s.snapshot()  # generation 2: this one gets damaged
+    s.edit("correct_joint", frame=9, joint=3, x=1.0, y=2.0)
+    live = s.state
+    kill(s)
+    snap = tmp_path / "p" / "project.json"
+    if damage is None:
+        snap.unlink()  # stopped between moving the old snapshot aside and writing the new
+    else:
+        snap.write_bytes(damage)
+    again = reopen(s)
+    assert again.state == live
+    if damage is not None:
+        assert any("previous snapshot" in line for line in again.recovery)
+        assert list((tmp_path / "p").glob("project.json.damaged-*"))
+    again.close()
+
+
+def test_a_snapshot_from_a_newer_kfstudio_is_refused_not_replaced(tmp_path):
+    s = Session(VIDEO, tmp_path / "p")
+    s.edit("add_keyframe", frame=1, name="a", half="upper")
+    s.snapshot()
+    s.snapshot()
+    s.close()
+    snap = tmp_path / "p" / "project.json"
+    doc = json.loads(snap.read_text())
+    doc["format_version"] = 99
+    snap.write_text(json.dumps(doc))
+    with pytest.raises(ProjectFormatError, match="newer kfstudio"):
+        Session(VIDEO, tmp_path / "p")
+    assert json.loads(snap.read_text())["format_version"] == 99
+
+
+def test_a_field_nested_600_deep_is_refused_not_opened_into_recursion(tmp_path):
+    s = Session(VIDEO, tmp_path / "p")
+    s.edit("add_keyframe", frame=5, name="k", half="upper")
+    s.close()
+    snap = tmp_path / "p" / "project.json"
+    doc = json.loads(snap.read_text())
+    deep = []
+    for _ in range(600):
+        deep = [deep]
+    doc["state"]["keyframes"][0]["note"] = deep
+    snap.write_text(json.dumps(doc))
+    (tmp_path / "p" / "project.prev.json").unlink()
+    with pytest.raises(ProjectFormatError, match="nested more than"):
+        reopen(s)
+    line = json.dumps({"seq": 99, "op": "set_joint", "args": {"name": "k", "x": deep}})
+    (tmp_path / "p" / "project.json").write_text(json.dumps(
+        {**doc, "state": {**doc["state"], "keyframes": []}}))
+    (tmp_path / "p" / "journal.jsonl").write_text(line + "\n")
+    again = reopen(s)
+    assert any("nested more than" in r for r in again.recovery)
+    again.edit("add_keyframe", frame=2, name="j", half="upper")  # edits work
+    again.close()
+
+
+def test_a_project_with_its_own_skeleton_reopens_without_the_library(tmp_path):
+    from kfstudio.model import Skeleton
+
+    racket = Skeleton(("grip", "head", "butt"), ((0, 1), (0, 2)), (-1, 0, 0), (0, 1, 2), (),
+                      (0, 1, 2))
+    s = Session(VIDEO, tmp_path / "p", skeleton=racket)
+    s.edit("add_keyframe", frame=3, name="k", half="upper",
+           joints=[[1.0, 2.0, 1.0]] * 3)
+    s.close()
+    again = Session(VIDEO, tmp_path / "p")  # no library given
+    assert again.skeleton.joints == ("grip", "head", "butt") and again.recovery == []
+    again.close()
+
+
+def test_a_missing_imported_library_is_said_when_the_project_opens(tmp_path):
+    s = Session(VIDEO, tmp_path / "p")
+    s.import_library((SAMPLE / "library.kfl").read_bytes())
+    s.close()
+    for f in (tmp_path / "p" / "imported").iterdir():
+        f.unlink()
+    again = Session(VIDEO, tmp_path / "p")
+    assert any("missing from the project" in line for line in again.recovery)
+    again.close()

@@ -159,7 +159,8 @@ def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
     for start in (100, 400):  # a left-handed player: only the mirrored stroke fits
         for i, off in zip(idx, offsets, strict=True):
             own[start + off - 1 : start + off + 2, i] -= 0.6
-    results = FrameResults(own, own, np.zeros((n, len(names), 14, 4)), np.ones((n, 2)))
+    # a region of 200 edge points a half: the strokes' frames agree in many pairs (track.fit)
+    results = FrameResults(own, own, np.zeros((n, len(names), 14, 4)), np.full((n, 2), 200))
     regions = Regions(np.zeros((n, 4)), np.zeros(n, np.uint8), np.ones(n))
     a = Analysis("v.mp4", 25.0, (480, 360), np.zeros((n, 4)), None, results, (), regions)
     out = detect(a, lib, speeds=(0.3, 3.3))

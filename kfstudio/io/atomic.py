@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -18,6 +20,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale(path, suffix or path.suffix)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix,
                                dir=path.parent)
     os.close(fd)
@@ -34,6 +37,27 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+STALE_SECONDS = 3600.0  # a temp file this old was left by a killed write, not one running
+
+
+def clean_stale(path: Path, suffix: str, max_age: float = STALE_SECONDS) -> list[Path]:
+    """Remove the temp files an earlier, killed write of ``path`` left beside it (named
+    ``.NAME.XXXXXXXX`` + suffix by ``atomic_path``, older than ``max_age``)."""
+    removed = []
+    now = time.time()
+    for p in path.parent.glob(f".{glob.escape(path.name)}.*{glob.escape(suffix)}"):
+        middle = p.name[len(path.name) + 2:len(p.name) - len(suffix)]
+        if len(middle) != 8 or not middle.replace("_", "").isalnum():
+            continue  # not one of ours
+        try:
+            if p.is_file() and now - p.stat().st_mtime > max_age:
+                p.unlink()
+                removed.append(p)
+        except OSError:
+            pass
+    return removed
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:

@@ -179,18 +179,35 @@ def read_poses(path, fmt: str = "auto", n_frames: int | None = None,
         raise PosesFormatError(f"{path}: not a readable {fmt} file ({msg})") from None
     if not np.isfinite(poses.joints).all():
         raise PosesFormatError(f"{path}: holds coordinates that are not finite")
+    if np.abs(poses.joints[..., :2]).max(initial=0.0) > safe.COORD_MAX:
+        raise PosesFormatError(f"{path}: holds coordinates beyond {safe.COORD_MAX:g} px, "
+                               "which no video has")
     if n_frames is not None and poses.n_frames > n_frames:
         raise PosesFormatError(f"{path}: has frames up to {poses.n_frames - 1}, beyond the "
                                f"video's {n_frames}")
     return poses
 
 
-def _frames_array(by_frame: dict[int, np.ndarray], n_joints: int, n_frames: int | None):
-    n = max(by_frame, default=-1) + 1 if n_frames is None else n_frames
+def _frames_array(by_frame: dict[int, np.ndarray], n_joints: int, n_frames: int | None,
+                  notes: list[str] | None = None):
+    """(N, J, 4) joints from a frame -> (J, 4) map; N is ``n_frames`` (the video's; frames
+    beyond it are left out, and ``notes`` hears how many) or the last frame + 1. A file may
+    not declare more frames x joints than ``safe.cells_max()``: a frame number of 10^9 in
+    a small file is refused before anything is allocated."""
+    last = max(by_frame, default=-1)
+    n = last + 1 if n_frames is None else n_frames
+    if n * max(n_joints, 1) > safe.cells_max():
+        raise PosesFormatError(f"frame {last} with {n_joints} joints asks for more than "
+                               f"{safe.cells_max():,} frame joints (set KFSTUDIO_MAX_CELLS "
+                               "to raise the limit)")
     out = np.zeros((n, n_joints, 4))
+    beyond = [f for f in by_frame if not 0 <= f < n]
     for f, j in by_frame.items():
         if 0 <= f < n:
             out[f] = j
+    if beyond and notes is not None:
+        notes.append(f"{len(beyond)} frames outside the video's 0..{n - 1} left out "
+                     f"(e.g. frame {sorted(beyond)[-1]})")
     return out
 
 
@@ -230,8 +247,8 @@ def _read_coco(path: Path, n_frames):
     n_people = len({a.get("attributes", {}).get("track_id") for a in doc.get("annotations", [])})
     notes = [f"{n_people} tracks in the file; per frame the first track's (or the most "
              "complete) person was taken"] if n_people > 1 else []
-    return Poses(names, _frames_array({f: v[1] for f, v in best.items()}, len(names), n_frames),
-                 edges, f"COCO keypoints {path.name}", notes)
+    return Poses(names, _frames_array({f: v[1] for f, v in best.items()}, len(names), n_frames,
+                                      notes), edges, f"COCO keypoints {path.name}", notes)
 
 
 def _read_cvat(path: Path, n_frames):
@@ -272,7 +289,7 @@ def _read_cvat(path: Path, n_frames):
             j[names.index(p.get("label"))] = [x, y, vis, 1.0]
         by_frame[f] = j
     notes = [f"{len(tracks)} skeleton tracks; the first was read"] if len(tracks) > 1 else []
-    return Poses(names, _frames_array(by_frame, len(names), n_frames), tuple(edges),
+    return Poses(names, _frames_array(by_frame, len(names), n_frames, notes), tuple(edges),
                  f"CVAT {path.name}", notes)
 
 
@@ -328,7 +345,7 @@ def _read_dlc(path: Path, n_frames):
             j[k] = [x, y, 1.0, 1.0 if math.isnan(lik) else lik]
         by_frame[f] = j
     notes = [f"individual {who!r} was read"] if who else []
-    return Poses(tuple(names), _frames_array(by_frame, len(names), n_frames), (),
+    return Poses(tuple(names), _frames_array(by_frame, len(names), n_frames, notes), (),
                  f"DeepLabCut {path.name}", notes)
 
 
@@ -368,8 +385,9 @@ def _read_openpose(path: Path, n_frames, model: str):
         by_frame[frame] = j
     if min(by_frame) > 0 and n_frames is None:
         by_frame = {f - min(by_frame): j for f, j in by_frame.items()}
-    return Poses(names, _frames_array(by_frame, len(names), n_frames), (),
-                 f"OpenPose {model} {path.name}", ["per frame the most confident person"])
+    notes = ["per frame the most confident person"]
+    return Poses(names, _frames_array(by_frame, len(names), n_frames, notes), (),
+                 f"OpenPose {model} {path.name}", notes)
 
 
 # -- DeepLabCut export ------------------------------------------------------------------------

@@ -26,7 +26,18 @@ MEMBER_MAX = 512 * MiB    # any other member (arrays, images)
 MEMBERS_MAX = 100_000     # entries in one archive
 FRAMES_MAX = 10_000_000   # frames in one video (about 4 days at 25 fps)
 COORD_MAX = 1e6           # px; joints and boxes beyond this are not from a video
+CELLS_MAX = 10_000_000    # frames x joints a pose file may declare (320 MB at 4 float64)
 PIXELS_MAX = 100_000_000  # an embedded image larger than 100 Mpx is refused before decoding
+
+
+def cells_max() -> int:
+    """CELLS_MAX, or the KFSTUDIO_MAX_CELLS environment variable where a user raised it."""
+    import os
+
+    try:
+        return max(int(os.environ.get("KFSTUDIO_MAX_CELLS", CELLS_MAX)), 1)
+    except ValueError:
+        return CELLS_MAX
 
 
 def fail(error: type[Exception], where, message: str):

@@ -58,7 +58,17 @@ def read_skeleton(path) -> Skeleton:
 
 
 def skeleton_from_spec(doc: dict) -> Skeleton:
-    """A Skeleton from the named form above (ValueError says what is wrong)."""
+    """A Skeleton from the named form above (ValueError says what is wrong, whatever the
+    document holds: a field of the wrong type is a ValueError too, never a TypeError)."""
+    if not isinstance(doc, dict):
+        raise ValueError(f"a skeleton must be a JSON object, got {type(doc).__name__}")
+    try:
+        return _skeleton_from_spec(doc)
+    except (TypeError, AttributeError, KeyError, IndexError) as exc:
+        raise ValueError(f"malformed skeleton ({type(exc).__name__}: {exc})") from None
+
+
+def _skeleton_from_spec(doc: dict) -> Skeleton:
     joints = doc.get("joints")
     if not isinstance(joints, list) or not joints or not all(
             isinstance(j, str) and j for j in joints):
@@ -68,7 +78,7 @@ def skeleton_from_spec(doc: dict) -> Skeleton:
     index = {name: i for i, name in enumerate(joints)}
 
     def ref(name, what: str) -> int:
-        if name not in index:
+        if not isinstance(name, str) or name not in index:
             raise ValueError(f"{what} names {name!r}, which is not one of the joints {joints}")
         return index[name]
 
@@ -87,6 +97,11 @@ def skeleton_from_spec(doc: dict) -> Skeleton:
         for child, parent in parents_doc.items():
             parents[ref(child, "parents")] = ref(parent, "parents")
         check_tree(parents, joints)
+    for key in ("upper", "lower"):
+        if not isinstance(doc.get(key, []), list):
+            raise ValueError(f'"{key}" must be a list of joint names')
+    if not isinstance(doc.get("mirror") or {}, dict):
+        raise ValueError('"mirror" must map a joint to its mirror joint')
     upper = [ref(j, '"upper"') for j in doc.get("upper", joints)]
     lower = [ref(j, '"lower"') for j in doc.get("lower", [])]
     mirror = list(range(len(joints)))

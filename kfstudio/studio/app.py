@@ -23,7 +23,7 @@ from ..track.pipeline import PipelineOptions, frame_edges
 from ..track.suggest import suggest_frame
 from . import overlays, timeline
 from .panels import LOG, build_gui, guard
-from .session import Session, as_array
+from .session import Session, as_array, safe_stem
 from .view import (
     FOV,
     SCALE,
@@ -97,10 +97,12 @@ class Studio:
             raise ValueError(f"{path}: not one of the videos this studio was started with")
         with self.lock:
             reader = open_video(path)  # VideoError for a bad file: nothing has changed yet
-            project = (Path(self.project_root) / Path(path).stem if self.project_root
+            project = (Path(self.project_root) / safe_stem(path) if self.project_root
                        else None)
             try:
-                session = Session(path, project, skeleton=self.skeleton)
+                # a project keeps its own skeleton unless a library or track names one
+                given = bool(self.library_path or self.imported)
+                session = Session(path, project, skeleton=self.skeleton if given else None)
                 if self.library_path and not session.keyframe_specs():
                     session.import_library(Path(self.library_path).read_bytes())
             except Exception:
@@ -137,11 +139,13 @@ class Studio:
         for line in self.session.recovery:
             self.notify("Project recovered", line, color="yellow")
 
-    def notify(self, title: str, body: str, client=None, color: str | None = None) -> None:
-        """A notification for ``client`` (or every client connected)."""
+    def notify(self, title: str, body: str, client=None, color: str | None = None,
+               stay: bool = False) -> None:
+        """A notification for ``client`` (or every client connected); ``stay``: until closed."""
         clients = [client] if client is not None else list(self.server.get_clients().values())
         for c in clients:
-            c.add_notification(title, body, color=color, auto_close_seconds=8.0)
+            c.add_notification(title, body, color=color,
+                               auto_close_seconds=None if stay else 8.0, with_close_button=True)
 
     def image_of(self, t: int) -> np.ndarray:
         return self.reader[int(t)]
@@ -408,10 +412,16 @@ class Studio:
                     lines.append(f"{half}: {self.result.keyframe_names[k]}, distance {d:.2f}")
             conf = self.result.joints[t, :, 3]
             lines.append(f"mean confidence {float(conf.mean()):.2f}")
+            fit = self.result.meta.get("fit")
+            if fit and t < len(fit["per_frame"]):
+                here = fit["per_frame"][t]
+                lines.append(f"library fit here {here:.2f} ("
+                             + ("its key frames agree" if here >= 1 else
+                                "few agreeing points: the joints lean on motion") + ")")
         d = self.detection_info.get(t)
         if d is not None:
-            extra = (f", score {d['score']:.1f} (robust z; <= -2 counts), speed "
-                     f"x{d['speed']:.2f}" if "speed" in d else "")
+            extra = (f", score {d['score']:.2f} (the stroke's mean normalised distance; lower "
+                     f"is closer), speed x{d['speed']:.2f}" if "speed" in d else "")
             lines.append(f"detected **{d['keyframe']}**{extra}")
         if self.analysis is not None:
             r = self.analysis.regions
@@ -778,6 +788,12 @@ class Studio:
             if note:
                 note.title = "Matching done"
                 note.body = run_summary(analysis, library, redone, len(detections))
+            fit = result.meta["fit"]
+            if fit["verdict"] != "fits":  # said plainly, and kept until closed
+                self.notify("Library does not fit" if fit["verdict"] == "does not fit" else
+                            "Library fits in part", fit["message"],
+                            color="red" if fit["verdict"] == "does not fit" else "yellow",
+                            stay=True)
         except Cancelled:
             if note:
                 note.title, note.body = "Matching cancelled", "results so far are kept"

@@ -65,7 +65,17 @@ def default_project_dir(video) -> Path:
     legacy = Path(video).with_suffix(".kfstudio")
     if (legacy / "project.json").exists() or (legacy / "journal.jsonl").exists():
         return legacy
-    return user_data_dir() / "projects" / f"{Path(video).stem}-{digest(str(Path(video).resolve()))}"
+    return user_data_dir() / "projects" / f"{safe_stem(video)}-{digest(str(Path(video).resolve()))}"
+
+
+def safe_stem(video) -> str:
+    """A video's name as a folder name that stays where it is put: ``...mp4`` has the stem
+    ``..``, which as a project folder would be the folder above. Any other stem is kept as
+    it is (the projects made before are found again)."""
+    stem = Path(video).stem
+    if not stem.strip(".") or any(c in stem for c in "/\\\0"):
+        return f"video-{digest(str(Path(video).name))}"
+    return stem
 
 
 def clean_orphans(folder: Path, max_age: float = ORPHAN_SECONDS) -> list[Path]:
@@ -82,6 +92,25 @@ def clean_orphans(folder: Path, max_age: float = ORPHAN_SECONDS) -> list[Path]:
     return removed
 
 
+STATE_DEPTH = 32  # a project's JSON is a few levels deep; far deeper is not one kfstudio wrote
+
+
+def too_deep(doc, limit: int) -> bool:
+    """Whether ``doc`` (parsed JSON) nests lists and objects more than ``limit`` deep
+    (walked without recursion)."""
+    stack = [(doc, 0)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, dict):
+            value = value.values()
+        elif not isinstance(value, list):
+            continue
+        if depth >= limit:
+            return True
+        stack.extend((v, depth + 1) for v in value if isinstance(v, (dict, list)))
+    return False
+
+
 def empty_state(video: str) -> dict:
     return {"video": video, "keyframes": [], "corrections": {}}
 
@@ -96,6 +125,9 @@ class Session:
         (self.project / "imported").mkdir(exist_ok=True)
         for folder in (self.project, self.project / "imported"):
             clean_orphans(folder)
+        # the skeleton the project was made with is stored in its snapshot, so a project made
+        # with another library's skeleton reopens without it; a skeleton given here wins
+        self._given_skeleton = skeleton
         self.base_skeleton = skeleton or Skeleton.person()
         self._skeletons: dict[str, Skeleton] = {}
         self.lock = threading.RLock()
@@ -133,7 +165,41 @@ class Session:
 
     # -- persistence ---------------------------------------------------------------------------
     def _load(self) -> None:
+        """The snapshot, then the journal after it. A damaged snapshot (cut short, empty, not
+        UTF-8, not valid) falls back on the previous one and both journals since (each edit
+        once, by its sequence number); the damaged file is kept aside and said so. A
+        snapshot from a newer kfstudio is refused, not replaced."""
         snap = self.project / "project.json"
+        prev = self.project / "project.prev.json"
+        journals = [self.project / "journal.jsonl"]
+        try:
+            if not snap.exists() and prev.exists():  # stopped while a snapshot was written
+                raise ProjectFormatError("project.json is missing")
+            self._load_snapshot(snap)
+        except ProjectFormatError as exc:
+            if "newer kfstudio" in str(exc) or not prev.exists():
+                raise
+            if snap.exists():
+                aside = snap.with_name(f"project.json.damaged-{time.strftime('%Y%m%d-%H%M%S')}")
+                os.replace(snap, aside)
+                self.recovery.append(f"project.json could not be read ({_message(exc)}); "
+                                     f"opened from the previous snapshot and the journal "
+                                     f"(the damaged file is kept as {aside.name})")
+            self.state, self.seq = empty_state(Path(self.video).name), 0
+            self.undo_stack, self.redo_stack = [], []
+            self._load_snapshot(prev)
+            journals.insert(0, self.project / "journal.prev.jsonl")
+        for journal in journals:
+            self._replay(journal)
+        for k in self.state.get("keyframes", []):
+            imported = k.get("imported") if isinstance(k, dict) else None
+            if isinstance(imported, dict) and not (
+                    self.project / "imported" / str(imported.get("file"))).is_file():
+                self.recovery.append(f"key frame {k.get('name')!r}: its library "
+                                     f"{imported.get('file')} is missing from the project's "
+                                     "imported/ folder; import it again to match with it")
+
+    def _load_snapshot(self, snap: Path) -> None:
         if snap.exists():
             doc = safe.read_json_file(snap, ProjectFormatError)
             check_header(doc, FORMAT, VERSION, str(snap), ProjectFormatError)
@@ -143,6 +209,14 @@ class Session:
             undo, redo = doc.get("undo", []), doc.get("redo", [])
             if not isinstance(undo, list) or not isinstance(redo, list):
                 raise ProjectFormatError(f"{snap}: \"undo\" and \"redo\" must be lists")
+            if too_deep(doc, STATE_DEPTH):  # every edit would copy it, and recurse past Python's
+                raise ProjectFormatError(f"{snap}: nested more than {STATE_DEPTH} levels deep")
+            stored = doc.get("skeleton")
+            if self._given_skeleton is None and stored is not None:
+                try:
+                    self.base_skeleton = skeleton_from_spec(stored)
+                except ValueError as exc:
+                    raise ProjectFormatError(f"{snap}: skeleton: {exc}") from None
             for where, st in ([("state", doc.get("state"))] + [("undo", u) for u in undo]
                               + [("redo", r) for r in redo]):
                 try:
@@ -151,7 +225,8 @@ class Session:
                     raise ProjectFormatError(f"{snap}: {where}: {exc}") from None
             self.state, self.seq = doc["state"], seq
             self.undo_stack, self.redo_stack = undo[-UNDO_LIMIT:], redo[-UNDO_LIMIT:]
-        journal = self.project / "journal.jsonl"
+
+    def _replay(self, journal: Path) -> None:
         if not journal.exists():
             return
         try:
@@ -159,6 +234,7 @@ class Session:
         except OSError as exc:
             raise ProjectFormatError(f"{journal}: cannot be read ({exc})") from None
         lines = raw.split(b"\n")
+        skipped = len(self.recovery)
         for number, line in enumerate(lines, 1):
             if not line.strip():
                 continue
@@ -172,10 +248,11 @@ class Session:
                 cut = number == len(lines) and not raw.endswith(b"\n")
                 why = "cut short (the edit in flight when the studio stopped)" if cut \
                     else _message(exc)
-                self.recovery.append(f"journal line {number}: skipped, {why}")
-        if self.recovery:
+                label = "journal" if journal.name == "journal.jsonl" else "previous journal"
+                self.recovery.append(f"{label} line {number}: skipped, {why}")
+        if len(self.recovery) > skipped:
             aside = journal.with_name(
-                f"journal.jsonl.rejected-{time.strftime('%Y%m%d-%H%M%S')}")
+                f"{journal.name}.rejected-{time.strftime('%Y%m%d-%H%M%S')}")
             write_bytes_atomic(aside, raw)
             self.recovery.append(f"the original journal is kept as {aside.name}")
 
@@ -183,10 +260,18 @@ class Session:
         """Write project.json atomically and start a fresh journal."""
         with self.lock:
             doc = {"format": FORMAT, "format_version": VERSION, "seq": self.seq,
-                   "state": self.state, "undo": self.undo_stack, "redo": self.redo_stack}
-            write_text_atomic(self.project / "project.json", json.dumps(doc))
+                   "state": self.state, "undo": self.undo_stack, "redo": self.redo_stack,
+                   "skeleton": skeleton_to_spec(self.base_skeleton)}
+            # the snapshot before and the edits since it stay one generation, so that a
+            # damaged snapshot can be rebuilt from them (_load)
             self._journal.close()
-            write_bytes_atomic(self.project / "journal.jsonl", b"")
+            snap, journal = self.project / "project.json", self.project / "journal.jsonl"
+            if snap.exists():
+                os.replace(snap, self.project / "project.prev.json")
+                if journal.exists():
+                    os.replace(journal, self.project / "journal.prev.jsonl")
+            write_text_atomic(snap, json.dumps(doc))
+            write_bytes_atomic(journal, b"")
             self._journal = open(self.project / "journal.jsonl", "a", encoding="utf-8")
             self._last_snapshot = time.monotonic()
 
@@ -376,6 +461,8 @@ def _journal_entry(line: bytes) -> dict:
         raise ValueError("not valid JSON") from None
     if not isinstance(entry, dict):
         raise ValueError("not an object")
+    if too_deep(entry, STATE_DEPTH):
+        raise ValueError(f"nested more than {STATE_DEPTH} levels deep")
     seq, op, args = entry.get("seq"), entry.get("op"), entry.get("args")
     if isinstance(seq, bool) or not isinstance(seq, int):
         raise ValueError('"seq" is missing or not an integer')

@@ -1,2 +1,114 @@
-"""placeholder"""
-def library_fit(*a): raise NotImplementedError
+"""Does a library fit a video? A measure from the matcher's own evidence.
+
+A frame fits a key frame when enough of their matched pairs agree: the matcher's own cost
+is 1 - (cosine-weighted agreeing pairs) / pairs (``shape.match``), so the agreeing pairs
+are (1 - own cost) x the pairs of the one-to-one assignment, which pairs every point of the
+smaller side (the key frame's edge points or the frame region's). A frame fits where its
+best key frame of a half has at least FIT_PAIRS agreeing pairs; a video fits where at least
+FITS_SHARE of its frames do.
+
+Counting pairs, not their share, is the point: a region that sits on a small part of the
+person (a few dozen edge points) can agree in share as well as a right one and still place
+nothing right. Measured on the three real golf swings (``benchmarks/cross_person.py``,
+library from one golfer's 4 phase key frames, upper body): with a video's own key frames
+43 / 73 / 99 % of frames have >= 8 agreeing pairs (PCK@0.2 0.96 / 0.94 / 0.88); with
+another golfer's library 0-0 % on all six pairs (PCK@0.2 0.12-0.74). The measure says
+where the evidence is; it cannot tell a foreign library that happens to track fairly
+(0.74, carried by the temporal fusion) from one that does not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import Library
+
+FIT_PAIRS = 8.0  # agreeing pairs of a frame's best key frame for the frame to fit
+FITS_SHARE = 0.25  # a video fits where at least this share of its frames fit ...
+NO_FIT_SHARE = 0.10  # ... and does not fit below this; in between it fits in part
+VERDICTS = ("fits", "fits in part", "does not fit")
+_COLUMN = {"upper": (0,), "lower": (1,), "whole": (0, 1)}
+
+
+@dataclass(frozen=True, eq=False)
+class Fit:
+    """How a library fits one video.
+
+    Attributes:
+        per_frame: (N,) in [0, 1]: agreeing pairs of the frame's best key frame / FIT_PAIRS,
+            capped at 1, the best over the halves (1: the frame fits).
+        per_half: half -> (N,) agreeing pairs of its best key frame (0 where nothing matched).
+        share: share of frames that fit.
+        verdict: one of VERDICTS.
+    """
+
+    per_frame: np.ndarray
+    per_half: dict
+    share: float
+    verdict: str
+
+    @property
+    def fits(self) -> bool:
+        return self.verdict != "does not fit"
+
+    def message(self) -> str:
+        """One line for the user: the share, and what to do when it does not fit."""
+        pct = f"{100 * self.share:.0f}%"
+        if self.verdict == "fits":
+            return f"the library fits this video ({pct} of frames matched with agreeing points)"
+        if self.verdict == "fits in part":
+            return (f"the library fits this video in part ({pct} of frames): check the track "
+                    "where the timeline's fit is low, or mark a key frame there")
+        return (f"this library does not fit this video (it fits {pct} of frames): the "
+                "skeleton is a guess; mark one or two key frames on this video")
+
+
+def keyframe_pairs(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
+                   index: int) -> np.ndarray:
+    """(N,) agreeing pairs of key frame ``index`` of the library in each frame."""
+    k = library.keyframes[index]
+    frame_side = np.asarray(n_edges, np.float64)[:, list(_COLUMN[k.half])].sum(axis=1)
+    agree = np.clip(1.0 - np.asarray(own_costs, np.float64)[:, index], 0.0, 1.0)
+    return np.where(np.isfinite(agree), agree, 0.0) * np.minimum(frame_side, len(k.edges))
+
+
+def confidence_factor(per_frame: np.ndarray) -> np.ndarray:
+    """(N,) factor on a matched joint's confidence: 1 where the frame fits, down to 0.5 where
+    no key frame agrees (the fusion with motion may still have placed it well)."""
+    return 0.5 + 0.5 * np.clip(np.asarray(per_frame, np.float64), 0.0, 1.0)
+
+
+def agreeing_pairs(own_costs: np.ndarray, n_edges: np.ndarray, library: Library
+                   ) -> dict[str, np.ndarray]:
+    """Per half, (N,) agreeing pairs of its best key frame in each frame.
+
+    own_costs: (N, K) the matcher's own cost per frame and key frame (inf or NaN: no match);
+    n_edges: (N, 2) edge points of the frame's upper and lower region."""
+    own = np.asarray(own_costs, np.float64)
+    edges = np.asarray(n_edges, np.float64)
+    out = {}
+    for half, cols in _COLUMN.items():
+        idx = [i for i, k in enumerate(library.keyframes) if k.half == half]
+        if not idx:
+            continue
+        frame_side = edges[:, list(cols)].sum(axis=1)
+        pairs = np.minimum(frame_side[:, None],
+                           np.array([len(library.keyframes[i].edges) for i in idx])[None, :])
+        agree = np.clip(1.0 - own[:, idx], 0.0, 1.0)
+        agree = np.where(np.isfinite(agree), agree, 0.0)
+        out[half] = (agree * pairs).max(axis=1)
+    return out
+
+
+def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library) -> Fit:
+    """The fit of ``library`` to a video from its frame results (see ``agreeing_pairs``)."""
+    per_half = agreeing_pairs(own_costs, n_edges, library)
+    if not per_half:
+        raise ValueError("the library has no key frames")
+    best = np.max(np.stack(list(per_half.values())), axis=0)
+    per_frame = np.minimum(best / FIT_PAIRS, 1.0)
+    share = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
+    verdict = VERDICTS[0 if share >= FITS_SHARE else 1 if share >= NO_FIT_SHARE else 2]
+    return Fit(per_frame, per_half, share, verdict)
