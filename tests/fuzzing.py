@@ -146,8 +146,8 @@ def _cvat_bytes() -> bytes:
 
 
 def _dlc_bytes() -> bytes:
-    head = ["scorer"] + ["me"] * 6, ["bodyparts"] + [n for n in POSE_JOINTS[:2] for _ in (0, 1, 2)], \
-        ["coords"] + ["x", "y", "likelihood"] * 2
+    parts = [n for n in POSE_JOINTS[:2] for _ in (0, 1, 2)]
+    head = ["scorer"] + ["me"] * 6, ["bodyparts", *parts], ["coords"] + ["x", "y", "likelihood"] * 2
     rows = [",".join(h) for h in head]
     rows += [f"{f},{10 + f},20,0.9,30,40,0.8" for f in range(4)]
     return ("\n".join(rows) + "\n").encode()

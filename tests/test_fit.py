@@ -44,7 +44,8 @@ def _reference(own, n_edges, library):
             for i in idx:
                 c = own[t, i]
                 if np.isfinite(c):
-                    values.append(min(max(1 - c, 0), 1) * min(side, len(library.keyframes[i].edges)))
+                    pairs = min(side, len(library.keyframes[i].edges))
+                    values.append(min(max(1 - c, 0), 1) * pairs)
             best.append(max(values))
         out[half] = np.array(best)
     return out
