@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/fuzz_loaders.py [--cases 10000] [--seed 0]
 
-For each loader (library, track, truth, masks, params, boxes, project) it feeds ``--cases``
+For each loader (library, track, truth, masks, params, boxes, project, skeleton, COCO, CVAT,
+DeepLabCut, OpenPose and, with sleap-io, SLEAP) it feeds ``--cases``
 mutated inputs (byte, zip, array-header and JSON-value mutations of valid files; see
 tests/fuzzing.py) and prints how many ended in an exception other than the format's own
 error (target 0), with the most common ones. Then a 2 GiB zip bomb (honest and lying
@@ -13,6 +14,7 @@ time and the peak of traced memory for each (targets: under 1 s, under 100 MB).
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import tempfile
 import time
@@ -58,12 +60,18 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         everything = loaders(tmp / "seeds")
+        slowest_all = 0.0
         for loader in everything:
             t = time.perf_counter()
-            bad = fuzz(loader, args.cases, tmp, args.seed)
+            seconds: list[float] = []
+            bad = fuzz(loader, args.cases, tmp, args.seed, seconds)
             total += sum(bad.values())
+            slowest_all = max(slowest_all, max(seconds, default=0.0))
             print(f"{loader.name:8s} {args.cases} inputs: {sum(bad.values())} unexpected "
-                  f"exceptions ({time.perf_counter() - t:.0f} s)", flush=True)
+                  f"exceptions ({time.perf_counter() - t:.0f} s; slowest input "
+                  f"{max(seconds, default=0.0):.2f} s; peak RSS so far "
+                  f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB)",
+                  flush=True)
             for problem, n in bad.most_common(5):
                 print(f"           {n} x {problem}")
         with zipfile.ZipFile(FIXTURE) as zf:
@@ -91,7 +99,10 @@ def main() -> int:
         dt, peak, outcome = measure(lambda: read_track(track_bomb))
         print(f"2 GiB bomb in a track, read_track: {dt * 1000:.0f} ms, peak {peak:.1f} MB; "
               f"{outcome}")
-    print(f"unexpected exceptions in all: {total}")
+    print(f"unexpected exceptions in all: {total}; slowest input {slowest_all:.2f} s "
+          f"(target under 10 s); peak RSS of the whole run "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB (target: no "
+          "input under 10 MB over 500 MB)")
     return 0 if total == 0 else 1
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli_common import CliError, count, output_file, positive_int
+from .io.poses import ALL_FORMATS
 from .track.config import LEVEL_HELP, LEVELS
 
 MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
@@ -214,7 +215,8 @@ def _cmd_import(args) -> int:
         n, fps, (w, h) = len(v), v.fps, v.size
     skeleton = (read_library(args.library).skeleton if args.library
                 else skeleton_file_or_person(args.skeleton))
-    poses = read_poses(args.poses, args.format, n_frames=n, openpose_model=args.openpose_model)
+    poses = read_poses(args.poses, args.format, n_frames=n, openpose_model=args.openpose_model,
+                       track_name=args.track_name, instance=args.instance)
     try:
         track = to_track(poses, skeleton, parse_joint_map(args.joint_map), fps=fps,
                          video=str(Path(args.video).resolve()))
@@ -493,24 +495,34 @@ def add_pipeline_commands(sub) -> None:
     _add_run_options(trk)
     trk.set_defaults(func=_cmd_track)
 
-    exp = sub.add_parser("export", help="export a track to COCO keypoints, CVAT XML, CSV or "
-                                        "DeepLabCut's CSV")
+    exp = sub.add_parser("export", help="export a track to COCO keypoints, CVAT XML, CSV, "
+                                        "DeepLabCut's CSV, SLEAP .slp, NWB or Label Studio")
     exp.add_argument("track")
-    exp.add_argument("--format", required=True, choices=["coco", "cvat", "csv", "dlc"])
+    exp.add_argument("--format", required=True,
+                     choices=["coco", "cvat", "csv", "dlc", "slp", "nwb", "labelstudio"],
+                     help="slp, nwb and labelstudio are written by sleap-io (the formats "
+                          "extra) and reference the track's video")
     exp.add_argument("--out", required=True, type=output_file)
     exp.set_defaults(func=_cmd_export)
 
     imp = sub.add_parser(
         "import", formatter_class=fmt,
-        help="import labels or predictions (COCO, CVAT, DeepLabCut, OpenPose) as a track",
+        help="import labels or predictions (COCO, CVAT, DeepLabCut, OpenPose, SLEAP, NWB, "
+             "Label Studio, Ultralytics) as a track",
         epilog="example:\n  kfstudio import CollectedData_me.csv --video clip.mp4 --out "
                "clip.kft\n  kfstudio studio clip.mp4 --track clip.kft   # review, correct")
     imp.add_argument("poses", help="COCO keypoints .json, CVAT for video 1.1 .xml, "
-                                   "DeepLabCut .csv or a folder of OpenPose .json")
+                                   "DeepLabCut .csv / .h5 / project folder, a folder of "
+                                   "OpenPose .json, SLEAP .slp, NWB .nwb, Label Studio .json, "
+                                   "an Ultralytics dataset (data.yaml)")
     imp.add_argument("--video", required=True, help="the video the poses belong to")
     imp.add_argument("--out", required=True, type=output_file, help="track file (.kft)")
-    imp.add_argument("--format", default="auto",
-                     choices=["auto", "coco", "cvat", "dlc", "openpose"])
+    imp.add_argument("--format", default="auto", choices=["auto", *ALL_FORMATS],
+                     help="default: from the name, else the content")
+    imp.add_argument("--track-name", default=None,
+                     help="the person to read from a file of several tracks (SLEAP, NWB)")
+    imp.add_argument("--instance", type=count, default=None,
+                     help="else the k-th instance of each frame (0 the first)")
     imp.add_argument("--skeleton", default=None, help="kfstudio-skeleton JSON (default person)")
     imp.add_argument("--library", default=None, help="take the skeleton from this library")
     imp.add_argument("--joint-map", default=None, metavar="JOINT=NAME,...",

@@ -158,6 +158,21 @@ def _openpose_bytes() -> bytes:
     return json.dumps({"version": 1.3, "people": [{"pose_keypoints_2d": kp}]}).encode()
 
 
+def _slp_bytes(tmp: Path) -> bytes:
+    """A small SLEAP file (sleap-io's HDF5) of a person track, when sleap-io is present."""
+    try:
+        from kfstudio.io.sleap import write_labels
+    except ImportError:
+        return b""
+    _track_bytes(tmp)  # writes t.kft
+    track = read_track(tmp / "t.kft")
+    try:
+        write_labels(track, "slp", tmp / "t.slp", video_path="clip.mp4")
+    except Exception:
+        return b""
+    return (tmp / "t.slp").read_bytes()
+
+
 def _load_openpose(path: Path):
     folder = path.with_suffix(".d")
     if folder.exists():
@@ -217,7 +232,8 @@ def loaders(tmp: Path) -> list[Loader]:
                lambda p: read_poses(p, "dlc")),
         Loader("openpose", ".json", PosesFormatError, [_openpose_bytes()], False,
                _load_openpose),
-    ]
+    ] + ([Loader("slp", ".slp", PosesFormatError, [slp], False,
+                 lambda p: read_poses(p, "slp"))] if (slp := _slp_bytes(tmp)) else [])
 
 
 # -- mutations -------------------------------------------------------------------------------
@@ -393,14 +409,21 @@ def run_case(loader: Loader, data: bytes, path: Path) -> str | None:
     return None
 
 
-def fuzz(loader: Loader, cases: int, tmp: Path, seed: int = 0) -> Counter:
-    """Counts of unexpected exceptions over ``cases`` mutated inputs."""
+def fuzz(loader: Loader, cases: int, tmp: Path, seed: int = 0,
+         seconds: list | None = None) -> Counter:
+    """Counts of unexpected exceptions over ``cases`` mutated inputs; ``seconds`` (a list)
+    hears each case's time."""
+    import time
+
     rng = random.Random(f"{loader.name}-{seed}")
     bad: Counter = Counter()
     path = tmp / f"case{loader.suffix}"
     for _ in range(cases):
         data = mutate(loader, rng.choice(loader.seeds), rng)
+        t = time.perf_counter()
         problem = run_case(loader, data, path)
+        if seconds is not None:
+            seconds.append(time.perf_counter() - t)
         if problem:
             bad[problem] += 1
     return bad

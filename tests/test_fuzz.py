@@ -30,8 +30,11 @@ def all_loaders(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["library", "track", "truth", "masks", "params", "boxes",
-                                  "project", "skeleton", "coco", "cvat", "dlc", "openpose"])
+                                  "project", "skeleton", "coco", "cvat", "dlc", "openpose",
+                                  "slp"])
 def test_mutated_files_end_in_the_formats_own_error(all_loaders, tmp_path, name):
+    if name not in all_loaders:
+        pytest.skip(f"no {name} seed: sleap-io is absent (pip install 'kfstudio[formats]')")
     loader = all_loaders[name]
     assert run_case(loader, loader.seeds[0], tmp_path / f"seed{loader.suffix}") is None
     rng = random.Random(name)
@@ -158,3 +161,93 @@ def test_truth_with_a_nan_joint_or_an_inf_box_is_refused(all_loaders, tmp_path):
     (tmp_path / "t.json").write_text(json.dumps(doc).replace(str(HUGE), "1e999"))
     with pytest.raises(TruthFormatError, match="box must be finite"):
         read_truth(tmp_path / "t.json")
+
+
+# -- small inputs that declare large things are refused by their declared size ----------------
+def _peak(fn):
+    tracemalloc.start()
+    try:
+        fn()
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return peak
+
+
+def test_a_track_declaring_ten_million_frames_is_refused_before_allocating(all_loaders,
+                                                                           tmp_path):
+    seed = tmp_path / "seed.kft"
+    seed.write_bytes(all_loaders["track"].seeds[0])
+    with zipfile.ZipFile(seed) as zf:
+        meta = json.loads(zf.read("track.json"))
+        arrays = zf.read("arrays.npz")
+    meta["n_frames"] = 10_000_000
+    big = tmp_path / "big.kft"
+    with zipfile.ZipFile(big, "w") as zf:
+        zf.writestr("track.json", json.dumps(meta))
+        zf.writestr("arrays.npz", arrays)
+
+    def read():
+        with pytest.raises(TrackFormatError, match="frame joints allowed"):
+            read_track(big)
+    assert _peak(read) < 50 * 2**20
+
+
+def test_a_library_with_a_500_mib_points_member_is_refused_before_inflating(tmp_path):
+    import numpy as np
+
+    with zipfile.ZipFile(FIXTURE) as zf:
+        members = {i.filename: zf.read(i) for i in zf.infolist()}
+        manifest = json.loads(members["manifest.json"])
+    name = manifest["keyframes"][0]["files"]["edges_points"]
+    header = np.lib.format.header_data_from_array_1_0(np.zeros((2, 2)))
+    header["shape"] = (500 * 2**20 // 16, 2)
+    buf = __import__("io").BytesIO()
+    np.lib.format.write_array_header_1_0(buf, header)
+    big = tmp_path / "big.kfl"
+    with zipfile.ZipFile(big, "w", zipfile.ZIP_DEFLATED) as zf:
+        for n, data in members.items():
+            if n == name:
+                with zf.open(n, "w", force_zip64=True) as fh:
+                    fh.write(buf.getvalue())
+                    for _ in range(500):
+                        fh.write(bytes(2**20))
+            else:
+                zf.writestr(n, data)
+    assert big.stat().st_size < 2 * 2**20
+
+    def read():
+        with pytest.raises(LibraryFormatError, match="more than"):
+            read_library(big)
+    assert _peak(read) < 100 * 2**20
+
+
+def test_json_of_millions_of_tiny_items_is_refused_before_parsing(tmp_path):
+    path = tmp_path / "truth.json"
+    path.write_bytes(b"[" + b"0," * (8 * 2**20) + b"0]")
+
+    def read():
+        with pytest.raises(TruthFormatError, match="values, more than"):
+            read_truth(path)
+    assert _peak(read) < 200 * 2**20
+
+
+def test_frames_beyond_the_pixel_limit_are_refused_before_decoding(tmp_path, monkeypatch):
+    import cv2
+    import numpy as np
+
+    from kfstudio.io import open_video, write_video
+    from kfstudio.io.video import VideoError
+
+    write_video(tmp_path / "v.mp4", iter([np.zeros((480, 640, 3), np.uint8)] * 3), 25.0,
+                (640, 480))
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "0001.png"), np.zeros((480, 640, 3), np.uint8))
+    monkeypatch.setenv("KFSTUDIO_MAX_PIXELS", str(640 * 480 - 1))
+    for source in (tmp_path / "v.mp4", folder):
+        with pytest.raises(VideoError, match="640x480 pixels, more than"):
+            open_video(source)
+    monkeypatch.setenv("KFSTUDIO_MAX_PIXELS", str(640 * 480))
+    with open_video(tmp_path / "v.mp4") as v:
+        assert len(v) == 3

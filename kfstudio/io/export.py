@@ -13,7 +13,7 @@ import numpy as np
 from ..model import PROVENANCE, Track
 from .atomic import write_text_atomic
 
-FORMATS = ("coco", "cvat", "csv", "dlc")
+FORMATS = ("coco", "cvat", "csv", "dlc", "slp", "nwb", "labelstudio")  # the last by sleap-io
 CATEGORY = "person"
 
 
@@ -137,6 +137,11 @@ def track_to_csv(track: Track) -> str:
 
 
 def export_track(track: Track, fmt: str, path, width: int, height: int) -> None:
+    if fmt in ("slp", "nwb", "labelstudio"):
+        from .sleap import write_labels
+
+        write_labels(track, fmt, path)
+        return
     if fmt == "coco":
         text = json.dumps(track_to_coco(track, width, height))
     elif fmt == "cvat":

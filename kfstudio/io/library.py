@@ -146,8 +146,10 @@ def _member(zf, path, where, name):
 
 
 def _array(zf, path, where, name, **checks):
-    return safe.parse_npy(_member(zf, path, where, name), LibraryFormatError,
-                          f"{path}: {where}", name, **checks)
+    if not isinstance(name, str):
+        _fail(path, f"{where}: a member name must be a string, got {name!r}")
+    data = read_member(zf, name, LibraryFormatError, f"{path}: {where}", safe.ARRAY_MAX)
+    return safe.parse_npy(data, LibraryFormatError, f"{path}: {where}", name, **checks)
 
 
 def _png(data: bytes, path, where, name) -> np.ndarray:

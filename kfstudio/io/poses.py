@@ -23,7 +23,12 @@ from ..model import PROVENANCE, Skeleton, Track
 from . import safe
 from .atomic import write_text_atomic
 
-POSE_FORMATS = ("coco", "cvat", "dlc", "openpose")
+POSE_FORMATS = ("coco", "cvat", "dlc", "openpose")  # read here
+# read through sleap-io (io.sleap): SLEAP, NWB, Label Studio, DeepLabCut .h5 and projects,
+# Ultralytics pose datasets, SLEAP analysis HDF5
+SLEAP_READ = ("slp", "nwb", "labelstudio", "dlc-h5", "dlc-project", "ultralytics",
+              "analysis-h5")
+ALL_FORMATS = POSE_FORMATS + SLEAP_READ
 # OpenPose's models, keypoints in output order
 OPENPOSE = {
     "body25": ("Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist",
@@ -143,30 +148,80 @@ def to_track(poses: Poses, skeleton: Skeleton, joint_map=None, *, fps: float = 2
 
 # -- readers ----------------------------------------------------------------------------------
 def detect_format(path) -> str:
+    """The format of a pose file from its name, else from its first bytes."""
     path = Path(path)
     if path.is_dir():
+        if (path / "config.yaml").exists():
+            return "dlc-project"
+        if (path / "data.yaml").exists():
+            return "ultralytics"
         return "openpose"
     suffix = path.suffix.lower()
-    if suffix == ".xml":
+    by_suffix = {".xml": "cvat", ".csv": "dlc", ".slp": "slp", ".nwb": "nwb"}
+    if suffix in by_suffix:
+        return by_suffix[suffix]
+    if suffix == ".h5":
+        return "analysis-h5" if _is_analysis_h5(path) else "dlc-h5"
+    if path.name == "config.yaml":
+        return "dlc-project"
+    if path.name == "data.yaml":
+        return "ultralytics"
+    sniffed = _sniff(path)
+    if sniffed:
+        return sniffed
+    raise PosesFormatError(f"{path}: cannot tell the format from the name or the content; "
+                           f"give --format ({', '.join(ALL_FORMATS)})")
+
+
+def _sniff(path: Path) -> str | None:
+    """coco, labelstudio, cvat or dlc from the start of a file (a .dlc, a .txt, no suffix)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096).lstrip()
+    except OSError:
+        return None
+    if head.startswith(b"<"):
         return "cvat"
-    if suffix == ".csv":
+    if head.lower().startswith(b"scorer"):
         return "dlc"
-    if suffix == ".json":
+    if head.startswith(b"["):
+        return "labelstudio"  # Label Studio exports a list of tasks
+    if head.startswith(b"{"):
         return "coco"
-    raise PosesFormatError(f"{path}: cannot tell the format from the name; give --format "
-                           f"({', '.join(POSE_FORMATS)})")
+    return None
+
+
+def _is_analysis_h5(path: Path) -> bool:
+    try:
+        import h5py
+    except ImportError:
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            return "tracks" in f and "node_names" in f
+    except Exception:
+        return False
 
 
 def read_poses(path, fmt: str = "auto", n_frames: int | None = None,
-               openpose_model: str = "body25") -> Poses:
-    """Poses from a COCO, CVAT, DeepLabCut or OpenPose file (``fmt`` "auto" guesses from the
-    name); ``n_frames`` pads or checks the length. Only PosesFormatError leaves it."""
+               openpose_model: str = "body25", *, track_name: str | None = None,
+               instance: int | None = None) -> Poses:
+    """Poses from a COCO, CVAT, DeepLabCut or OpenPose file, or any format of SLEAP_READ
+    (``fmt`` "auto" guesses from the name, else the content); ``n_frames`` pads or checks
+    the length; ``track_name`` / ``instance`` choose the person in a SLEAP-style file of
+    several. Only PosesFormatError leaves it."""
     path = Path(path)
     fmt = detect_format(path) if fmt == "auto" else fmt
+    if fmt in SLEAP_READ:
+        if not path.exists():
+            raise PosesFormatError(f"{path}: no such file or folder")
+        from .sleap import read_labels
+
+        return read_labels(path, fmt, n_frames, track_name=track_name, instance=instance)
     readers = {"coco": _read_coco, "cvat": _read_cvat, "dlc": _read_dlc,
                "openpose": lambda p, n: _read_openpose(p, n, openpose_model)}
     if fmt not in readers:
-        raise PosesFormatError(f"{path}: unknown format {fmt!r}; choose from {POSE_FORMATS}")
+        raise PosesFormatError(f"{path}: unknown format {fmt!r}; choose from {ALL_FORMATS}")
     if not path.exists():
         raise PosesFormatError(f"{path}: no such file or folder")
     try:

@@ -30,14 +30,33 @@ CELLS_MAX = 10_000_000    # frames x joints a pose file may declare (320 MB at 4
 PIXELS_MAX = 100_000_000  # an embedded image larger than 100 Mpx is refused before decoding
 
 
-def cells_max() -> int:
-    """CELLS_MAX, or the KFSTUDIO_MAX_CELLS environment variable where a user raised it."""
+JSON_ITEMS_MAX = 5_000_000  # values in one JSON file (a small file of tiny items grows ~50x)
+ARRAY_MAX = 64 * MiB       # one array member of a library (edge points, supports, patches)
+
+
+def _limit(name: str, default: int) -> int:
+    """A limit, or the environment variable ``name`` where a user raised it."""
     import os
 
     try:
-        return max(int(os.environ.get("KFSTUDIO_MAX_CELLS", CELLS_MAX)), 1)
+        return max(int(os.environ.get(name, default)), 1)
     except ValueError:
-        return CELLS_MAX
+        return default
+
+
+def cells_max() -> int:
+    """Frames x joints a file may declare (KFSTUDIO_MAX_CELLS raises it)."""
+    return _limit("KFSTUDIO_MAX_CELLS", CELLS_MAX)
+
+
+def pixels_max() -> int:
+    """Pixels of one video frame or image (KFSTUDIO_MAX_PIXELS raises it)."""
+    return _limit("KFSTUDIO_MAX_PIXELS", PIXELS_MAX)
+
+
+def json_items_max() -> int:
+    """Values in one JSON file (KFSTUDIO_MAX_JSON_ITEMS raises it)."""
+    return _limit("KFSTUDIO_MAX_JSON_ITEMS", JSON_ITEMS_MAX)
 
 
 def fail(error: type[Exception], where, message: str):
@@ -108,6 +127,12 @@ def parse_json(data: bytes, error: type[Exception], where, limit: int = JSON_MAX
     bounded, the top level of type ``expect``."""
     if len(data) > limit:
         fail(error, where, f"{len(data)} bytes of JSON, more than the {limit} allowed")
+    # every value but the last follows a comma or opens a list or object: a bound on the
+    # values, counted before Python makes an object of each (commas in strings count too)
+    items = bytes(data).count(b",") + data.count(b"[") + data.count(b"{")
+    if items > json_items_max():
+        fail(error, where, f"about {items:,} values, more than the {json_items_max():,} "
+                           "allowed (set KFSTUDIO_MAX_JSON_ITEMS to raise the limit)")
     try:
         text = bytes(data).decode("utf-8")
     except UnicodeDecodeError as exc:

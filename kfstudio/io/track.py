@@ -59,6 +59,10 @@ def read_track(path) -> Track:
                 safe.fail(err, path, f'track.json: missing "{key}"')
         skeleton = skeleton_from_dict(meta["skeleton"], err, f"{path}: track.json")
         n = safe.integer(meta["n_frames"], err, path, "n_frames", 0, safe.FRAMES_MAX)
+        if n * max(len(skeleton.joints), 1) > safe.cells_max():
+            raise err(f"{path}: declares {n:,} frames of {len(skeleton.joints)} joints, more "
+                      f"than the {safe.cells_max():,} frame joints allowed (set "
+                      "KFSTUDIO_MAX_CELLS to raise the limit)")
         fps = safe.number(meta["fps"], err, path, "fps", 0.0, 10_000.0, open_lo=True)
         names = _strings(meta["keyframes"], path, "keyframes")
         halves = _strings(meta["halves"], path, "halves")

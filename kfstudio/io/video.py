@@ -91,6 +91,8 @@ class VideoReader:
         cap = cv2.VideoCapture(str(self.path))
         if not cap.isOpened():
             raise VideoError(f"{self.path}: OpenCV cannot open it (corrupt or unknown format)")
+        w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        _check_pixels(self.path, w, h)  # before the first frame is decoded
         ok, frame = cap.read()
         if not ok or frame is None:
             cap.release()
@@ -161,6 +163,7 @@ class VideoReader:
             yield self[i]
 
     def _read_image(self, index: int) -> np.ndarray:
+        _check_image_pixels(self._files[index])
         img = cv2.imread(str(self._files[index]), cv2.IMREAD_COLOR)
         if img is None:
             raise VideoError(f"{self._files[index]}: cannot be read as an image")
@@ -198,6 +201,26 @@ class VideoReader:
         if self.grey:
             frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         return frame
+
+
+def _check_pixels(path, w: int, h: int) -> None:
+    from .safe import pixels_max
+
+    if w * h > pixels_max():
+        raise VideoError(f"{path}: frames of {w}x{h} pixels, more than the {pixels_max():,} "
+                         "allowed (set KFSTUDIO_MAX_PIXELS to raise the limit)")
+
+
+def _check_image_pixels(path) -> None:
+    """An image's declared size, read from its header before it is decoded."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as img:
+            w, h = img.size
+    except Exception:  # not an image PIL knows: OpenCV says so when it reads it
+        return
+    _check_pixels(path, w, h)
 
 
 def open_video(path, **kwargs) -> VideoReader:

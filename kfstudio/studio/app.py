@@ -834,7 +834,8 @@ class Studio:
 
     def track_bytes(self, fmt: str) -> bytes:
         w, h = self.reader.size
-        suffix = {"coco": ".json", "cvat": ".xml", "csv": ".csv", "dlc": ".csv"}[fmt]
+        suffix = {"coco": ".json", "cvat": ".xml", "csv": ".csv", "dlc": ".csv", "slp": ".slp",
+                  "nwb": ".nwb", "labelstudio": ".json"}[fmt]
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / f"track{suffix}"
             export_track(self.track_with_corrections(), fmt, path, w, h)

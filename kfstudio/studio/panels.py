@@ -139,9 +139,12 @@ def build_gui(studio) -> SimpleNamespace:
     with tabs.add_tab("Files"):
         lib = gui.add_button("Download library (.kfl)")
         lib.on_click(guard(studio, lambda ev: _download(ev, "library.kfl", studio.library_bytes)))
-        for fmt, name in (("coco", "track_coco.json"), ("cvat", "track_cvat.xml"),
-                          ("csv", "track.csv")):
-            b = gui.add_button(f"Download track ({fmt.upper()})")
+        for fmt, name, label in (
+                ("coco", "track_coco.json", "COCO"), ("cvat", "track_cvat.xml", "CVAT"),
+                ("csv", "track.csv", "CSV"), ("dlc", "track_dlc.csv", "DeepLabCut CSV"),
+                ("slp", "track.slp", "SLEAP .slp"), ("nwb", "track.nwb", "NWB"),
+                ("labelstudio", "track_labelstudio.json", "Label Studio")):
+            b = gui.add_button(f"Download track ({label})")
             b.on_click(guard(studio, lambda ev, f=fmt, n=name: _download(
                 ev, n, lambda: studio.track_bytes(f))))
         up = gui.add_upload_button("Upload library", mime_type="*/*")
