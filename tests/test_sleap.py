@@ -154,11 +154,11 @@ def test_a_deeplabcut_h5_reads_like_its_csv(tmp_path):
 def test_sleap_io_errors_become_one_line_naming_the_file(tmp_path):
     bad = tmp_path / "x.slp"
     bad.write_bytes(b"not hdf5 at all")
-    with pytest.raises(PosesFormatError, match="x.slp: not a readable slp file"):
+    with pytest.raises(PosesFormatError, match=r"x\.slp: not a readable slp file"):
         read_poses(bad)
     bad = tmp_path / "x.nwb"
     bad.write_bytes(b"\x89HDF\r\n")
-    with pytest.raises(PosesFormatError, match="x.nwb"):
+    with pytest.raises(PosesFormatError, match=r"x\.nwb"):
         read_poses(bad)
 
 

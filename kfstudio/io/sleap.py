@@ -87,8 +87,10 @@ def labels_to_poses(labels, source: str, n_frames: int | None = None, *,
     notes: list[str] = []
     video = labels.videos[0] if labels.videos else None
     # a video is its file: Label Studio's tasks come back as one video object each
-    same = (lambda v: v is video or (video is not None and v is not None
-                                     and str(v.filename) == str(video.filename)))
+    def same(v) -> bool:
+        return v is video or (video is not None and v is not None
+                              and str(v.filename) == str(video.filename))
+
     others = {str(v.filename) for v in labels.videos if not same(v)}
     if others:
         notes.append(f"{len(others) + 1} videos in the file; the first was read")
