@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import asyncio
 import tempfile
 import threading
+from concurrent.futures import ThreadPoolExecutor
 import time
 from pathlib import Path
 
@@ -39,6 +41,15 @@ TIMELINE_REDRAW_S = 0.5  # at most this often while the matcher fills the lanes
 
 class Cancelled(Exception):
     pass
+
+
+def _on_event_loop() -> bool:
+    """Whether this runs on an asyncio loop (viser's, for an async callback)."""
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return False
+    return True
 
 
 def run_summary(analysis, library, redone: dict[str, int], n_detections: int) -> str:
@@ -84,6 +95,10 @@ class Studio:
         self.job: threading.Thread | None = None
         self.cancel = threading.Event()
         self._drags: dict = {}  # client id -> what its drag started on (see _drag_handler)
+        self._draw_gate = threading.Lock()  # guards the two flags of redraw()
+        self._drawing = self._dirty = False
+        # redraws asked for on the event loop (drag previews) run here, one at a time
+        self._drawer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kfstudio-draw")
         server.scene.configure_environment_map(None)
         self.gui = build_gui(self)
         self.open_video(self.videos[0])
@@ -226,6 +241,18 @@ class Studio:
                 self.gui.other_joint.options = list(sk.joints)
             self.notify("Skeleton changed", f"{len(sk.joints)} points; run the matcher again "
                         "to track them")
+        if _on_event_loop():  # a drag's preview: never draw on the server's event loop
+            self._draw_later(self._after_edit)
+        else:
+            self._after_edit()
+
+    def _draw_later(self, fn) -> None:
+        try:
+            self._drawer.submit(fn)
+        except RuntimeError:  # the studio is closing: nothing more to draw
+            pass
+
+    def _after_edit(self) -> None:
         self.redraw_timeline()
         self.redraw()
 
@@ -287,7 +314,31 @@ class Studio:
         return joints, prov
 
     def redraw(self) -> float:
-        """Update the image and every overlay for the current frame; returns seconds taken."""
+        """Update the image and every overlay for the current frame; returns seconds taken.
+
+        Latest wins: a call while another thread draws returns at once and that thread draws
+        once more when it is done, so a burst of slider moves from several clients costs a
+        redraw or two, not one each (they queued on the lock and stalled the server)."""
+        with self._draw_gate:
+            if self._drawing:
+                self._dirty = True
+                return 0.0
+            self._drawing = True
+        took = 0.0
+        try:
+            while True:
+                self._dirty = False
+                took = self._redraw_once()
+                with self._draw_gate:
+                    if not self._dirty:
+                        self._drawing = False
+                        return took
+        except BaseException:
+            with self._draw_gate:
+                self._drawing = False
+            raise
+
+    def _redraw_once(self) -> float:
         t0 = time.perf_counter()
         with self.lock:
             t, v, sk = self.frame, self.view, self.session.skeleton
@@ -655,7 +706,7 @@ class Studio:
                 if ev.phase == "end" or not target.get("told"):
                     target["told"] = True
                     self.notify("Edit refused", str(exc), ev.client, color="red")
-                self.redraw()
+                self._draw_later(self.redraw)
                 return
             if target["frame"] == self.frame:
                 try:
@@ -846,6 +897,7 @@ class Studio:
         (a matcher run is cancelled and given a moment; its worker processes are stopped)."""
         self.cancel.set()
         self.session.close()
+        self._drawer.shutdown(wait=False, cancel_futures=True)
         if self.job is not None:
             self.job.join(timeout=1.0)
         self.reader.close()

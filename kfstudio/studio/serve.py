@@ -96,10 +96,10 @@ def serve_forever(videos, **kwargs) -> int:
     return 0
 
 
-def stop(server, studio, limit: float = 2.0) -> None:
+def stop(server, studio, limit: float = 2.0, leave: bool = True) -> None:
     """Save, then stop within ``limit`` seconds: the snapshot is written first; the server is
     stopped in the background; if anything still holds the process after that (a worker
-    pool's exit handler), the process leaves anyway, its work saved."""
+    pool's exit handler), the process leaves anyway (``leave``), its work saved."""
     t0 = time.monotonic()
     try:
         studio.close()
@@ -110,7 +110,7 @@ def stop(server, studio, limit: float = 2.0) -> None:
         print("kfstudio studio: stopped; work saved", flush=True)
         busy = [t for t in threading.enumerate()
                 if t is not threading.current_thread() and not t.daemon and t.is_alive()]
-        if busy:
+        if busy and leave:
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(0)
