@@ -13,7 +13,6 @@ journal: applied, or refused (its key frame deleted) with a notification.
 from __future__ import annotations
 
 import argparse
-import json
 import random
 import sys
 import tempfile
