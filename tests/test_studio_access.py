@@ -342,3 +342,58 @@ def test_a_drag_whose_joint_is_removed_meanwhile_is_refused(two_clients):
     send_and_settle(a, drag("update", 6), drag("end", 6), wait=0.5)
     assert st.session.spec("k")["joints"] == before
     assert journal_ops(st)[-1] == "remove_joint"
+
+
+def test_four_clients_dragging_keep_the_event_loop_free_and_every_drag_lands(two_clients):
+    """Through the real server: while raw clients scrub and drag as fast as they can, the
+    page is answered quickly (nothing heavy on the event loop) and each drag they end is
+    committed (none lost, none applied twice)."""
+    import threading
+
+    st, a, b = two_clients
+    ws = [a, b, open_ws(ws_url(st)), open_ws(ws_url(st))]
+    for w in ws[2:]:
+        send_and_settle(w, CAMERA, wait=0.2)
+    go_to(a, st, 3)
+    ended = {"n": 0}
+    commit = st.session.end_drag
+
+    def counted(*args, **kwargs):
+        commit(*args, **kwargs)
+        ended["n"] += 1
+
+    st.session.end_drag = counted
+    stop = threading.Event()
+    sent = [0] * len(ws)
+
+    def client(i):
+        while not stop.is_set():
+            ws[i].send(msgspec.msgpack.encode(drag("start", i)))
+            for k in range(3):
+                ws[i].send(msgspec.msgpack.encode(drag("update", i, (0.01 * k, 0.1, 0.0))))
+            ws[i].send(msgspec.msgpack.encode(drag("end", i)))
+            sent[i] += 1
+            try:
+                while True:
+                    ws[i].recv(timeout=0)
+            except Exception:
+                pass
+            time.sleep(0.01)
+
+    threads = [threading.Thread(target=client, args=(i,), daemon=True) for i in range(4)]
+    for t in threads:
+        t.start()
+    slowest = 0.0
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        t0 = time.perf_counter()
+        urllib.request.urlopen(st.url, timeout=30).read()
+        slowest = max(slowest, time.perf_counter() - t0)
+        time.sleep(0.2)
+    stop.set()
+    for t in threads:
+        t.join()
+    assert wait_for(lambda: ended["n"] == sum(sent), timeout=20), (ended, sent)
+    assert slowest < 0.5
+    for w in ws[2:]:
+        w.close()

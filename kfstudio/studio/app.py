@@ -95,10 +95,14 @@ class Studio:
         self.job: threading.Thread | None = None
         self.cancel = threading.Event()
         self._drags: dict = {}  # client id -> what its drag started on (see _drag_handler)
-        self._draw_gate = threading.Lock()  # guards the two flags of redraw()
+        self._draw_gate = threading.Lock()  # guards the flags of redraw() and _draw_later()
         self._drawing = self._dirty = False
+        self._draw_queued: set[str] = set()
         # redraws asked for on the event loop (drag previews) run here, one at a time
         self._drawer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kfstudio-draw")
+        # every drag's work, in the order its events came (see _drag_handler)
+        self._dragger = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kfstudio-drag")
+        self._drag_seq: dict = {}
         server.scene.configure_environment_map(None)
         self.gui = build_gui(self)
         self.open_video(self.videos[0])
@@ -241,14 +245,28 @@ class Studio:
                 self.gui.other_joint.options = list(sk.joints)
             self.notify("Skeleton changed", f"{len(sk.joints)} points; run the matcher again "
                         "to track them")
-        if _on_event_loop():  # a drag's preview: never draw on the server's event loop
+        if _on_event_loop() or threading.current_thread().name.startswith("kfstudio-drag"):
+            # never draw on the server's event loop, nor hold up the drags: drawn in the
+            # drawing thread, the latest state once for a burst
             self._draw_later(self._after_edit)
         else:
             self._after_edit()
 
     def _draw_later(self, fn) -> None:
+        """Run ``fn`` (a redraw) in the drawing thread; one queued at a time per function: a
+        burst of edits queues one redraw, which draws the state as it is when it runs."""
+        with self._draw_gate:
+            if fn.__name__ in self._draw_queued:
+                return
+            self._draw_queued.add(fn.__name__)
+
+        def run() -> None:
+            with self._draw_gate:
+                self._draw_queued.discard(fn.__name__)
+            fn()
+
         try:
-            self._drawer.submit(fn)
+            self._drawer.submit(run)
         except RuntimeError:  # the studio is closing: nothing more to draw
             pass
 
@@ -683,45 +701,68 @@ class Studio:
 
     def _drag_handler(self, j: int):
         async def on_drag(ev) -> None:
-            # the target (video, frame, key frame, joint by name) is fixed when the drag
-            # starts: another client may scrub, delete the key frame or edit the skeleton
-            # meanwhile, and the drag must edit what was dragged or nothing
+            # On the event loop: only note what the drag is on, as it is now, and queue the
+            # work (the session's edits fsync, previews copy the state) for one drag thread,
+            # which keeps every client's phases in order and skips an update a newer one of
+            # the same client has made stale. The target (video, frame, key frame, joint by
+            # name) is fixed when the drag starts: another client may scrub, delete the key
+            # frame or edit the skeleton meanwhile, and the drag edits what was dragged or
+            # nothing.
             who = ev.client.client_id if ev.client is not None else None
             if ev.phase == "start" or who not in self._drags:
-                self._drags[who] = self._drag_target(j)
+                joints = self.skeleton.joints
+                self._drags[who] = {"session": self.session, "frame": self.frame,
+                                    "selector": self.gui.keyframes.value,
+                                    "joint": joints[j] if j < len(joints) else None}
             target = self._drags[who]
             if ev.phase == "end":
                 self._drags.pop(who, None)
-            cam = np.asarray(ev.client.camera.position, float)
-            ray = np.asarray(ev.end_position, float) - cam
-            p = cam + (Z_JOINT - cam[2]) / ray[2] * ray
-            x, y = self.view.to_pixel(p)
+            self._drag_seq[who] = seq = self._drag_seq.get(who, 0) + 1
+            event = (ev.phase, tuple(ev.end_position), tuple(ev.client.camera.position),
+                     ev.client, ev.target)
             try:
-                op, args = self._drag_edit(target, x, y)
-                if ev.phase == "end":
-                    self.session.end_drag(op, client=who, **args)
-                    return
-            except ValueError as exc:  # the target is gone, or the edit was refused
-                self.session.cancel_drag(who)
-                if ev.phase == "end" or not target.get("told"):
-                    target["told"] = True
-                    self.notify("Edit refused", str(exc), ev.client, color="red")
-                self._draw_later(self.redraw)
-                return
-            if target["frame"] == self.frame:
-                try:
-                    ev.target.position = tuple(p)
-                except Exception:  # the marker was rebuilt meanwhile (skeleton edited)
-                    pass
-            self.session.drag(op, client=who, **args)
+                self._dragger.submit(self._drag_step, who, target, event, seq)
+            except RuntimeError:  # the studio is closing
+                pass
         return on_drag
 
-    def _drag_target(self, j: int) -> dict:
-        spec = self.current_keyframe()
-        joints = self.session.skeleton.joints
-        return {"session": self.session, "frame": self.frame,
-                "keyframe": spec["name"] if spec else None,
-                "joint": joints[j] if j < len(joints) else None}
+    def _drag_step(self, who, target: dict, event: tuple, seq: int) -> None:
+        phase, end, cam, client, node = event
+        if phase == "update" and self._drag_seq.get(who) != seq:
+            return  # a newer event of this drag is queued: this preview is stale
+        try:
+            self._drag_apply(who, target, phase, end, cam, client, node)
+        except Exception as exc:  # shown to the user, never lost in a thread
+            LOG.exception("drag failed")
+            self.notify("Could not do that", str(exc) or type(exc).__name__, client,
+                        color="red")
+
+    def _drag_apply(self, who, target, phase, end, cam, client, node) -> None:
+        if "keyframe" not in target:  # the key frame being edited when the drag started
+            spec = target["session"].keyframe_at(target["frame"], target["selector"])
+            target["keyframe"] = spec["name"] if spec else None
+        cam = np.asarray(cam, float)
+        ray = np.asarray(end, float) - cam
+        p = cam + (Z_JOINT - cam[2]) / ray[2] * ray
+        x, y = self.view.to_pixel(p)
+        try:
+            op, args = self._drag_edit(target, x, y)
+            if phase == "end":
+                self.session.end_drag(op, client=who, **args)
+                return
+        except ValueError as exc:  # the target is gone, or the edit was refused
+            self.session.cancel_drag(who)
+            if phase == "end" or not target.get("told"):
+                target["told"] = True
+                self.notify("Edit refused", str(exc), client, color="red")
+            self._draw_later(self.redraw)
+            return
+        if target["frame"] == self.frame:
+            try:
+                node.position = tuple(p)
+            except Exception:  # the marker was rebuilt meanwhile (skeleton edited)
+                pass
+        self.session.drag(op, client=who, **args)
 
     def _drag_edit(self, target: dict, x: float, y: float) -> tuple[str, dict]:
         """The edit a drag of ``target`` to pixel (x, y) makes; ValueError where the target
@@ -896,6 +937,14 @@ class Studio:
         """Save first, then stop: the snapshot is written before anything that could wait
         (a matcher run is cancelled and given a moment; its worker processes are stopped)."""
         self.cancel.set()
+        # the drags already received are applied first (briefly): what a client was told it
+        # did is in the project
+        try:
+            last = self._dragger.submit(lambda: None)
+            self._dragger.shutdown(wait=False)
+            last.result(timeout=0.7)
+        except Exception:  # TimeoutError, or closed already
+            pass
         self.session.close()
         self._drawer.shutdown(wait=False, cancel_futures=True)
         if self.job is not None:
