@@ -315,6 +315,22 @@ def _cmd_track(args) -> int:
     return 0
 
 
+def _cmd_render(args) -> int:
+    from .io.track import read_track
+    from .render import render_track
+
+    track = read_track(args.track)
+    update, close = _stages(Path(args.video).name)
+    try:
+        n = render_track(args.video, track, args.out, region=not args.no_region,
+                         frame_number=not args.no_frame_number,
+                         progress=lambda done, total: update("render", done, total))
+    finally:
+        close()
+    print(f"rendered {n} frames with the skeleton -> {args.out}")
+    return 0
+
+
 def _cmd_export(args) -> int:
     from .io.export import export_track
     from .io.track import read_track
@@ -504,6 +520,20 @@ def add_pipeline_commands(sub) -> None:
                           "extra) and reference the track's video")
     exp.add_argument("--out", required=True, type=output_file)
     exp.set_defaults(func=_cmd_export)
+
+    ren = sub.add_parser(
+        "render", help="a video with the track's skeleton drawn on it (mp4)",
+        formatter_class=fmt,
+        epilog="example:\n  kfstudio render clip.mp4 --track clip.kft --out overlay.mp4\n"
+               "Joints by provenance (green key frame, yellow to red matched by confidence, "
+               "blue corrected, violet imported), at the video's frame rate and size.")
+    ren.add_argument("video")
+    ren.add_argument("--track", required=True, help="track file (.kft) of this video")
+    ren.add_argument("--out", required=True, type=output_file, help="video to write (.mp4)")
+    ren.add_argument("--no-region", action="store_true", help="leave out the region's box")
+    ren.add_argument("--no-frame-number", action="store_true",
+                     help="leave out the frame number")
+    ren.set_defaults(func=_cmd_render)
 
     imp = sub.add_parser(
         "import", formatter_class=fmt,

@@ -933,6 +933,16 @@ class Studio:
             export_track(self.track_with_corrections(), fmt, path, w, h)
             return path.read_bytes()
 
+    def overlay_bytes(self) -> bytes:
+        """The video with the track (corrections included) drawn on it, as mp4 bytes."""
+        from ..render import render_track
+
+        track = self.track_with_corrections()
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "overlay.mp4"
+            render_track(self.session.video, track, path)
+            return path.read_bytes()
+
     def close(self) -> None:
         """Save first, then stop: the snapshot is written before anything that could wait
         (a matcher run is cancelled and given a moment; its worker processes are stopped)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 from types import SimpleNamespace
 
 from . import overlays
@@ -147,6 +148,8 @@ def build_gui(studio) -> SimpleNamespace:
             b = gui.add_button(f"Download track ({label})")
             b.on_click(guard(studio, lambda ev, f=fmt, n=name: _download(
                 ev, n, lambda: studio.track_bytes(f))))
+        video = gui.add_button("Download video with the skeleton (.mp4)")
+        video.on_click(guard(studio, lambda ev: _download_video(studio, ev)))
         up = gui.add_upload_button("Upload library", mime_type="*/*")
         up.on_upload(guard(studio, lambda ev: _upload(studio, ev)))
     with tabs.add_tab("Help"):
@@ -269,6 +272,16 @@ def _close(studio) -> None:
     spec = studio.current_keyframe()
     if spec:
         studio.session.edit("close_silhouette", name=spec["name"])
+
+
+def _download_video(studio, ev) -> None:
+    """The track drawn on the video: it takes a while, so the client is told it is coming."""
+    note = ev.client.add_notification("Rendering the video", "drawing the skeleton on every "
+                                      "frame", loading=True, with_close_button=False)
+    try:
+        _download(ev, f"{Path(studio.session.video).stem}_skeleton.mp4", studio.overlay_bytes)
+    finally:
+        note.remove()
 
 
 def _download(ev, name: str, make) -> None:
