@@ -342,8 +342,12 @@ def _cmd_export(args) -> int:
 
         with open_video(track.video) as v:
             w, h = v.size
-    export_track(track, args.format, args.out, w, h)
-    print(f"exported {track.n_frames} frames as {args.format} -> {args.out}")
+    try:
+        export_track(track, args.format, args.out, w, h, frames_dir=args.frames)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    print(f"exported {track.n_frames} frames as {args.format} -> {args.out}"
+          + (f" (the frames as images in {args.frames})" if args.frames else ""))
     return 0
 
 
@@ -518,6 +522,10 @@ def add_pipeline_commands(sub) -> None:
                      choices=["coco", "cvat", "csv", "dlc", "slp", "nwb", "labelstudio"],
                      help="slp, nwb and labelstudio are written by sleap-io (the formats "
                           "extra) and reference the track's video")
+    exp.add_argument("--frames", default=None, metavar="DIR",
+                     help="coco: also write the video's frames as the images the JSON names "
+                          "(for readers that open them, e.g. sleap-io's load_coco with "
+                          "dataset_root=DIR)")
     exp.add_argument("--out", required=True, type=output_file)
     exp.set_defaults(func=_cmd_export)
 

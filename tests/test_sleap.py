@@ -171,3 +171,54 @@ def test_what_one_command_writes_the_other_reads(tmp_path):
     seen = t.joints[..., 2] > 0
     np.testing.assert_allclose(to_track(back, t.skeleton).joints[..., :2][seen],
                                t.joints[..., :2][seen], atol=0.01)
+
+
+def test_a_coco_export_with_its_frames_loads_in_sleap_io_with_every_frame(tmp_path):
+    from kfstudio.cli import main
+    from kfstudio.io import write_video
+    from kfstudio.io.track import write_track
+
+    t = _track(n=6)
+    video = tmp_path / "six.mp4"
+    from kfstudio.io import open_video
+
+    with open_video(SAMPLE / "video.mp4") as v:
+        write_video(video, (v[i] for i in range(6)), v.fps, v.size)
+    from dataclasses import replace
+
+    t = replace(t, video=str(video))
+    write_track(tmp_path / "t.kft", t)
+    assert main(["export", str(tmp_path / "t.kft"), "--format", "coco", "--out",
+                 str(tmp_path / "t.json"), "--frames", str(tmp_path / "frames")]) == 0
+    labels = sio.load_coco(str(tmp_path / "t.json"), dataset_root=str(tmp_path / "frames"))
+    assert sorted(lf.frame_idx for lf in labels.labeled_frames) == list(range(6))
+    lf = next(lf for lf in labels.labeled_frames if lf.frame_idx == 2)
+    pts = lf.instances[0].numpy()
+    seen = t.joints[2, :, 2] > 0
+    np.testing.assert_allclose(pts[seen], t.joints[2, seen, :2], atol=0.01)
+    assert main(["export", str(tmp_path / "t.kft"), "--format", "csv", "--out",
+                 str(tmp_path / "t.csv"), "--frames", str(tmp_path / "f2")]) == 2
+
+
+@pytest.mark.parametrize("fmt", ["ultralytics", "analysis-h5"])
+def test_files_sleap_io_writes_import(tmp_path, fmt):
+    from kfstudio.io.sleap import track_to_labels
+
+    t = _track()
+    labels = track_to_labels(t)
+    if fmt == "ultralytics":
+        out = tmp_path / "yolo"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sio.save_ultralytics(labels, str(out), split_ratios={"train": 1.0})
+        target = out
+    else:
+        target = tmp_path / "a.analysis.h5"
+        sio.save_analysis_h5(labels, str(target))
+    back = read_poses(target, "auto")
+    assert back.names == t.skeleton.joints and back.n_frames >= 1
+    if fmt == "analysis-h5":
+        again = to_track(back, t.skeleton)
+        seen = t.joints[..., 2] > 0
+        np.testing.assert_allclose(again.joints[..., :2][seen], t.joints[..., :2][seen],
+                                   atol=0.01)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
@@ -31,6 +32,24 @@ def _box(joints: np.ndarray) -> list[float]:
         return [0.0, 0.0, 0.0, 0.0]
     lo, hi = seen.min(axis=0), seen.max(axis=0)
     return [float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])]
+
+
+def write_frames(video_path, folder, pattern: str, n_frames: int) -> int:
+    """The video's frames as images named ``pattern`` in ``folder`` (made if needed)."""
+    import cv2
+
+    from .video import VideoError, open_video
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open_video(video_path) as video:
+        if len(video) != n_frames:
+            raise VideoError(f"{video_path} has {len(video)} frames, the track {n_frames}")
+        for t, image in enumerate(video):
+            if not cv2.imwrite(str(folder / pattern.format(t)), image,
+                               [cv2.IMWRITE_JPEG_QUALITY, 95]):
+                raise OSError(f"cannot write {folder / pattern.format(t)}")
+    return n_frames
 
 
 def track_to_coco(track: Track, width: int, height: int, file_pattern: str = "frame_{:06d}.png"):
@@ -136,14 +155,27 @@ def track_to_csv(track: Track) -> str:
     return out.getvalue()
 
 
-def export_track(track: Track, fmt: str, path, width: int, height: int) -> None:
+FRAME_PATTERN = "frame_{:06d}.jpg"  # the frames written beside a COCO export when asked
+
+
+def export_track(track: Track, fmt: str, path, width: int, height: int,
+                 frames_dir=None, video=None) -> None:
+    """Write ``track`` as ``fmt``. With ``frames_dir`` (COCO only) the video's frames are
+    written there as the images the JSON names, so that readers that open the images
+    (sleap-io's ``load_coco(path, dataset_root=frames_dir)``, pycocotools' tools) find
+    every frame."""
+    if frames_dir is not None and fmt != "coco":
+        raise ValueError("the frames are written beside a COCO export only (--format coco)")
     if fmt in ("slp", "nwb", "labelstudio"):
         from .sleap import write_labels
 
         write_labels(track, fmt, path)
         return
     if fmt == "coco":
-        text = json.dumps(track_to_coco(track, width, height))
+        pattern = FRAME_PATTERN if frames_dir is not None else "frame_{:06d}.png"
+        text = json.dumps(track_to_coco(track, width, height, pattern))
+        if frames_dir is not None:
+            write_frames(video or track.video, frames_dir, pattern, track.n_frames)
     elif fmt == "cvat":
         text = track_to_cvat(track, width, height)
     elif fmt == "csv":
