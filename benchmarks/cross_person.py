@@ -69,6 +69,11 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
             "fit": round(fit.share, 3), "verdict": fit.verdict, "top": swing.phases[TOP],
             "top_found": found, "top_scores": [e.get("score") for e in events],
             "top_left_out": [int(e["frame"]) for e in out["rejected"]],
+            # the fit at each minimum (1: a key frame agrees there), true or false: what
+            # separates a stroke from noise across videos
+            "minima_fit": [(int(e["frame"]), e["fit"],
+                            abs(int(e["frame"]) - swing.phases[TOP]) <= TOLERANCE)
+                           for e in events + out["rejected"]],
             "top_f1": round(f1(found, [swing.phases[TOP]]), 3), "seconds": round(seconds, 1),
             "frame_fit": np.round(fit.per_frame, 3).tolist(),
             "frame_ok": (_frame_pck(t.joints, swing.truth, sk.upper) >= 0.5).tolist()}

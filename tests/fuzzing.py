@@ -158,19 +158,18 @@ def _openpose_bytes() -> bytes:
     return json.dumps({"version": 1.3, "people": [{"pose_keypoints_2d": kp}]}).encode()
 
 
-def _slp_bytes(tmp: Path) -> bytes:
-    """A small SLEAP file (sleap-io's HDF5) of a person track, when sleap-io is present."""
+def _sleap_bytes(tmp: Path, fmt: str, name: str) -> bytes:
+    """A small file of a person track that sleap-io writes (SLEAP's HDF5, NWB, Label
+    Studio JSON); empty when sleap-io is absent."""
     try:
+        import sleap_io  # noqa: F401
+
         from kfstudio.io.sleap import write_labels
     except ImportError:
         return b""
     _track_bytes(tmp)  # writes t.kft
-    track = read_track(tmp / "t.kft")
-    try:
-        write_labels(track, "slp", tmp / "t.slp", video_path="clip.mp4")
-    except Exception:
-        return b""
-    return (tmp / "t.slp").read_bytes()
+    write_labels(read_track(tmp / "t.kft"), fmt, tmp / name, video_path="clip.mp4")
+    return (tmp / name).read_bytes()
 
 
 def _load_openpose(path: Path):
@@ -232,8 +231,10 @@ def loaders(tmp: Path) -> list[Loader]:
                lambda p: read_poses(p, "dlc")),
         Loader("openpose", ".json", PosesFormatError, [_openpose_bytes()], False,
                _load_openpose),
-    ] + ([Loader("slp", ".slp", PosesFormatError, [slp], False,
-                 lambda p: read_poses(p, "slp"))] if (slp := _slp_bytes(tmp)) else [])
+    ] + [Loader(fmt, suffix, PosesFormatError, [seed], False,
+                lambda p, f=fmt: read_poses(p, f))
+         for fmt, suffix in (("slp", ".slp"), ("nwb", ".nwb"), ("labelstudio", ".json"))
+         if (seed := _sleap_bytes(tmp, fmt, f"t{suffix}"))]
 
 
 # -- mutations -------------------------------------------------------------------------------

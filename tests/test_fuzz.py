@@ -31,7 +31,7 @@ def all_loaders(tmp_path_factory):
 
 @pytest.mark.parametrize("name", ["library", "track", "truth", "masks", "params", "boxes",
                                   "project", "skeleton", "coco", "cvat", "dlc", "openpose",
-                                  "slp"])
+                                  "slp", "nwb", "labelstudio"])
 def test_mutated_files_end_in_the_formats_own_error(all_loaders, tmp_path, name):
     if name not in all_loaders:
         pytest.skip(f"no {name} seed: sleap-io is absent (pip install 'kfstudio[formats]')")

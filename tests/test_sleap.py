@@ -222,3 +222,19 @@ def test_files_sleap_io_writes_import(tmp_path, fmt):
         seen = t.joints[..., 2] > 0
         np.testing.assert_allclose(again.joints[..., :2][seen], t.joints[..., :2][seen],
                                    atol=0.01)
+
+
+def test_a_deeplabcut_project_folder_imports_its_labels(tmp_path):
+    project = tmp_path / "golf-me-2026"
+    labels = project / "labeled-data" / "clip"
+    labels.mkdir(parents=True)
+    (project / "config.yaml").write_text("Task: golf\nscorer: me\nbodyparts:\n- head\n"
+                                         "- r_wrist\n")
+    (labels / "CollectedData_me.csv").write_text(
+        "scorer,,,me,me,me,me\nbodyparts,,,head,head,r_wrist,r_wrist\ncoords,,,x,y,x,y\n"
+        "labeled-data,clip,img0003.png,10,20,30,40\nlabeled-data,clip,img0007.png,11,21,31,41\n")
+    for target in (project, project / "config.yaml"):
+        poses = read_poses(target, n_frames=10)
+        assert poses.names == ("head", "r_wrist") and poses.source.startswith("DeepLabCut")
+        np.testing.assert_allclose(poses.joints[7, :, :3], [[11, 21, 1], [31, 41, 1]])
+        assert poses.joints[5, :, 2].sum() == 0

@@ -23,11 +23,10 @@ from ..model import PROVENANCE, Skeleton, Track
 from . import safe
 from .atomic import write_text_atomic
 
-POSE_FORMATS = ("coco", "cvat", "dlc", "openpose")  # read here
-# read through sleap-io (io.sleap): SLEAP, NWB, Label Studio, DeepLabCut .h5 and projects,
-# Ultralytics pose datasets, SLEAP analysis HDF5
-SLEAP_READ = ("slp", "nwb", "labelstudio", "dlc-h5", "dlc-project", "ultralytics",
-              "analysis-h5")
+POSE_FORMATS = ("coco", "cvat", "dlc", "dlc-project", "openpose")  # read here
+# read through sleap-io (io.sleap): SLEAP, NWB, Label Studio, DeepLabCut .h5, Ultralytics
+# pose datasets, SLEAP analysis HDF5
+SLEAP_READ = ("slp", "nwb", "labelstudio", "dlc-h5", "ultralytics", "analysis-h5")
 ALL_FORMATS = POSE_FORMATS + SLEAP_READ
 # OpenPose's models, keypoints in output order
 OPENPOSE = {
@@ -219,6 +218,7 @@ def read_poses(path, fmt: str = "auto", n_frames: int | None = None,
 
         return read_labels(path, fmt, n_frames, track_name=track_name, instance=instance)
     readers = {"coco": _read_coco, "cvat": _read_cvat, "dlc": _read_dlc,
+               "dlc-project": _read_dlc_project,
                "openpose": lambda p, n: _read_openpose(p, n, openpose_model)}
     if fmt not in readers:
         raise PosesFormatError(f"{path}: unknown format {fmt!r}; choose from {ALL_FORMATS}")
@@ -402,6 +402,24 @@ def _read_dlc(path: Path, n_frames):
     notes = [f"individual {who!r} was read"] if who else []
     return Poses(tuple(names), _frames_array(by_frame, len(names), n_frames, notes), (),
                  f"DeepLabCut {path.name}", notes)
+
+
+def _read_dlc_project(path: Path, n_frames):
+    """A DeepLabCut project (its folder or config.yaml): the labels of its labeled-data
+    folder, ``CollectedData_*.csv`` (frames named by the extracted images' numbers; sleap-io
+    0.9.5 reads none of them without the images). Several videos' folders: the first, said
+    in a note."""
+    folder = path.parent if path.is_file() else path
+    found = sorted((folder / "labeled-data").glob("*/CollectedData_*.csv"))
+    if not found:
+        raise PosesFormatError(f"{path}: no labeled-data/*/CollectedData_*.csv in the project")
+    poses = _read_dlc(found[0], n_frames)
+    notes = list(poses.notes)
+    if len(found) > 1:
+        notes.append(f"{len(found)} labelled videos in the project; {found[0].parent.name} "
+                     "was read")
+    return Poses(poses.names, poses.joints, poses.edges,
+                 f"DeepLabCut project {folder.name} ({found[0].parent.name})", notes)
 
 
 def _num(row, c) -> float:

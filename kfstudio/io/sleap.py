@@ -1,6 +1,5 @@
 """The field's format library: SLEAP ``.slp``, NWB (ndx-pose), Label Studio JSON, DeepLabCut
-projects and ``.h5`` files, Ultralytics pose datasets and SLEAP analysis HDF5, through
-sleap-io (the optional ``formats`` extra: ``pip install 'kfstudio[formats]'``).
+``.h5`` files, Ultralytics pose datasets and SLEAP analysis HDF5, through sleap-io (the optional ``formats`` extra: ``pip install 'kfstudio[formats]'``).
 
 The only module that imports sleap_io. In, a file becomes kfstudio's ``Poses`` (one person:
 ``track_name`` or ``instance`` picks one where the file has several); out, a Track becomes
@@ -12,7 +11,8 @@ writers (tests/test_sleap.py): those stay. sleap-io reads COCO only with the ima
 beside it and DeepLabCut CSVs only in the labelled-data layout (image paths as the index),
 while kfstudio's are per video frame (what a tracking tool's predictions are); kfstudio's
 readers take both layouts of DeepLabCut, and its DeepLabCut ``.h5`` reader goes through the
-same CSV reader. CVAT and OpenPose, which sleap-io does not read, stay too.
+same CSV reader, as does a DeepLabCut project folder (``poses._read_dlc_project``: sleap-io
+reads no frame of one without the extracted images). CVAT and OpenPose, which sleap-io does not read, stay too.
 """
 
 from __future__ import annotations
@@ -27,8 +27,7 @@ from .poses import Poses, PosesFormatError
 
 # format -> what sleap-io calls it (None: read here)
 READ_FORMATS = {"slp": "slp", "nwb": "nwb", "labelstudio": "labelstudio",
-                "dlc-project": "dlc_project", "ultralytics": "ultralytics",
-                "analysis-h5": "analysis_h5", "dlc-h5": None}
+                "ultralytics": "ultralytics", "analysis-h5": "analysis_h5", "dlc-h5": None}
 WRITE_FORMATS = ("slp", "nwb", "labelstudio")
 SUFFIXES = {".slp": "slp", ".nwb": "nwb", ".h5": "h5"}
 
