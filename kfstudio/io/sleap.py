@@ -1,5 +1,6 @@
 """The field's format library: SLEAP ``.slp``, NWB (ndx-pose), Label Studio JSON, DeepLabCut
-``.h5`` files, Ultralytics pose datasets and SLEAP analysis HDF5, through sleap-io (the optional ``formats`` extra: ``pip install 'kfstudio[formats]'``).
+``.h5`` files, Ultralytics pose datasets and SLEAP analysis HDF5, through sleap-io (the
+optional ``formats`` extra: ``pip install 'kfstudio[formats]'``).
 
 The only module that imports sleap_io. In, a file becomes kfstudio's ``Poses`` (one person:
 ``track_name`` or ``instance`` picks one where the file has several); out, a Track becomes
@@ -8,11 +9,12 @@ every frame. Whatever sleap-io raises becomes a PosesFormatError naming the file
 
 Decided by measuring sleap-io 0.9.5 against kfstudio's own COCO and DeepLabCut readers and
 writers (tests/test_sleap.py): those stay. sleap-io reads COCO only with the image files
-beside it and DeepLabCut CSVs only in the labelled-data layout (image paths as the index),
-while kfstudio's are per video frame (what a tracking tool's predictions are); kfstudio's
-readers take both layouts of DeepLabCut, and its DeepLabCut ``.h5`` reader goes through the
-same CSV reader, as does a DeepLabCut project folder (``poses._read_dlc_project``: sleap-io
-reads no frame of one without the extracted images). CVAT and OpenPose, which sleap-io does not read, stay too.
+beside it (``export --frames`` writes them) and DeepLabCut CSVs only in the labelled-data
+layout (image paths as the index), while kfstudio's are per video frame (what a tracking
+tool's predictions are); kfstudio's readers take both layouts of DeepLabCut, and its
+DeepLabCut ``.h5`` reader goes through the same CSV reader, as does a DeepLabCut project
+folder (``poses._read_dlc_project``: sleap-io reads no frame of one without the extracted
+images). CVAT and OpenPose, which sleap-io does not read, stay too.
 """
 
 from __future__ import annotations
