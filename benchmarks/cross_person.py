@@ -90,10 +90,26 @@ def main() -> None:
     parser.add_argument("--targets", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", default=None, help="write every pair's figures here")
+    parser.add_argument("--merged", action="store_true",
+                        help="also: a library of two golfers (library merge) on the third")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
+        if args.merged:
+            from kfstudio.track.keyframes import merge_libraries
+
+            golfers = sorted(set(args.libraries) | set(args.targets))
+            for target in golfers:
+                pair = [g for g in golfers if g != target][:2]
+                lib, _ = merge_libraries([golf_library(g, work) for g in pair])
+                row = run_pair(-1, target, lib, str(work / "cache"), args.workers)
+                row["library"] = "+".join(map(str, pair))
+                rows.append(row)
+                print(f"library golfers {row['library']} -> golfer {target}: upper PCK@0.2 "
+                      f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
+                      f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f}  "
+                      f"({row['seconds']} s)", flush=True)
         for lib_no in args.libraries:
             lib = golf_library(lib_no, work)
             for target in args.targets:

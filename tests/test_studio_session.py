@@ -229,3 +229,40 @@ def test_key_frame_editing_cannot_be_mistaken(tmp_path):
     finally:
         st.close()
         server.stop()
+
+
+def test_buttons_without_a_key_frame_say_why_and_undo_says_what_it_undid(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.io import write_video
+    from kfstudio.studio import panels
+    from kfstudio.studio.serve import start
+
+    short = tmp_path / "short.mp4"
+    with open_video(VIDEO) as v:
+        write_video(short, (v[i] for i in range(30)), v.fps, v.size)
+    server, st = start([str(short)], project=tmp_path / "p", port=0, workers=1)
+    said = []
+    st.notify = lambda title, body, *a, **k: said.append((title, body))
+    try:
+        st.go(5)
+        for fn in (panels._delete, panels._close):
+            with pytest.raises(ValueError, match="frame 5 is not a key frame"):
+                fn(st)
+        with pytest.raises(ValueError, match="not a key frame"):
+            panels._toggle(st, st.gui)
+        st.gui.name.value = "forehand_backswing"
+        st.make_keyframe("forehand_backswing", "upper")
+        st.go(9)  # the field still shows the last key frame's name
+        st.make_keyframe(st.gui.name.value or "forehand_backswing", "upper")
+        assert [k["name"] for k in st.session.keyframe_specs()] == ["forehand_backswing",
+                                                                     "upper_9"]
+        panels._undo(st)
+        assert said[-1] == ("Undid", "add keyframe 'upper_9' at frame 9")
+        panels._undo(st)
+        panels._undo(st)
+        assert said[-1][0] == "Nothing to undo"
+        panels._undo(st, redo=True)
+        assert said[-1] == ("Redid", "add keyframe 'forehand_backswing' at frame 5")
+    finally:
+        st.close()
+        server.stop()

@@ -788,9 +788,10 @@ class Studio:
 
     def make_keyframe(self, name: str, half: str) -> None:
         joints, _ = self.frame_joints(self.frame)
-        # a neutral name unless one is typed (the field shows the frame's own key frame: a
-        # second one here, for the other half, gets its own name rather than "NAME_2")
-        taken = {k["name"] for k in self.session.keyframes_at(self.frame)}
+        # a neutral name unless a new one is typed: the field shows the key frame last
+        # visited, and taking its name ("forehand_backswing_2") would make the new key frame
+        # join that stroke without the user saying so
+        taken = {k["name"] for k in self.session.keyframe_specs()}
         name = name.strip() if name and name.strip() not in taken else ""
         self.session.edit("add_keyframe", frame=self.frame, name=name or f"{half}_{self.frame}",
                           half=half, joints=joints.tolist())

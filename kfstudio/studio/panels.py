@@ -113,9 +113,9 @@ def build_gui(studio) -> SimpleNamespace:
         promote = gui.add_button("Promote frame to key frame")
         promote.on_click(guard(studio, lambda _: studio.promote()))
         g.undo = gui.add_button("Undo")
-        g.undo.on_click(guard(studio, lambda _: studio.session.undo()))
+        g.undo.on_click(guard(studio, lambda _: _undo(studio)))
         g.redo = gui.add_button("Redo")
-        g.redo.on_click(guard(studio, lambda _: studio.session.redo()))
+        g.redo.on_click(guard(studio, lambda _: _undo(studio, redo=True)))
     with tabs.add_tab("Skeleton"):
         gui.add_markdown("Your own points: the selected point is the **Joint** of the Key "
                          "frames tab. A new point is linked to it and starts unplaced on "
@@ -213,8 +213,8 @@ def _hotkeys(studio, gui, g) -> None:
             ("Worst frame by distance", "V", None, lambda: studio.jump("worst-distance")),
             ("Worst frame by confidence", "C", None, lambda: studio.jump("worst-confidence")),
             ("Next frame to check", "X", None, lambda: studio.jump("suggest")),
-            ("Undo", "Z", "cmd/ctrl", lambda: studio.session.undo()),
-            ("Redo", "Z", "cmd/ctrl+shift", lambda: studio.session.redo())]
+            ("Undo", "Z", "cmd/ctrl", lambda: _undo(studio)),
+            ("Redo", "Z", "cmd/ctrl+shift", lambda: _undo(studio, redo=True))]
     for label, key, mod, fn in keys:
         cmd = gui.add_command(label, hotkey=key, modifier=mod)
         cmd.on_trigger(guard(studio, lambda _, f=fn: f()))
@@ -245,33 +245,50 @@ def _goto_keyframe(studio, g) -> None:
                 studio.redraw()  # the other key frame of this frame: edit that one
 
 
-def _rename(studio, g) -> None:
+def _keyframe_here(studio, action: str) -> dict:
+    """The key frame being edited, or a ValueError the guard shows: every button answers."""
     spec = studio.current_keyframe()
-    if spec:
-        if g.name.value != spec["name"]:
-            studio.session.edit("rename_keyframe", name=spec["name"], new_name=g.name.value)
-        studio.session.edit("set_half", name=g.name.value, half=g.half.value)
-        studio.refresh_keyframe_list()
+    if spec is None:
+        raise ValueError(f"frame {studio.frame} is not a key frame, so there is nothing to "
+                         f"{action}: make one with \"Make key frame from this frame\"")
+    return spec
+
+
+def _rename(studio, g) -> None:
+    spec = _keyframe_here(studio, "rename")
+    if g.name.value != spec["name"]:
+        studio.session.edit("rename_keyframe", name=spec["name"], new_name=g.name.value)
+    studio.session.edit("set_half", name=g.name.value, half=g.half.value)
+    studio.refresh_keyframe_list()
 
 
 def _delete(studio) -> None:
-    spec = studio.current_keyframe()
-    if spec:
-        studio.session.edit("remove_keyframe", name=spec["name"])
-        studio.refresh_keyframe_list()
+    spec = _keyframe_here(studio, "delete")
+    studio.session.edit("remove_keyframe", name=spec["name"])
+    studio.refresh_keyframe_list()
+    studio.notify("Key frame deleted", f"{spec['name']} (undo brings it back)")
 
 
 def _toggle(studio, g) -> None:
-    spec = studio.current_keyframe()
-    if spec:
-        j = studio.session.skeleton.index(g.joint.value)
-        studio.session.edit("toggle_visible", name=spec["name"], joint=j)
+    spec = _keyframe_here(studio, "toggle")
+    j = studio.session.skeleton.index(g.joint.value)
+    studio.session.edit("toggle_visible", name=spec["name"], joint=j)
 
 
 def _close(studio) -> None:
-    spec = studio.current_keyframe()
-    if spec:
-        studio.session.edit("close_silhouette", name=spec["name"])
+    spec = _keyframe_here(studio, "close")
+    studio.session.edit("close_silhouette", name=spec["name"])
+
+
+def _undo(studio, redo: bool = False) -> None:
+    """Undo (or redo) one step and say what it was, or that there was nothing."""
+    what = studio.session.redo() if redo else studio.session.undo()
+    word = "Redid" if redo else "Undid"
+    if what is None:
+        studio.notify("Nothing to redo" if redo else "Nothing to undo",
+                      "nothing was undone" if redo else "the history is empty")
+    else:
+        studio.notify(word, what)
 
 
 def _download_video(studio, ev) -> None:

@@ -111,6 +111,18 @@ def too_deep(doc, limit: int) -> bool:
     return False
 
 
+def describe(op: str, args: dict) -> str:
+    """An edit in words, for what undo says: "set joint 6 of key frame k"."""
+    words = op.replace("_", " ")
+    if "joint" in args and isinstance(args["joint"], int):
+        words += f" {args['joint']}"
+    if "name" in args:
+        words += f" of {args['name']!r}" if "joint" in args else f" {args['name']!r}"
+    if "frame" in args:
+        words += f" at frame {args['frame']}"
+    return words
+
+
 def empty_state(video: str) -> dict:
     return {"video": video, "keyframes": [], "corrections": {}}
 
@@ -134,6 +146,8 @@ class Session:
         self.state = empty_state(Path(self.video).name)
         self.undo_stack: list[dict] = []
         self.redo_stack: list[dict] = []
+        self._undo_names: list[str] = []
+        self._redo_names: list[str] = []
         self.seq = 0
         self._last_snapshot = 0.0
         self._keyframes: dict[str, object] = {}
@@ -288,19 +302,27 @@ class Session:
             self.snapshot()
 
     # -- applying operations -----------------------------------------------------------------
-    def _apply(self, op: str, args: dict, record: bool = True, notify: bool = True) -> None:
+    def _apply(self, op: str, args: dict, record: bool = True, notify: bool = True
+               ) -> str | None:
+        """Apply ``op``; returns what it did in words (for undo and redo: the step undone
+        or redone; None when there was none)."""
         with self.lock:
             before = self.state
+            said = None
             if op == "undo":
                 if not self.undo_stack:
-                    return
+                    return None
                 self.redo_stack.append(self.state)
                 self.state = self.undo_stack.pop()
+                said = self._undo_names.pop() if self._undo_names else "an earlier edit"
+                self._redo_names.append(said)
             elif op == "redo":
                 if not self.redo_stack:
-                    return
+                    return None
                 self.undo_stack.append(self.state)
                 self.state = self.redo_stack.pop()
+                said = self._redo_names.pop() if self._redo_names else "an edit"
+                self._undo_names.append(said)
             else:
                 if op not in OPS:
                     raise EditRefused(f"unknown edit {op!r}; edits are {sorted(OPS)}")
@@ -322,6 +344,12 @@ class Session:
                 del self.undo_stack[:-UNDO_LIMIT]
                 self.redo_stack.clear()
                 self.state = new
+                said = describe(op, args)
+                # names of the steps, for what undo says (a project reopened from its
+                # snapshot has its history but not the names: "an earlier edit")
+                self._undo_names.append(said)
+                del self._undo_names[:-len(self.undo_stack)]
+                self._redo_names.clear()
             if self.state.get("skeleton") != before.get("skeleton"):
                 self._previews.clear()  # their joints are indices of the old skeleton
             self._live = None
@@ -330,6 +358,7 @@ class Session:
         if notify:
             for listener in list(self.listeners):
                 listener(op)
+        return said
 
     def edit(self, op: str, **args) -> None:
         """Apply one named edit (see OPS) to the current state as one undo step, journaled;
@@ -338,11 +367,12 @@ class Session:
             raise EditRefused(f"unknown edit {op!r}; edits are {sorted(OPS)}")
         self._apply(op, args)
 
-    def undo(self) -> None:
-        self._apply("undo", {})
+    def undo(self) -> str | None:
+        """Undo one step; what it was, in words (None: nothing to undo)."""
+        return self._apply("undo", {})
 
-    def redo(self) -> None:
-        self._apply("redo", {})
+    def redo(self) -> str | None:
+        return self._apply("redo", {})
 
     # -- drags: a live preview per client, one ordinary edit at the end ----------------------
     def drag(self, op: str, client=None, **args) -> None:
