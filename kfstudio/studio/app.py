@@ -492,7 +492,9 @@ class Studio:
             extra = (f", score {d['score']:.2f} (the stroke's mean normalised distance; lower "
                      f"is closer), speed x{d['speed']:.2f}" if "speed" in d else "")
             lines.append(f"detected **{d['keyframe']}**{extra}")
-        if self.analysis is not None:
+        if t in self.session.regions():  # drawn here since the run: what the next one uses
+            lines.append("region: **yours** (drawn here; the next run anchors the region on it)")
+        elif self.analysis is not None:
             r = self.analysis.regions
             lines.append(f"region: {r.source_names()[t]}, confidence "
                          f"{float(r.confidence[t]):.2f}")
@@ -516,7 +518,10 @@ class Studio:
                  self.detection_info.get(f, {}).get("score")) for f in self.detections]
         return timeline.TimelineData(
             len(self.reader), curves, names,
-            keyframe_frames=sorted({k["frame"] for k in specs if k["frame"] >= 0}),
+            # only key frames made on this video have a frame here (a library's from another
+            # video name frames of that video)
+            keyframe_frames=sorted({k["frame"] for k in specs if k["frame"] >= 0
+                                    and self.session.keyframe_at(k["frame"]) is not None}),
             corrections=sorted(self.session.corrections()), detections=dets,
             confidence=conf)
 
