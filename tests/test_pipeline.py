@@ -425,7 +425,7 @@ def test_a_player_in_other_colours_is_matched_unpruned_and_cached(clip, tmp_path
 def test_the_studio_summary_says_where_no_head_body_region_was_found():
     from types import SimpleNamespace
 
-    from kfstudio.studio.app import run_summary
+    from kfstudio.studio.matcher_job import run_summary
 
     quads = np.zeros((5, 2, 4, 2))
     quads[1:3, 1] = np.nan

@@ -1,0 +1,258 @@
+"""What the studio shows for the current frame: the image, its overlays, the readout, the
+timeline. Latest wins (``redraw``): a burst of requests from several clients draws once or
+twice."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from ..shape.edges import edges_from_image
+from ..track.keyframes import half_joints
+from ..track.pipeline import PipelineOptions, frame_edges
+from . import overlays, timeline
+from .view import (
+    SCALE,
+    Z_JOINT,
+    box_segments,
+    polyline_segments,
+    skeleton_segments,
+)
+
+TIMELINE_REDRAW_S = 0.5  # at most this often while the matcher fills the lanes
+
+
+class Drawing:
+    """Methods of the Studio (``studio.app``) for what the studio shows for the current frame."""
+
+    def redraw(self) -> float:
+        """Update the image and every overlay for the current frame; returns seconds taken.
+
+        Latest wins: a call while another thread draws returns at once and that thread draws
+        once more when it is done, so a burst of slider moves from several clients costs a
+        redraw or two, not one each (they queued on the lock and stalled the server)."""
+        with self._draw_gate:
+            if self._drawing:
+                self._dirty = True
+                return 0.0
+            self._drawing = True
+        took = 0.0
+        try:
+            while True:
+                self._dirty = False
+                took = self._redraw_once()
+                with self._draw_gate:
+                    if not self._dirty:
+                        self._drawing = False
+                        return took
+        except BaseException:
+            with self._draw_gate:
+                self._drawing = False
+            raise
+
+    def _redraw_once(self) -> float:
+        t0 = time.perf_counter()
+        with self.lock:
+            t, v, sk = self.frame, self.view, self.session.skeleton
+            image = self.reader[t]
+            joints, prov = self.frame_joints(t)
+            spec = self.current_keyframe()
+            with self.server.atomic():
+                self.image_node.image = image[:, :, ::-1]
+                conf = self.frame_confidence(t)
+                for j, node in enumerate(self.joint_nodes):
+                    seen = joints[j, 2] > 0
+                    node.visible = bool(seen)
+                    if seen:
+                        node.position = tuple(v.to_world(joints[j, :2], Z_JOINT))
+                        colour = overlays.joint_colour(prov[j], conf[j])
+                        if colour != self._joint_colours[j]:
+                            node.image = overlays.disk_image(colour)
+                            self._joint_colours[j] = colour
+                self.n_skeleton.points = skeleton_segments(v, joints, sk.edges)
+                box = self._box(t, spec)
+                self.n_roi.points = box_segments(v, box) if box is not None else np.zeros(
+                    (0, 2, 3), np.float32)
+                colour = overlays.REGION_COLOURS[self._box_source(t, spec)]
+                self.n_roi.colors = np.tile(np.array(colour, np.uint8),
+                                            (len(self.n_roi.points), 2, 1))
+                self.n_quads.points = self._quad_segments(t)
+                self.n_sil.points = (polyline_segments(v, spec["silhouette"], spec["closed"])
+                                     if spec else np.zeros((0, 2, 3), np.float32))
+                self.n_edges.points = self._edge_points(t, image, box)
+                seg, agree = self._field(t, image)
+                self.n_field.points = seg
+                self.n_field.colors = np.where(
+                    agree[:, None, None], np.array(overlays.FIELD_AGREE, np.uint8),
+                    np.array(overlays.FIELD_DISAGREE, np.uint8)).astype(np.uint8).repeat(
+                    2, axis=1) if len(seg) else np.zeros((0, 2, 3), np.uint8)
+                self.n_marker.points = self.n_marker_shadow.points = v.marker(t)
+            self.gui.readout.content = self._readout(t, prov)
+        self._follow_keyframe()
+        return time.perf_counter() - t0
+
+    def _box(self, t, spec):
+        if spec and spec.get("box"):
+            return spec["box"]
+        drawn = self.session.regions().get(t)
+        if drawn is not None:
+            return drawn
+        if self.analysis is not None:
+            return self.analysis.boxes[t]
+        return None
+
+    def _box_source(self, t, spec) -> str:
+        if spec and spec.get("box"):
+            return "keyframe"
+        if t in self.session.regions():
+            return "user"
+        if self.analysis is not None:
+            return self.analysis.regions.source_names()[t]
+        return "none"
+
+    def _quad_segments(self, t):
+        if self.analysis is None or self.analysis.quads is None or not self.gui.show_quads.value:
+            return np.zeros((0, 2, 3), np.float32)
+        q = self.analysis.quads[t]
+        found = [polyline_segments(self.view, q[r], True) for r in range(len(q))
+                 if np.isfinite(q[r]).all()]  # a region whose colours did not fit is absent
+        return np.concatenate(found) if found else np.zeros((0, 2, 3), np.float32)
+
+    def _edge_points(self, t, image, box):
+        if not self.gui.show_edges.value or box is None:
+            return np.zeros((0, 3), np.float32)
+        key = (t, tuple(np.round(box, 1)))
+        if key not in self._edges_cache:
+            if len(self._edges_cache) > 64:
+                self._edges_cache.clear()
+            e = edges_from_image(image, box, region="whole", step=4)
+            self._edges_cache[key] = self.view.to_world(
+                overlays.thinned(e.points)).astype(np.float32)
+        return self._edges_cache[key]
+
+    def _field(self, t, image):
+        """The correspondences that moved the selected joint on this frame: its support
+        points in the chosen key frame -> their matches, green where they agree with the
+        joint's displacement, red where not."""
+        empty = (np.zeros((0, 2, 3), np.float32), np.zeros(0, bool))
+        if not self.gui.show_field.value or self.result is None or not len(self.result.halves):
+            return empty
+        j = self.session.skeleton.index(self.gui.joint.value)
+        sk = self.session.skeleton
+        h = next((i for i, half in enumerate(self.result.halves)
+                  if j in half_joints(sk, half)), None)
+        if h is None:
+            return empty
+        k = int(self.result.chosen[t, h])
+        if k < 0:
+            return empty
+        key = self.library.keyframes[k]
+        matcher = PipelineOptions(prune=False).make_matcher()
+        edges = frame_edges(image, self.analysis.boxes[t], key.half, key.step)
+        m = matcher.match(matcher.prepare_many([key.edges])[0], edges)
+        if not m:
+            return empty
+        seg, agree = overlays.field_pairs(key, m.pairs, edges.points, j)
+        return self.view.to_world(seg).astype(np.float32).reshape(-1, 2, 3), agree
+
+    def frame_confidence(self, t: int) -> np.ndarray:
+        """(J,) confidence of each joint shown at frame t (1 where nothing is estimated)."""
+        n_j = len(self.session.skeleton.joints)
+        if self.result is None or self.result.joints.shape[1] != n_j:
+            return np.ones(n_j)
+        return np.asarray(self.result.joints[t, :, 3], np.float64)
+
+    def _readout(self, t: int, prov) -> str:
+        lines = [f"**frame {t}** / {len(self.reader) - 1}"]
+        spec = self.session.keyframe_at(t)
+        if spec:
+            lines.append(f"key frame **{spec['name']}** ({spec['half']})")
+        if self.result is not None:
+            for h, half in enumerate(self.result.halves):
+                k = int(self.result.chosen[t, h])
+                if k >= 0:
+                    d = float(self.result.distances[t, k])
+                    lines.append(f"{half}: {self.result.keyframe_names[k]}, distance {d:.2f}")
+            conf = self.result.joints[t, :, 3]
+            lines.append(f"mean confidence {float(conf.mean()):.2f}")
+            fit = self.result.meta.get("fit")
+            if fit and t < len(fit["per_frame"]):
+                here = fit["per_frame"][t]
+                lines.append(f"library fit here {here:.2f} ("
+                             + ("its key frames agree" if here >= 1 else
+                                "few agreeing points: the joints lean on motion") + ")")
+        d = self.detection_info.get(t)
+        if d is not None:
+            extra = (f", score {d['score']:.2f} (the stroke's mean normalised distance; lower "
+                     f"is closer), speed x{d['speed']:.2f}" if "speed" in d else "")
+            lines.append(f"detected **{d['keyframe']}**{extra}")
+        if t in self.session.regions():  # drawn here since the run: what the next one uses
+            lines.append("region: **yours** (drawn here; the next run anchors the region on it)")
+        elif self.analysis is not None:
+            r = self.analysis.regions
+            lines.append(f"region: {r.source_names()[t]}, confidence "
+                         f"{float(r.confidence[t]):.2f}")
+            if self.analysis.results.n_edges[t].max() == 0:
+                lines.append("**no edge points in the region**: no distance on this frame")
+        if "user" in prov:
+            lines.append(f"{prov.count('user')} joints corrected by you")
+        return "  \n".join(lines)
+
+    def timeline_data(self) -> timeline.TimelineData:
+        """What the timeline shows now: the lanes of the key frames matched (or, before a
+        run, of the session's key frames), detections, marks and the track's confidence."""
+        specs = self.session.keyframe_specs()
+        names = list(self.curve_names) or [k["name"] for k in specs]
+        curves = self.curves if self.curves.shape[1] == len(names) else np.full(
+            (len(self.reader), len(names)), np.nan)
+        conf = None
+        if self.result is not None and self.result.n_frames == len(self.reader):
+            conf = self.result.joints[:, :, 3].mean(axis=1)
+        dets = [(f, self.detection_info.get(f, {}).get("keyframe", "detection"),
+                 self.detection_info.get(f, {}).get("score")) for f in self.detections]
+        return timeline.TimelineData(
+            len(self.reader), curves, names,
+            # only key frames made on this video have a frame here (a library's from another
+            # video name frames of that video)
+            keyframe_frames=sorted({k["frame"] for k in specs if k["frame"] >= 0
+                                    and self.session.keyframe_at(k["frame"]) is not None}),
+            corrections=sorted(self.session.corrections()), detections=dets,
+            confidence=conf)
+
+    def redraw_timeline(self, force: bool = False) -> None:
+        """Render the timeline again when what it shows changed (``force``: always)."""
+        with self.lock:
+            data = self.timeline_data()
+            key = (data.names, data.keyframe_frames, data.corrections, len(data.detections),
+                   int(np.isfinite(data.curves).sum()), data.confidence is not None)
+            if not force and key == self._timeline_key:
+                return
+            self._timeline_key = key
+            image, layout = timeline.render(data)
+            v = self.view
+            old = getattr(v, "timeline", None)
+            v.set_timeline(layout)
+            if self.n_timeline is None or old is None or old.height != layout.height:
+                if self.n_timeline is not None:
+                    self.n_timeline.remove()
+                self.n_timeline = self.server.scene.add_image(
+                    "/strip/timeline", image, v.w / SCALE, v.strip_height, format="png",
+                    position=v.strip_centre())
+                for client in self.server.get_clients().values():
+                    self.reset_camera(client)
+            else:
+                self.n_timeline.image = image
+            if hasattr(self, "n_marker"):
+                self.n_marker.points = self.n_marker_shadow.points = v.marker(self.frame)
+
+    def redraw_curves(self) -> None:
+        """After new distances: the timeline (throttled while a run fills it)."""
+        now = time.perf_counter()
+        in_run = threading.current_thread() is self.job  # the matcher's partial results
+        if in_run and now - self._timeline_at < TIMELINE_REDRAW_S:
+            return
+        self._timeline_at = now
+        self.redraw_timeline()
+

@@ -1,0 +1,141 @@
+"""The matcher run in the background: progress, Cancel, the lanes filling in, the summary
+and what it says when the library does not fit."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from ..analysis import analyse, detect, track
+from ..io.cache import results_cache_dir
+from ..track.pipeline import PipelineOptions
+from .panels import LOG
+
+
+class Cancelled(Exception):
+    pass
+
+
+def run_summary(analysis, library, redone: dict[str, int], n_detections: int) -> str:
+    """What a run recomputed (the rest came from the cache) and what it found."""
+    k = len(analysis.recomputed)
+    parts = [f"matched {k} of {len(library.keyframes)} key frames anew" if k else
+             "matches from the cache"]
+    again = len(analysis.retransferred)
+    if again:
+        parts.append(f"joints of {again} key frame{'s' if again > 1 else ''} moved without "
+                     "matching again")
+    chain = redone.get("chain", 0)
+    parts.append(f"joints located on {chain} frames" if chain else "joints from the cache")
+    parts.append(f"{n_detections} detections")
+    empty = len(analysis.empty_frames())
+    if empty:
+        parts.append(f"{empty} frames without edge points in the region")
+    if analysis.quads is not None:
+        lost = int((~np.isfinite(analysis.quads).all(axis=(2, 3))).any(axis=1).sum())
+        if lost:  # the reference key frame's colours did not fit there (other clothes)
+            parts.append(f"head/body regions not found on {lost} frames (their colours do "
+                         "not fit the key frame's): matched unpruned there")
+    return "; ".join(parts)
+
+
+
+
+class MatcherJob:
+    """Methods of the Studio (``studio.app``) for the matcher run in the background."""
+
+    # -- running the matcher in the background -------------------------------------------------
+    @property
+    def library(self):
+        return self.session.library(self.image_of)
+
+    def run_matcher(self, client=None) -> threading.Thread | None:
+        if self.job is not None and self.job.is_alive():
+            return None
+        self.cancel.clear()
+        self.job = threading.Thread(target=self._match_job, args=(client,), daemon=True)
+        self.job.start()
+        return self.job
+
+    def _match_job(self, client) -> None:
+        gui = self.gui
+        note = client.add_notification("Matching", "preparing key frames", loading=True,
+                                       with_close_button=False) if client else None
+        gui.run.disabled = True
+        gui.cancel.disabled = False
+        try:
+            library = self.library
+            if not library.keyframes:
+                raise ValueError("make or upload a key frame first")
+            n = len(self.reader)
+            with self.lock:
+                self.curves = np.full((n, len(library.keyframes)), np.nan)
+                self.curve_names = [k.name for k in library.keyframes]
+
+            redone: dict[str, int] = {}
+
+            def progress(stage, done, total) -> None:
+                if self.cancel.is_set():
+                    raise Cancelled
+                redone[stage] = total
+                gui.progress.value = 100.0 * done / max(total, 1)
+                if note:
+                    stage_name = {"region": "following the person", "body": "head and body",
+                                  "match": "matching", "chain": "locating joints",
+                                  "fuse": "fusing over time"}.get(stage, stage)
+                    note.body = f"{stage_name}: {done} of {total} frames"
+
+            def partial(frames, dist, columns) -> None:
+                with self.lock:
+                    for c_local, c in enumerate(columns):
+                        self.curves[frames, c] = dist[:, c_local]
+                self.redraw_curves()
+
+            options = PipelineOptions(prune=self.level != "transfer")
+            analysis = analyse(self.session.video, library, options, workers=self.workers,
+                               cache_dir=results_cache_dir(), progress=progress,
+                               partial=partial, user_regions=self.session.regions())
+            if note:
+                note.body = "locating joints"
+            result = track(analysis, library, level=self.level, workers=self.workers,
+                           progress=progress)
+            try:
+                det = detect(analysis, library)["detections"]
+            except ValueError:
+                det = []
+            detections = [d["frame"] for d in det]
+            with self.lock:
+                self.analysis, self.result, self.detections = analysis, result, detections
+                self.detection_info = {d["frame"]: d for d in det}
+                self.curves = np.where(np.isfinite(analysis.results.distances),
+                                       analysis.results.distances, np.nan)
+            self.redraw_timeline(force=True)
+            self.redraw()
+            if note:
+                note.title = "Matching done"
+                note.body = run_summary(analysis, library, redone, len(detections))
+            fit = result.meta["fit"]
+            if fit["verdict"] != "fits":  # said plainly, and kept until closed
+                self.notify("Library does not fit" if fit["verdict"] == "does not fit" else
+                            "Library fits in part", fit["message"],
+                            color="red" if fit["verdict"] == "does not fit" else "yellow",
+                            stay=True)
+        except Cancelled:
+            if note:
+                note.title, note.body = "Matching cancelled", "results so far are kept"
+        except Exception as exc:  # shown to the user, never lost silently
+            if self.cancel.is_set():  # stopped under it (the studio is closing): not a failure
+                return
+            if note:
+                note.title, note.body, note.color = "Matching failed", str(exc), "red"
+            LOG.exception("matching failed")
+        finally:
+            gui.run.disabled = False
+            gui.cancel.disabled = True
+            gui.progress.value = 100.0
+            if note:
+                note.loading = False
+                note.with_close_button = True
+                note.auto_close_seconds = 4.0
+
