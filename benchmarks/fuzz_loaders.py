@@ -47,6 +47,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--only", nargs="*", default=None, metavar="LOADER",
+                    help="fuzz only these loaders (and skip the bombs)")
     args = ap.parse_args()
     import cv2
 
@@ -62,6 +64,8 @@ def main() -> int:
         everything = loaders(tmp / "seeds")
         slowest_all = 0.0
         for loader in everything:
+            if args.only and loader.name not in args.only:
+                continue
             t = time.perf_counter()
             seconds: list[float] = []
             bad = fuzz(loader, args.cases, tmp, args.seed, seconds)
@@ -74,31 +78,32 @@ def main() -> int:
                   flush=True)
             for problem, n in bad.most_common(5):
                 print(f"           {n} x {problem}")
-        with zipfile.ZipFile(FIXTURE) as zf:
-            members = {i.filename: zf.read(i) for i in zf.infolist()
-                       if i.filename != "manifest.json"}
-        session = Session(tmp / "clip.mp4", tmp / "project")
-        for declare, label in ((None, "honest"), (1000, "lying")):
-            bomb = tmp / f"bomb-{label}.kfl"
-            write_bomb(bomb, members, "manifest.json", 2 * GiB, declare)
-            data = bomb.read_bytes()
-            for what, fn in (("read_library", lambda b=bomb: read_library(b)),
-                             ("studio upload", lambda d=data: session.import_library(d))):
-                dt, peak, outcome = measure(fn)
-                print(f"2 GiB bomb ({label} header, {len(data) >> 20} MB file), {what}: "
-                      f"{dt * 1000:.0f} ms, peak {peak:.1f} MB traced; {outcome}")
-        left = sorted(p.name for p in (tmp / "project" / "imported").iterdir())
-        print(f"files kept from rejected uploads: {len(left)}")
-        session.close()
-        track_bomb = tmp / "bomb.kft"
-        seed = tmp / "seed.kft"
-        seed.write_bytes(next(L for L in everything if L.name == "track").seeds[0])
-        with zipfile.ZipFile(seed) as zf:
-            meta = zf.read("track.json")
-        write_bomb(track_bomb, {"track.json": meta}, "arrays.npz", 2 * GiB)
-        dt, peak, outcome = measure(lambda: read_track(track_bomb))
-        print(f"2 GiB bomb in a track, read_track: {dt * 1000:.0f} ms, peak {peak:.1f} MB; "
-              f"{outcome}")
+        if not args.only:  # the bombs
+            with zipfile.ZipFile(FIXTURE) as zf:
+                members = {i.filename: zf.read(i) for i in zf.infolist()
+                           if i.filename != "manifest.json"}
+            session = Session(tmp / "clip.mp4", tmp / "project")
+            for declare, label in ((None, "honest"), (1000, "lying")):
+                bomb = tmp / f"bomb-{label}.kfl"
+                write_bomb(bomb, members, "manifest.json", 2 * GiB, declare)
+                data = bomb.read_bytes()
+                for what, fn in (("read_library", lambda b=bomb: read_library(b)),
+                                 ("studio upload", lambda d=data: session.import_library(d))):
+                    dt, peak, outcome = measure(fn)
+                    print(f"2 GiB bomb ({label} header, {len(data) >> 20} MB file), {what}: "
+                          f"{dt * 1000:.0f} ms, peak {peak:.1f} MB traced; {outcome}")
+            left = sorted(p.name for p in (tmp / "project" / "imported").iterdir())
+            print(f"files kept from rejected uploads: {len(left)}")
+            session.close()
+            track_bomb = tmp / "bomb.kft"
+            seed = tmp / "seed.kft"
+            seed.write_bytes(next(L for L in everything if L.name == "track").seeds[0])
+            with zipfile.ZipFile(seed) as zf:
+                meta = zf.read("track.json")
+            write_bomb(track_bomb, {"track.json": meta}, "arrays.npz", 2 * GiB)
+            dt, peak, outcome = measure(lambda: read_track(track_bomb))
+            print(f"2 GiB bomb in a track, read_track: {dt * 1000:.0f} ms, peak {peak:.1f} MB; "
+                  f"{outcome}")
     print(f"unexpected exceptions in all: {total}; slowest input {slowest_all:.2f} s "
           f"(target under 10 s); peak RSS of the whole run "
           f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB (target: no "

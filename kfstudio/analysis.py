@@ -17,6 +17,7 @@ from .track.chain import refine_track_joints
 from .track.config import LocaliseConfig, check_level
 from .track.fit import FIT_PAIRS, confidence_factor, keyframe_pairs, library_fit
 from .track.keyframes import half_joints
+from .track.limbs import keep_near_parents
 from .track.localise import localise, templates_from_keyframes
 from .track.pipeline import (
     FrameResults,
@@ -438,8 +439,13 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         elif progress:
             progress("fuse", 0, 0)  # nothing to recompute
         t = replace(t, joints=hit.astype(np.float32), meta=dict(t.meta))
+    # a point stays near its parent and inside the image (track.limbs)
+    free = t.provenance == PROVENANCE.index("matched")
+    kept, moved = keep_near_parents(t.joints, library, analysis.size, free)
+    t = replace(t, joints=kept.astype(np.float32), meta=dict(t.meta))
     regions = analysis.regions
     t.meta.update({"width": analysis.size[0], "height": analysis.size[1], "localise": level,
+                   "kept_near_parent": int(moved.sum()),
                    "fused": bool(fuse), "boxes": np.round(analysis.boxes, 2).tolist(),
                    "region_source": regions.source_names(),
                    "region_confidence": np.round(regions.confidence, 3).tolist(),

@@ -38,7 +38,10 @@ def test_mutated_files_end_in_the_formats_own_error(all_loaders, tmp_path, name)
     loader = all_loaders[name]
     assert run_case(loader, loader.seeds[0], tmp_path / f"seed{loader.suffix}") is None
     rng = random.Random(name)
-    problems = [p for _ in range(CASES)
+    # HDF5 files are each read in a process of their own (io.sleap): fewer of them here,
+    # 2,000 each in benchmarks/fuzz_loaders.py
+    cases = CASES // 5 if name in ("slp", "nwb") else CASES
+    problems = [p for _ in range(cases)
                 if (p := run_case(loader, mutate(loader, rng.choice(loader.seeds), rng),
                                   tmp_path / f"case{loader.suffix}"))]
     assert problems == []

@@ -154,7 +154,7 @@ def test_a_deeplabcut_h5_reads_like_its_csv(tmp_path):
 def test_sleap_io_errors_become_one_line_naming_the_file(tmp_path):
     bad = tmp_path / "x.slp"
     bad.write_bytes(b"not hdf5 at all")
-    with pytest.raises(PosesFormatError, match=r"x\.slp: not a readable slp file"):
+    with pytest.raises(PosesFormatError, match=r"x\.slp: not a readable (slp|HDF5) file"):
         read_poses(bad)
     bad = tmp_path / "x.nwb"
     bad.write_bytes(b"\x89HDF\r\n")
@@ -238,3 +238,17 @@ def test_a_deeplabcut_project_folder_imports_its_labels(tmp_path):
         assert poses.names == ("head", "r_wrist") and poses.source.startswith("DeepLabCut")
         np.testing.assert_allclose(poses.joints[7, :, :3], [[11, 21, 1], [31, 41, 1]])
         assert poses.joints[5, :, 2].sum() == 0
+
+
+def test_an_hdf5_file_that_reads_forever_is_refused_in_time(monkeypatch):
+    """A SLEAP file the fuzzer made (a mutated kfstudio export, kept as a fixture): HDF5
+    reads one of its strings for minutes inside a call nothing can interrupt, so HDF5 files
+    are read in a process of their own, with a time limit."""
+    import time
+
+    fixture = Path(__file__).parent / "fixtures" / "hdf5_string_reads_forever.slp"
+    monkeypatch.setenv("KFSTUDIO_READ_SECONDS", "3")
+    t = time.perf_counter()
+    with pytest.raises(PosesFormatError, match="still being read after 3 s"):
+        read_poses(fixture)
+    assert time.perf_counter() - t < 10

@@ -52,23 +52,134 @@ def read_labels(path, fmt: str, n_frames: int | None = None, *, track_name: str 
                                f"{list(READ_FORMATS)}")
     if fmt == "dlc-h5":
         return _read_dlc_h5(path, n_frames)
+    _sio()  # a clear error here if sleap-io is absent
+    if fmt in ("slp", "nwb", "analysis-h5"):
+        _check_hdf5(path)
+    args = (str(path), fmt, n_frames, track_name, instance)
+    if fmt in ISOLATED:
+        return _isolated(_read_here, args, path)
+    return _read_here(*args)
+
+
+def _read_here(path: str, fmt: str, n_frames, track_name, instance) -> Poses:
     sio = _sio()
     try:
         with warnings.catch_warnings(record=True) as said:
             warnings.simplefilter("always")
-            labels = sio.load_file(str(path), format=READ_FORMATS[fmt])
+            labels = sio.load_file(path, format=READ_FORMATS[fmt])
     except Exception as exc:  # sleap-io's own errors are of many types: one line here
         raise PosesFormatError(f"{path}: not a readable {fmt} file ({type(exc).__name__}: "
                                f"{str(exc)[:200]})") from None
     if not hasattr(labels, "labeled_frames"):
         raise PosesFormatError(f"{path}: holds no labels ({type(labels).__name__})")
-    poses = labels_to_poses(labels, f"{fmt} {path.name}", n_frames, track_name=track_name,
-                            instance=instance)
+    poses = labels_to_poses(labels, f"{fmt} {Path(path).name}", n_frames,
+                            track_name=track_name, instance=instance)
     # what sleap-io warned of (missing images, a renamed field) reaches the user as notes,
     # its libraries' deprecations do not
     poses.notes.extend(f"sleap-io: {w.message}" for w in said
                        if not issubclass(w.category, DeprecationWarning))
     return poses
+
+
+# HDF5 files are read in a process of their own, with a time and a memory limit: a damaged
+# or hostile file (a string whose declared length is 2^60) makes the HDF5 library read for
+# minutes, or exhaust memory, inside a call nothing in this process can interrupt
+ISOLATED = ("slp", "nwb", "analysis-h5")
+READ_SECONDS = 120.0  # KFSTUDIO_READ_SECONDS changes it
+READ_MEMORY = 4 << 30  # bytes of address space the reading process may take
+_CONTEXT: list = []
+
+
+def _context():
+    import multiprocessing as mp
+
+    if not _CONTEXT:
+        ctx = mp.get_context("forkserver")  # forks from a clean server: fast and thread-safe
+        ctx.set_forkserver_preload(["kfstudio.io.sleap", "sleap_io"])
+        _CONTEXT.append(ctx)
+    return _CONTEXT[0]
+
+
+def _child(conn, fn, args) -> None:
+    import resource
+
+    try:
+        resource.setrlimit(resource.RLIMIT_AS, (READ_MEMORY, READ_MEMORY))
+    except (ValueError, OSError):
+        pass
+    try:
+        conn.send(("ok", fn(*args)))
+    except PosesFormatError as exc:
+        conn.send(("error", str(exc)))
+    except MemoryError:
+        conn.send(("error", f"{args[0]}: reading it needs more than {READ_MEMORY >> 30} GiB"))
+    except Exception as exc:
+        conn.send(("error", f"{args[0]}: not a readable file ({type(exc).__name__}: "
+                            f"{str(exc)[:200]})"))
+    finally:
+        conn.close()
+
+
+def _isolated(fn, args, path: Path):
+    import os
+
+    try:
+        limit = float(os.environ.get("KFSTUDIO_READ_SECONDS", READ_SECONDS))
+    except ValueError:
+        limit = READ_SECONDS
+    ctx = _context()
+    here, there = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(there, fn, args), daemon=True)
+    proc.start()
+    there.close()
+    try:
+        if not here.poll(limit):
+            raise PosesFormatError(f"{path}: still being read after {limit:g} s: refused as "
+                                   "damaged (set KFSTUDIO_READ_SECONDS to wait longer)")
+        try:
+            kind, value = here.recv()
+        except EOFError:
+            raise PosesFormatError(f"{path}: the reader stopped while reading it (damaged, "
+                                   "or more memory than allowed)") from None
+    finally:
+        here.close()
+        if proc.is_alive():
+            proc.kill()
+        proc.join(timeout=5)
+    if kind == "error":
+        raise PosesFormatError(value)
+    return value
+
+
+HDF5_ELEMENTS_MAX = 50_000_000  # elements in one dataset of an HDF5 file we are given
+
+
+def _check_hdf5(path: Path) -> None:
+    """Refuse an HDF5 file whose datasets declare more than a pose file holds, before
+    sleap-io reads them (a mutated header made it read for minutes, or run out of memory)."""
+    from . import safe
+
+    try:
+        import h5py
+    except ImportError:
+        return  # sleap-io brings h5py: without it _sio() says what to install
+    big: list[str] = []
+
+    def visit(name, obj) -> None:
+        if isinstance(obj, h5py.Dataset):
+            n = int(obj.size or 0)
+            if n > HDF5_ELEMENTS_MAX or n * obj.dtype.itemsize > safe.MEMBER_MAX:
+                big.append(f"{name} declares {obj.shape}")
+
+    try:
+        with h5py.File(path, "r") as f:
+            f.visititems(visit)
+    except Exception as exc:
+        raise PosesFormatError(f"{path}: not a readable HDF5 file ({type(exc).__name__}: "
+                               f"{str(exc)[:200]})") from None
+    if big:
+        raise PosesFormatError(f"{path}: {big[0]}, more than a pose file holds (refused "
+                               "before reading)")
 
 
 def labels_to_poses(labels, source: str, n_frames: int | None = None, *,

@@ -274,7 +274,10 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
         ids = list(half_joints(library.skeleton, half))
         for t in np.flatnonzero(ch >= 0):
             joints[t, ids] = results.joints[t, ch[t]][ids]
-            prov[t, ids] = PROVENANCE.index("matched")
+            # a joint the key frame could not transfer (no correspondence at all) is no
+            # observation: as "matched" at (0, 0) the fusion pulled it to the image's corner
+            seen = results.joints[t, ch[t]][ids, 2] > 0
+            prov[t, ids] = np.where(seen, PROVENANCE.index("matched"), 0)
     for t, k in ((t, k) for t, ks in (keyframe_frames or {}).items() for k in ks):
         if 0 <= t < n:
             ids = list(half_joints(library.skeleton, k.half))
