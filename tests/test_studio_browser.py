@@ -313,3 +313,17 @@ def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studi
     legend = page.get_by_text("matched, doubtful")
     legend.wait_for(timeout=10_000)
     shot(page, "timeline")
+    # choosing a joint in the drop-down gives the keys back: "l" steps a frame, it is not
+    # typed into the field
+    page.get_by_role("tab", name="Key frames").click()
+    page.get_by_role("textbox", name="Joint").click()
+    page.get_by_role("option", name="r_knee", exact=True).click()
+    assert wait_until(lambda: st.gui.joint.value == "r_knee")
+    assert wait_until(lambda: page.evaluate(focus) == "BODY"), page.evaluate(focus)
+    f = st.frame
+    page.keyboard.press("l")
+    if not wait_until(lambda: st.frame == f + 1, 5):
+        page.keyboard.press("l")
+    assert wait_until(lambda: st.frame >= f + 1), st.frame
+    assert st.gui.joint.value == "r_knee"
+

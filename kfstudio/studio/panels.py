@@ -42,17 +42,23 @@ falls), blue corrected by you, violet imported from another tool
 # button, tab or slider keeps it: the shortcuts stopped until the next click on the image
 # (which places a joint). This handler, installed through an HTML widget (its image's
 # onerror is the one hook viser 1.1.1 offers for client code), hands the focus back to the
-# page after such clicks; text and number fields and drop-downs keep it, Escape leaves any.
+# page after such clicks, and after an option of a drop-down is chosen (by click or Enter:
+# choosing a joint is the most common action, and "l" then typed into the field); text and
+# number fields keep it while they are typed in, Escape leaves any.
 KEEP_SHORTCUTS = (
     '<img src="data:," alt="" style="display:none" onerror="'
     "if(!window.__kfKeys){window.__kfKeys=1;"
     "var sel='input[type=checkbox],button,[role=slider],[role=tab],[role=switch],"
     "[role=radio]';"
-    "document.addEventListener('click',function(){setTimeout(function(){"
-    "var el=document.activeElement;"
-    "if(el&&el!==document.body&&el.matches(sel)){el.blur();}},0);},true);"
+    "document.addEventListener('click',function(e){"
+    "var opt=e.target&&e.target.closest&&e.target.closest('[role=option]');"
+    "setTimeout(function(){var el=document.activeElement;"
+    "if(el&&el!==document.body&&(opt||el.matches(sel))){el.blur();}},0);},true);"
     "document.addEventListener('keydown',function(e){var el=document.activeElement;"
-    "if(e.key==='Escape'&&el&&el!==document.body){el.blur();}},true);}"
+    "if(!el||el===document.body){return;}"
+    "if(e.key==='Escape'){el.blur();}"
+    "else if(e.key==='Enter'&&el.getAttribute('aria-expanded')==='true'){"
+    "setTimeout(function(){el.blur();},0);}},true);}"
     '">'
 )
 

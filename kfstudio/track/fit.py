@@ -10,11 +10,11 @@ FITS_SHARE of its frames do.
 Counting pairs, not their share, is the point: a region that sits on a small part of the
 person (a few dozen edge points) can agree in share as well as a right one and still place
 nothing right. Measured on the three real golf swings (``benchmarks/cross_person.py``,
-library from one golfer's 4 phase key frames, upper body): with a video's own key frames
-43 / 73 / 99 % of frames have >= 8 agreeing pairs (PCK@0.2 0.96 / 0.94 / 0.88); with
-another golfer's library 0-0 % on all six pairs (PCK@0.2 0.12-0.74). The measure says
-where the evidence is; it cannot tell a foreign library that happens to track fairly
-(0.74, carried by the temporal fusion) from one that does not.
+library from one golfer's 4 phase key frames, upper body; docs/cross-person.md): with a
+video's own key frames 63 / 79 / 100 % of frames fit (PCK@0.2 0.97 / 0.94 / 0.91); with
+another golfer's library 0-2 % on all six pairs (PCK@0.2 0.09-0.81). The measure says
+where the matcher's evidence is; it cannot tell a foreign library that happens to track
+fairly (0.81, carried by the temporal fusion with motion) from one that does not.
 """
 
 from __future__ import annotations
