@@ -316,7 +316,7 @@ def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studi
     # choosing a joint in the drop-down gives the keys back: "l" steps a frame, it is not
     # typed into the field
     page.get_by_role("tab", name="Key frames").click()
-    page.get_by_role("textbox", name="Joint").click()
+    page.get_by_role("combobox", name="Joint", exact=True).click()
     page.get_by_role("option", name="r_knee", exact=True).click()
     assert wait_until(lambda: st.gui.joint.value == "r_knee")
     assert wait_until(lambda: page.evaluate(focus) == "BODY"), page.evaluate(focus)
