@@ -48,7 +48,7 @@ def main() -> int:
     ap.add_argument("--cases", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", nargs="*", default=None, metavar="LOADER",
-                    help="fuzz only these loaders (and skip the bombs)")
+                    help="fuzz only these loaders (\"bombs\": the bombs; without it skipped)")
     args = ap.parse_args()
     import cv2
 
@@ -78,7 +78,7 @@ def main() -> int:
                   flush=True)
             for problem, n in bad.most_common(5):
                 print(f"           {n} x {problem}")
-        if not args.only:  # the bombs
+        if not args.only or "bombs" in args.only:
             with zipfile.ZipFile(FIXTURE) as zf:
                 members = {i.filename: zf.read(i) for i in zf.infolist()
                            if i.filename != "manifest.json"}
