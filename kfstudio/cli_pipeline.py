@@ -571,11 +571,17 @@ def add_pipeline_commands(sub) -> None:
 
     mat = sub.add_parser("matrix", help="distance matrix of a frame range (the paper's fig. 4-6)")
     mat.add_argument("video")
-    mat.add_argument("--library", required=True)
-    mat.add_argument("--frames", required=True, metavar="START:STOP")
-    mat.add_argument("--against", default="self", choices=["self", "keyframes"])
-    mat.add_argument("--half", default="upper", choices=["upper", "lower", "whole"])
-    mat.add_argument("--score", default="residual", choices=["residual", "own", "combined"])
+    mat.add_argument("--library", required=True, help="key-frame library (.kfl)")
+    mat.add_argument("--frames", required=True, metavar="START:STOP",
+                     help="the frames of the video to compare (STOP not included)")
+    mat.add_argument("--against", default="self", choices=["self", "keyframes"],
+                     help="self: every frame against every frame of the range (the paper's "
+                          "figure); keyframes: every frame against the library's key frames")
+    mat.add_argument("--half", default="upper", choices=["upper", "lower", "whole"],
+                     help="the body half whose edges are matched (default upper)")
+    mat.add_argument("--score", default="residual", choices=["residual", "own", "combined"],
+                     help="residual: the translation residual (the paper's distance); own: "
+                          "the matcher's own cost; combined: both")
     mat.add_argument("--out", required=True, type=output_file, help=".npy file")
     _add_run_options(mat)
     mat.set_defaults(func=_cmd_matrix)

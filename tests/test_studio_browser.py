@@ -204,8 +204,8 @@ def test_matching_shows_curves_and_a_second_client_sees_edits(browser, studio):
     js = ("() => window.__viserSceneTree.getState()['/overlay/field'].message.props"
           ".points.byteLength")
     assert wait_until(lambda: page.evaluate(js) > 0)
-    n_field = len(st.n_field.points)
-    assert 0 < n_field <= len(key.support[4])
+    n_field = len(st.n_field.points)  # each arrow: its line and a head of two strokes
+    assert n_field % 3 == 0 and 0 < n_field // 3 <= len(key.support[4])
     shot(page, "field")
 
 
@@ -290,8 +290,9 @@ def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studi
     assert wait_until(lambda: np.allclose(st.n_marker.points[0, 0, 0], v.frame_x(50),
                                           atol=1e-5))
     # shortcuts keep working after a checkbox or a button was clicked
+    assert not st.gui.show_edges.value  # off by default: they covered the player
     page.get_by_label("Edge points").click()
-    assert wait_until(lambda: not st.gui.show_edges.value)
+    assert wait_until(lambda: st.gui.show_edges.value)
     # the checkbox gave the focus back to the page: the shortcuts are live again
     focus = "() => document.activeElement.tagName"
     assert wait_until(lambda: page.evaluate(focus) == "BODY"), page.evaluate(focus)

@@ -128,3 +128,17 @@ def test_legend_names_every_colour():
     for word in ("key frame", "matched, confident", "matched, doubtful", "corrected",
                  "imported", "silhouette", "edge points", "region"):
         assert word in html
+
+
+def test_correspondence_arrows_have_heads_at_the_frame_point():
+    from kfstudio.studio.overlays import with_arrowheads
+
+    seg = np.array([[[0.0, 0.0], [10.0, 0.0]], [[5.0, 5.0], [5.0, 5.0]]])
+    out, agree = with_arrowheads(seg, np.array([True, False]))
+    assert out.shape == (6, 2, 2) and agree.tolist() == [True, False] * 3
+    np.testing.assert_allclose(out[:2], seg)
+    for h in (out[2], out[4]):  # the first arrow's two strokes start at its tip, point back
+        np.testing.assert_allclose(h[0], [10.0, 0.0])
+        assert h[1][0] < 10.0 and np.hypot(*(h[1] - h[0])) == pytest.approx(3.0)
+    assert out[2][1][1] == pytest.approx(-out[4][1][1])
+    np.testing.assert_allclose(out[3], [[5, 5], [5, 5]])  # no length, no head

@@ -144,15 +144,16 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
         self.n_skeleton = sc.add_line_segments("/overlay/skeleton", empty,
                                                colors=overlays.BONE, thickness=2.5,
                                                thickness_units="screen")
+        # 3 px: at 1.5 the region's colours (detected orange, tracked yellow) looked alike
         self.n_roi = sc.add_line_segments("/overlay/roi", empty, colors=(255, 255, 0),
-                                          thickness=1.5, thickness_units="screen")
+                                          thickness=3.0, thickness_units="screen")
         self.n_quads = sc.add_line_segments("/overlay/quads", empty, colors=(0, 255, 255),
                                             thickness=1.5, thickness_units="screen")
         self.n_sil = sc.add_line_segments("/overlay/silhouette", empty,
                                           colors=overlays.SILHOUETTE, thickness=2.0,
                                           thickness_units="screen")
         self.n_field = sc.add_line_segments("/overlay/field", empty,
-                                            colors=overlays.FIELD_AGREE, thickness=1.5,
+                                            colors=overlays.FIELD_AGREE, thickness=2.5,
                                             thickness_units="screen")
         self.n_edges = sc.add_point_cloud("/overlay/edges", np.zeros((0, 3), np.float32),
                                           colors=overlays.EDGES,

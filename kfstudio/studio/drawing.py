@@ -154,7 +154,8 @@ class Drawing:
         m = matcher.match(matcher.prepare_many([key.edges])[0], edges)
         if not m:
             return empty
-        seg, agree = overlays.field_pairs(key, m.pairs, edges.points, j)
+        seg, agree = overlays.with_arrowheads(*overlays.field_pairs(key, m.pairs, edges.points,
+                                                                    j))
         return self.view.to_world(seg).astype(np.float32).reshape(-1, 2, 3), agree
 
     def frame_confidence(self, t: int) -> np.ndarray:

@@ -79,6 +79,26 @@ def field_pairs(keyframe, pairs: np.ndarray, frame_points: np.ndarray, joint: in
     return np.stack([a_all[idx], b_all[idx]], axis=1), agree
 
 
+def with_arrowheads(segments: np.ndarray, agree: np.ndarray, head: float = 0.3,
+                    angle: float = 0.45) -> tuple[np.ndarray, np.ndarray]:
+    """Segments (k, 2, 2) a -> b with two short strokes at each b (an arrowhead, ``head`` x
+    the segment's length, ``angle`` rad off its direction), and ``agree`` repeated for them:
+    (3k, 2, 2), (3k,). A segment of zero length gets no head."""
+    seg = np.asarray(segments, np.float64).reshape(-1, 2, 2)
+    if len(seg) == 0:
+        return seg, np.asarray(agree, bool)
+    a, b = seg[:, 0], seg[:, 1]
+    back = (a - b) * head
+    heads = []
+    for sign in (1.0, -1.0):
+        c, s_ = np.cos(sign * angle), np.sin(sign * angle)
+        rot = np.column_stack([c * back[:, 0] - s_ * back[:, 1],
+                               s_ * back[:, 0] + c * back[:, 1]])
+        heads.append(np.stack([b, b + rot], axis=1))
+    out = np.concatenate([seg, *heads])
+    return out, np.concatenate([np.asarray(agree, bool)] * 3)
+
+
 def _swatch(colour, shape: str = "dot") -> str:
     r, g, b = colour
     if shape == "line":

@@ -92,7 +92,8 @@ def build_gui(studio) -> SimpleNamespace:
         g.cancel = gui.add_button("Cancel", disabled=True)
         g.cancel.on_click(guard(studio, lambda _: studio.cancel.set()))
         g.progress = gui.add_progress_bar(0.0)
-        g.show_edges = gui.add_checkbox("Edge points", True)
+        # off by default: on a player they cover him, on a net they carpet the region
+        g.show_edges = gui.add_checkbox("Edge points", False)
         g.show_field = gui.add_checkbox("Correspondence field", False)
         g.show_quads = gui.add_checkbox("Head/body quadrangles", True)
         for box in (g.show_edges, g.show_field, g.show_quads):
