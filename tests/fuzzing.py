@@ -41,7 +41,7 @@ from kfstudio.track.config import LocaliseConfig
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "library_v1.kfl"
 # an HDF5 file still being read after this is refused (io.sleap reads them in a process of
 # their own): a hang the fuzzer finds ends here instead of stalling the run
-os.environ.setdefault("KFSTUDIO_READ_SECONDS", "10")
+os.environ.setdefault("KFSTUDIO_READ_SECONDS", "8")
 
 # values a field should never hold, or only at its edge
 NASTY = [float("nan"), float("inf"), -float("inf"), -1, 0, 1, 2**62, -(2**62), 1e30, -1e30,
