@@ -94,8 +94,11 @@ def _context():
     import multiprocessing as mp
 
     if not _CONTEXT:
-        ctx = mp.get_context("forkserver")  # forks from a clean server: fast and thread-safe
-        ctx.set_forkserver_preload(["kfstudio.io.sleap", "sleap_io"])
+        try:  # forks from a clean server: fast, and safe in a process with threads
+            ctx = mp.get_context("forkserver")
+            ctx.set_forkserver_preload(["kfstudio.io.sleap", "sleap_io"])
+        except ValueError:  # no forkserver on this platform
+            ctx = mp.get_context("spawn")
         _CONTEXT.append(ctx)
     return _CONTEXT[0]
 
