@@ -266,3 +266,33 @@ def test_buttons_without_a_key_frame_say_why_and_undo_says_what_it_undid(tmp_pat
     finally:
         st.close()
         server.stop()
+
+
+def test_worst_frame_keys_on_an_imported_track_say_why_they_stay(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.io import write_video
+    from kfstudio.io.track import write_track
+    from kfstudio.model import PROVENANCE, Skeleton, Track
+    from kfstudio.studio.serve import start
+
+    short = tmp_path / "short.mp4"
+    with open_video(VIDEO) as v:
+        write_video(short, (v[i] for i in range(20)), v.fps, v.size)
+    joints = np.ones((20, 14, 4), np.float32)
+    t = Track(Skeleton.person(), 25.0, str(short), (), (), np.zeros((20, 0), np.int32),
+              np.zeros((20, 0), np.float32), joints,
+              np.full((20, 14), PROVENANCE.index("imported"), np.uint8))
+    write_track(tmp_path / "t.kft", t)
+    server, st = start([str(short)], project=tmp_path / "p", port=0,
+                       track=str(tmp_path / "t.kft"))
+    said = []
+    st.notify = lambda title, body, *a, **k: said.append(body)
+    try:
+        st.go(7)
+        st.jump("worst-distance")
+        assert st.frame == 7 and "no matching distances" in said[-1]
+        st.jump("worst-confidence")
+        assert st.frame == 7 and "same confidence" in said[-1]
+    finally:
+        st.close()
+        server.stop()

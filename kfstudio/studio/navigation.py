@@ -43,11 +43,20 @@ class Navigation:
             return
         if what == "worst-distance":
             d = self.result.distances
+            if d.shape[1] == 0 or not np.isfinite(d).any():
+                self.notify("Nothing to go to", "this track has no matching distances (an "
+                            "imported track): run the matcher to have them")
+                return
             best = np.where(np.isfinite(d), d, -np.inf).min(axis=1, initial=np.inf)
             best = np.where(np.isfinite(best), best, -np.inf)
             self.go(int(np.argmax(best)))
         elif what == "worst-confidence":
-            self.go(int(np.argmin(self.result.joints[:, :, 3].mean(axis=1))))
+            conf = self.result.joints[:, :, 3].mean(axis=1)
+            if np.ptp(conf) == 0:
+                self.notify("Nothing to go to", f"every frame has the same confidence "
+                            f"({float(conf[0]):.2f}): none stands out")
+                return
+            self.go(int(np.argmin(conf)))
         elif what == "suggest":
             f = self.suggestion()
             if f is None:
