@@ -84,15 +84,44 @@ def _frame_pck(joints, truth, ids) -> np.ndarray:
                      for f in range(len(joints))])
 
 
+def pose2sim_cameras(workers: int) -> None:
+    """Camera 1's 4 key frames (upper and lower, OpenPose's joints) on cameras 2-4."""
+    from kfstudio.evaluation.cases import pose2sim_case, pose2sim_clip
+    from kfstudio.io import read_truth
+
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        lib = pose2sim_case(work, quick=False).library
+        for cam in (1, 2, 3, 4):
+            folder = pose2sim_clip(cam, work / f"cam{cam}")
+            truth = read_truth(folder / "truth.json")
+            a = analyse(folder / "video.mp4", lib, workers=workers,
+                        cache_dir=str(work / "cache"))
+            t = track(a, lib, workers=workers)
+            frames = np.arange(truth.n_frames)
+            if cam == 1:
+                frames = np.setdiff1d(frames, [k.frame for k in lib.keyframes])
+            score = pck(t.joints[frames], truth.joints[frames], truth.boxes[frames], 0.2,
+                        lib.skeleton.upper)
+            fit = library_fit(a.results.own_costs, a.results.n_edges, lib)
+            print(f"Pose2Sim library from camera 1 -> camera {cam}: upper PCK@0.2 "
+                  f"{score:.3f}  fit {fit.share:.2f} ({fit.verdict})", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--libraries", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--targets", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", default=None, help="write every pair's figures here")
+    parser.add_argument("--pose2sim", action="store_true",
+                        help="instead: Pose2Sim, a library from camera 1 (the shipped clip) "
+                             "tracking cameras 2-4 (the same person from other viewpoints)")
     parser.add_argument("--merged", action="store_true",
                         help="also: a library of two golfers (library merge) on the third")
     args = parser.parse_args()
+    if args.pose2sim:
+        return pose2sim_cameras(args.workers)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
