@@ -397,3 +397,31 @@ def test_four_clients_dragging_keep_the_event_loop_free_and_every_drag_lands(two
     assert slowest < 0.5
     for w in ws[2:]:
         w.close()
+
+
+def test_clicks_sent_just_before_the_studio_stops_are_all_applied(studio):
+    """Through the real server: 300 clicks on the image from a raw client, then the studio
+    stops at once (as Ctrl+C does): every click the server received is in the project."""
+    import json
+
+    from viser import _messages
+
+    server, st = studio
+    received = []
+    server._websock_server.register_handler(_messages.ScenePointerMessage,
+                                            lambda cid, m: received.append(m))
+    ws = open_ws(ws_url(st))
+    send_and_settle(ws, CAMERA, wait=0.3)
+    go_to(ws, st, 4)  # not a key frame: each click is a correction of frame 4
+    v = st.view
+    for i in range(300):
+        o = v.to_world((100.0 + i % 200, 120.0), -20.0)
+        ws.send(msgspec.msgpack.encode({
+            "type": "ScenePointerMessage", "event_type": "click", "ray_origin": o.tolist(),
+            "ray_direction": [0.0, 0.0, 1.0], "screen_pos": [[0.5, 0.5]], "modifier": None}))
+    time.sleep(0.1)
+    project = Path(st.session.project)
+    st.close()
+    ws.close()
+    snap = json.loads((project / "project.json").read_text())
+    assert len(received) > 0 and snap["seq"] == len(received)
