@@ -53,7 +53,7 @@ def main() -> None:
                 browser = p.chromium.launch(executable_path=chromium,
                                             args=["--no-sandbox", "--disable-gpu"])
                 page = browser.new_page(viewport={"width": 1600, "height": 1000})
-                page.goto(f"http://127.0.0.1:{server.get_port()}/")
+                page.goto(st.url)  # with the run's token
                 page.wait_for_function("() => window.__viserMutable && "
                                        "window.__viserMutable.nodeRefFromName['/frame']",
                                        timeout=60_000)
