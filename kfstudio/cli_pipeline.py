@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli_common import CliError, count, output_file, positive_int
+from .io.export import FORMATS as EXPORT_FORMATS
 from .io.poses import ALL_FORMATS
 from .track.config import LEVEL_HELP, LEVELS
 
@@ -518,8 +519,7 @@ def add_pipeline_commands(sub) -> None:
     exp = sub.add_parser("export", help="export a track to COCO keypoints, CVAT XML, CSV, "
                                         "DeepLabCut's CSV, SLEAP .slp, NWB or Label Studio")
     exp.add_argument("track")
-    exp.add_argument("--format", required=True,
-                     choices=["coco", "cvat", "csv", "dlc", "slp", "nwb", "labelstudio"],
+    exp.add_argument("--format", required=True, choices=list(EXPORT_FORMATS),
                      help="slp, nwb and labelstudio are written by sleap-io (the formats "
                           "extra) and reference the track's video")
     exp.add_argument("--frames", default=None, metavar="DIR",

@@ -233,13 +233,10 @@ def test_key_frame_editing_cannot_be_mistaken(tmp_path):
 
 def test_buttons_without_a_key_frame_say_why_and_undo_says_what_it_undid(tmp_path):
     pytest.importorskip("viser")
-    from kfstudio.io import write_video
     from kfstudio.studio import panels
     from kfstudio.studio.serve import start
 
-    short = tmp_path / "short.mp4"
-    with open_video(VIDEO) as v:
-        write_video(short, (v[i] for i in range(30)), v.fps, v.size)
+    short = _short_clip(tmp_path, 30)
     server, st = start([str(short)], project=tmp_path / "p", port=0, workers=1)
     said = []
     st.notify = lambda title, body, *a, **k: said.append((title, body))
@@ -270,14 +267,11 @@ def test_buttons_without_a_key_frame_say_why_and_undo_says_what_it_undid(tmp_pat
 
 def test_worst_frame_keys_on_an_imported_track_say_why_they_stay(tmp_path):
     pytest.importorskip("viser")
-    from kfstudio.io import write_video
     from kfstudio.io.track import write_track
     from kfstudio.model import PROVENANCE, Skeleton, Track
     from kfstudio.studio.serve import start
 
-    short = tmp_path / "short.mp4"
-    with open_video(VIDEO) as v:
-        write_video(short, (v[i] for i in range(20)), v.fps, v.size)
+    short = _short_clip(tmp_path, 20)
     joints = np.ones((20, 14, 4), np.float32)
     t = Track(Skeleton.person(), 25.0, str(short), (), (), np.zeros((20, 0), np.int32),
               np.zeros((20, 0), np.float32), joints,
@@ -296,3 +290,13 @@ def test_worst_frame_keys_on_an_imported_track_say_why_they_stay(tmp_path):
     finally:
         st.close()
         server.stop()
+
+
+def _short_clip(tmp_path, n: int):
+    """The sample's first ``n`` frames as a video of their own."""
+    from kfstudio.io import write_video
+
+    short = tmp_path / "short.mp4"
+    with open_video(VIDEO) as v:
+        write_video(short, (v[i] for i in range(n)), v.fps, v.size)
+    return short

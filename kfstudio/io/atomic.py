@@ -45,12 +45,20 @@ STALE_SECONDS = 3600.0  # a temp file this old was left by a killed write, not o
 def clean_stale(path: Path, suffix: str, max_age: float = STALE_SECONDS) -> list[Path]:
     """Remove the temp files an earlier, killed write of ``path`` left beside it (named
     ``.NAME.XXXXXXXX`` + suffix by ``atomic_path``, older than ``max_age``)."""
-    removed = []
-    now = time.time()
+    ours = []
     for p in path.parent.glob(f".{glob.escape(path.name)}.*{glob.escape(suffix)}"):
         middle = p.name[len(path.name) + 2:len(p.name) - len(suffix)]
-        if len(middle) != 8 or not middle.replace("_", "").isalnum():
-            continue  # not one of ours
+        if len(middle) == 8 and middle.replace("_", "").isalnum():  # else not one of ours
+            ours.append(p)
+    return remove_older(ours, max_age)
+
+
+def remove_older(paths, max_age: float) -> list[Path]:
+    """Remove the files of ``paths`` last written more than ``max_age`` seconds ago (a file
+    that vanished or cannot be removed is left to the next sweep); the ones removed."""
+    removed = []
+    now = time.time()
+    for p in paths:
         try:
             if p.is_file() and now - p.stat().st_mtime > max_age:
                 p.unlink()

@@ -154,6 +154,20 @@ def _offset(person: np.ndarray, last: np.ndarray, min_confidence: float) -> floa
     return float(np.median(np.hypot(*(person[both, :2] - last[both, :2]).T)))
 
 
+def joint_boxes(joints: np.ndarray, size: tuple[int, int], pad: float = 0.15) -> np.ndarray:
+    """(N, 4) per frame the box of the seen joints (N, J, 3), padded by ``pad`` x its longer
+    side and clipped to the image ``size`` (w, h); zeros where no joint is seen."""
+    boxes = np.zeros((len(joints), 4))
+    for f in range(len(joints)):
+        seen = joints[f, joints[f, :, 2] > 0, :2]
+        if len(seen):
+            lo, hi = seen.min(axis=0), seen.max(axis=0)
+            d = pad * (hi - lo).max()
+            boxes[f] = [max(lo[0] - d, 0), max(lo[1] - d, 0), min(hi[0] + d, size[0]),
+                        min(hi[1] + d, size[1])]
+    return boxes
+
+
 def read_pose2sim_keypoints(cam: int, fps: float, size: tuple[int, int],
                             scale: float = 1.0) -> Truth:
     """OpenPose BODY_25B keypoints of one camera as a Truth marked as an estimator's output.
@@ -177,14 +191,7 @@ def read_pose2sim_keypoints(cam: int, fps: float, size: tuple[int, int],
         best = subject[idx]
         joints[f, :, :2] = best[:, :2] * scale
         joints[f, :, 2] = np.where(best[:, 2] >= MIN_CONFIDENCE, 2, 0)
-    boxes = np.zeros((len(files), 4))
-    for f in range(len(files)):
-        seen = joints[f, joints[f, :, 2] > 0, :2]
-        if len(seen):
-            lo, hi = seen.min(axis=0), seen.max(axis=0)
-            pad = 0.15 * (hi - lo).max()
-            boxes[f] = [max(lo[0] - pad, 0), max(lo[1] - pad, 0), min(hi[0] + pad, size[0]),
-                        min(hi[1] + pad, size[1])]
+    boxes = joint_boxes(joints, size)
     source = {"kind": "estimator", "estimator": "OpenPose BODY_25B (from Pose2Sim demo)",
               "note": "a pose estimator's output: a reference, not ground truth"}
     return Truth(fps, size[0], size[1], skeleton.joints, skeleton.edges, joints, boxes, (), source)
@@ -244,14 +251,7 @@ def read_golf_swing(number: int) -> GolfSwing:
             joints[t, j] = (x, y, 2 if v >= MEDIAPIPE_VISIBLE else 0)
         phase.append(row.get("phase", ""))
     starts = {p: next((t for t, q in enumerate(phase) if q == p), -1) for p in GOLF_PHASES}
-    boxes = np.zeros((len(rows), 4))
-    for t in range(len(rows)):
-        seen = joints[t, joints[t, :, 2] > 0, :2]
-        if len(seen):
-            lo, hi = seen.min(axis=0), seen.max(axis=0)
-            pad = 0.15 * (hi - lo).max()
-            boxes[t] = [max(lo[0] - pad, 0), max(lo[1] - pad, 0), min(hi[0] + pad, w),
-                        min(hi[1] + pad, h)]
+    boxes = joint_boxes(joints, (w, h))
     events = tuple((f, p) for p, f in starts.items() if f >= 0)
     source = {"kind": "estimator", "estimator": "MediaPipe Pose (golf_swings)",
               "note": "a pose estimator's output: a reference, not ground truth"}

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import safe
-from ..io.atomic import atomic_path, write_bytes_atomic, write_text_atomic
+from ..io.atomic import atomic_path, remove_older, write_bytes_atomic, write_text_atomic
 from ..io.cache import digest, user_data_dir
 from ..io.header import check_header
 from ..io.library import read_library
@@ -80,16 +80,7 @@ def safe_stem(video) -> str:
 
 def clean_orphans(folder: Path, max_age: float = ORPHAN_SECONDS) -> list[Path]:
     """Remove temp files of atomic writes (``.NAME.XXXX``) a killed process left behind."""
-    removed = []
-    now = time.time()
-    for p in Path(folder).glob(".*.*"):
-        try:
-            if p.is_file() and now - p.stat().st_mtime > max_age:
-                p.unlink()
-                removed.append(p)
-        except OSError:
-            pass
-    return removed
+    return remove_older(Path(folder).glob(".*.*"), max_age)
 
 
 STATE_DEPTH = 32  # a project's JSON is a few levels deep; far deeper is not one kfstudio wrote
