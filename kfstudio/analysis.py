@@ -12,6 +12,7 @@ import numpy as np
 from .io.cache import ResultCache, digest, keyframe_digest, match_digest
 from .io.video import open_video
 from .model import PROVENANCE, Keyframe, Library, Track
+from .track.appearance import appearance_distances
 from .track.bodytrack import prunable_sides, reference_keyframe, track_quadrangles
 from .track.chain import refine_track_joints
 from .track.config import LocaliseConfig, check_level
@@ -64,6 +65,9 @@ class Analysis:
     # key frames whose cached matches were kept and whose joints alone were transferred again
     # (a joint moved without changing what the matching uses)
     retransferred: tuple[str, ...] = ()
+    # (N, K) how unlike each key frame each frame's region looks (track.appearance); None:
+    # not measured (the key frames are then chosen by the matcher's score alone)
+    appearance: np.ndarray | None = None
 
     def empty_frames(self) -> np.ndarray:
         """Frames whose region held no edge points in any tracked half (no distance)."""
@@ -228,14 +232,22 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
                 quads = np.round(quads, ROUND)
                 if cache:
                     cache.save_array("quads", quad_key, quads)
-    regions = replace(regions, boxes=np.round(regions.boxes, ROUND))
+        regions = replace(regions, boxes=np.round(regions.boxes, ROUND))
+        look_key = digest("appearance", regions.boxes,
+                          [None if k.crop is None else digest(k.crop) for k in library.keyframes])
+        look = cache.load_array("appearance", look_key) if cache else None
+        if look is None or look.shape != (len(video), len(library.keyframes)):
+            look = appearance_distances(_counted(video, "appearance", progress),
+                                        regions.boxes, library)
+            if cache:
+                cache.save_array("appearance", look_key, look)
     results, recomputed, again = _match(video_path, library, options, regions.boxes, quads,
                                         cache, workers, config, progress, partial)
     names = library.names()
     return Analysis(str(video_path), fps, size, regions.boxes, quads, results,
                     tuple(names[i] for i in recomputed), regions,
                     None if cache_dir is None else str(cache_dir),
-                    tuple(names[i] for i in again if i not in recomputed))
+                    tuple(names[i] for i in again if i not in recomputed), look)
 
 
 def _counted(video, stage: str, progress):
@@ -400,18 +412,25 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
           config: LocaliseConfig | None = None, fuse: bool = True,
           fusion: FusionConfig | None = None, workers: int = 1,
           progress: Callable[[str, int, int], None] | None = None,
-          fit_weight: bool = True) -> Track:
+          fit_weight: bool = True, place: bool = True) -> Track:
     """The track of an analysed video; ``level`` chain or full smooths the transferred
     joints with the chain prior (full: with colour) across ``workers`` processes; ``fuse``
     then fuses each joint over time with its optical flow (``track.temporal``).
     ``progress(stage, done, total)`` reports the stages "chain" and "fuse" (total: the
     frames recomputed, 0 when the cache held them all). With ``analysis.cache_dir`` both
-    stages are cached: the chain pass per frame, the fusion as a whole."""
+    stages are cached: the chain pass per frame, the fusion as a whole.
+
+    ``place`` (default): where a frame's key frames do not agree with it (another person's
+    video), its key frame is the one its region looks like (``analysis.appearance``) and
+    its joints that key frame's skeleton placed on the region (``pipeline.build_track``);
+    the fit counts the look too (``track.fit``). Off: the matcher's choice and transfer
+    alone, as before (docs/cross-person.md compares the two)."""
     check_level(level)
     workers = memory_workers(workers, analysis.size)
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
-                    score=score)
+                    score=score, boxes=analysis.boxes if place else None,
+                    appearance=analysis.appearance if place else None)
     cache = ResultCache(analysis.cache_dir, analysis.video) if analysis.cache_dir else None
     if level in ("chain", "full"):
         tick = (lambda done, total: progress("chain", done, total)) if progress else None
@@ -420,7 +439,8 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         t = replace(t, joints=smoothed.astype(np.float32), meta=dict(t.meta))
     # how the library fits this video (track.fit); with ``fit_weight`` a matched joint counts
     # less, and says so in its confidence, where the frame's key frames do not agree
-    fit = library_fit(analysis.results.own_costs, analysis.results.n_edges, library)
+    fit = library_fit(analysis.results.own_costs, analysis.results.n_edges, library,
+                      analysis.appearance if place else None)
     if fit_weight:
         matched = t.provenance == PROVENANCE.index("matched")
         joints = t.joints.copy()
@@ -541,6 +561,32 @@ def _evidence(score: np.ndarray) -> float:
     return float(c[: max(3, len(c) // 100)].mean())
 
 
+LOOK_MARGIN = 0.04  # appearance distance a stroke's start may be behind the nearest phase
+
+
+def _looks_like(analysis: Analysis, library: Library, col: int, frame: int) -> bool:
+    """Whether the frame's region looks like key frame ``col`` at least nearly as much as
+    like any other key frame of its half (within LOOK_MARGIN of the nearest;
+    ``track.appearance``; True where the look was not measured).
+
+    A stroke's start detected where the frame looks like another phase is a minimum of a
+    flat stretch: on the real golf swings with own key frames, golfer 1's address frames
+    gave five "tops" besides the labelled one (their key frames agree with the frames
+    everywhere; the top key frame is 0.06-0.11 farther than the nearest there), golfer 3's
+    two (0.09 and 0.007). The margin keeps a start whose frame is between two close phases
+    (a render's forehand start 3 frames late: 0.015 nearer the contact key frame)."""
+    look = analysis.appearance
+    if look is None:
+        return True
+    half = library.keyframes[col].half
+    idx = [i for i, k in enumerate(library.keyframes) if k.half == half]
+    row = np.asarray(look[frame], np.float64)[idx]
+    if not np.isfinite(row).any():
+        return True
+    row = np.where(np.isfinite(row), row, np.inf)
+    return bool(row[idx.index(col)] <= row.min() + LOOK_MARGIN)
+
+
 def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
            score: str = "own", single: bool = False,
            speeds: tuple[float, float] | None = None,
@@ -610,8 +656,9 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
         at = [p[int(np.clip(d["frame"] + round(o / speed), 0, n - 1))]
               for p, o in zip(pairs, offsets, strict=True)]
         d["fit"] = round(float(min(max(at, default=0.0) / FIT_PAIRS, 1.0)), 3)
-    rejected = [d for d in found if d["fit"] < 1.0]
-    found = [d for d in found if d["fit"] >= 1.0]
+        d["looks_like"] = _looks_like(analysis, library, col, d["frame"])
+    rejected = [d for d in found if d["fit"] < 1.0 or not d["looks_like"]]
+    found = [d for d in found if d["fit"] >= 1.0 and d["looks_like"]]
     curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
               for i, n in enumerate(names)}
     return {"keyframe": chosen, "score": score, "mirrored": chosen != name,

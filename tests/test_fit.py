@@ -1,6 +1,6 @@
 """The library's fit to a video: agreeing pairs from the matcher's own cost, against a plain
-reference on random inputs, and on real golf swings (own key frames fit, another golfer's do
-not)."""
+reference on random inputs, and on real golf swings (own key frames fit by agreement,
+another golfer's by look)."""
 
 from __future__ import annotations
 
@@ -97,7 +97,10 @@ def test_verdicts_and_messages():
 
 @pytest.mark.slow
 @pytest.mark.shared_data
-def test_own_key_frames_fit_a_golf_swing_and_another_golfers_do_not(shared_data, tmp_path):
+def test_a_golf_swing_fits_own_and_another_golfers_key_frames(shared_data, tmp_path):
+    """Own key frames fit by the matcher's agreeing pairs; another golfer's by the look of
+    the regions (track.appearance), while its key frames agree nowhere: ``detect`` still
+    reports nothing from them (the matcher's minima are noise there)."""
     import sys
     from pathlib import Path
 
@@ -115,6 +118,7 @@ def test_own_key_frames_fit_a_golf_swing_and_another_golfers_do_not(shared_data,
         t = track(a, lib, workers=2)
         verdicts[lib_no] = t.meta["fit"]["verdict"]
         found = detect(a, lib, "upper_top")
-        if lib_no == 2:  # nothing fits: no detection, every minimum left out as noise
+        if lib_no == 2:  # no key frame agrees: no detection, every minimum left out as noise
             assert found["detections"] == [] and found["rejected"]
-    assert verdicts == {1: "fits", 2: "does not fit"}
+            assert np.median(a.appearance.min(axis=1)) > 0.2  # another person's look
+    assert verdicts == {1: "fits", 2: "fits"}

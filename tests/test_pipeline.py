@@ -190,7 +190,11 @@ def test_a_new_anchor_recomputes_only_the_frames_whose_region_moved(clip, analys
     assert moved[t] and 0 < moved.sum() < len(moved)
     same = (again.quads == first.quads) | (np.isnan(again.quads) & np.isnan(first.quads))
     quads = ~same.reshape(len(moved), -1).all(axis=1)  # a region absent in both is unchanged
-    assert stages["match"] == (moved | quads).sum()  # only those frames were matched again
+    # only those frames were matched again: by the pruned (upper) key frames where the region
+    # or the quadrangles moved, by the others where the region moved (one pass when equal)
+    both, boxes_only = moved | quads, moved
+    expected = both.sum() + (0 if (both == boxes_only).all() else boxes_only.sum())
+    assert stages["match"] == expected
     fresh = analyse(clip / "video.mp4", library, PipelineOptions(), user_boxes={t: box})
     np.testing.assert_allclose(again.boxes, fresh.boxes)
     np.testing.assert_allclose(again.results.distances, fresh.results.distances)

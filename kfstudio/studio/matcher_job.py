@@ -82,6 +82,7 @@ class MatcherJob:
                 gui.progress.value = 100.0 * done / max(total, 1)
                 if note:
                     stage_name = {"region": "following the person", "body": "head and body",
+                                  "appearance": "comparing with the key frames",
                                   "match": "matching", "chain": "locating joints",
                                   "fuse": "fusing over time"}.get(stage, stage)
                     note.body = f"{stage_name}: {done} of {total} frames"

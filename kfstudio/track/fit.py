@@ -1,4 +1,5 @@
-"""Does a library fit a video? A measure from the matcher's own evidence.
+"""Does a library fit a video? A measure from the matcher's own evidence and, across
+people, from how the frames' regions look (``look_fit``, ``track.appearance``).
 
 A frame fits a key frame when enough of their matched pairs agree: the matcher's own cost
 is 1 - (cosine-weighted agreeing pairs) / pairs (``shape.match``), so the agreeing pairs
@@ -25,6 +26,8 @@ import numpy as np
 
 from ..model import Library
 
+LOOK_FIT = 0.33  # appearance distance (track.appearance) at or below which a frame fits ...
+LOOK_ZERO = 0.40  # ... and above which its look says nothing (linear in between)
 FIT_PAIRS = 8.0  # agreeing pairs of a frame's best key frame for the frame to fit
 FITS_SHARE = 0.25  # a video fits where at least this share of its frames fit ...
 NO_FIT_SHARE = 0.10  # ... and does not fit below this; in between it fits in part
@@ -38,7 +41,8 @@ class Fit:
 
     Attributes:
         per_frame: (N,) in [0, 1]: agreeing pairs of the frame's best key frame / FIT_PAIRS,
-            capped at 1, the best over the halves (1: the frame fits).
+            capped at 1, the best over the halves, or its look (``look_fit``) where that is
+            higher (1: the frame fits).
         per_half: half -> (N,) agreeing pairs of its best key frame (0 where nothing matched).
         share: share of frames that fit.
         verdict: one of VERDICTS.
@@ -57,7 +61,8 @@ class Fit:
         """One line for the user: the share, and what to do when it does not fit."""
         pct = f"{100 * self.share:.0f}%"
         if self.verdict == "fits":
-            return f"the library fits this video ({pct} of frames matched with agreeing points)"
+            return (f"the library fits this video ({pct} of frames agree with its key frames "
+                    "or look like them)")
         if self.verdict == "fits in part":
             return (f"the library fits this video in part ({pct} of frames): check the track "
                     "where the timeline's fit is low, or mark a key frame there")
@@ -102,13 +107,34 @@ def agreeing_pairs(own_costs: np.ndarray, n_edges: np.ndarray, library: Library
     return out
 
 
-def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library) -> Fit:
-    """The fit of ``library`` to a video from its frame results (see ``agreeing_pairs``)."""
+def look_fit(appearance: np.ndarray) -> np.ndarray:
+    """(N,) in [0, 1] from the appearance distances (N, K): 1 where the frame's region looks
+    like a key frame (distance <= LOOK_FIT), 0 beyond LOOK_ZERO."""
+    a = np.asarray(appearance, np.float64)
+    best = np.min(np.where(np.isfinite(a), a, np.inf), axis=1) if a.shape[1] else \
+        np.full(len(a), np.inf)
+    return np.clip((LOOK_ZERO - best) / (LOOK_ZERO - LOOK_FIT), 0.0, 1.0)
+
+
+def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
+                appearance: np.ndarray | None = None) -> Fit:
+    """The fit of ``library`` to a video from its frame results (see ``agreeing_pairs``)
+    and, given, the appearance distances (N, K) of its regions to the key frames: a frame
+    fits when its key frames agree with it or when its region looks like one (``look_fit``).
+
+    The look is what carries across people: on the three real golf swings the smallest
+    distance is 0.04-0.11 (median) with a golfer's own key frames, 0.22-0.32 with another
+    golfer's (tracked at PCK@0.2 0.80-0.97 by the placed key frames, ``pipeline``), and
+    0.36-0.39 with the shipped tennis library on a golfer and a golfer's library on the
+    tennis sample (another action: nothing carries). LOOK_FIT sits between the last two,
+    set on these clips."""
     per_half = agreeing_pairs(own_costs, n_edges, library)
     if not per_half:
         raise ValueError("the library has no key frames")
     best = np.max(np.stack(list(per_half.values())), axis=0)
     per_frame = np.minimum(best / FIT_PAIRS, 1.0)
+    if appearance is not None:
+        per_frame = np.maximum(per_frame, look_fit(appearance))
     share = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
     verdict = VERDICTS[0 if share >= FITS_SHARE else 1 if share >= NO_FIT_SHARE else 2]
     return Fit(per_frame, per_half, share, verdict)

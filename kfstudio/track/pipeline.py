@@ -16,9 +16,10 @@ from ..shape.match import OWN_INLIER
 from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
 from .config import LocaliseConfig
-from .keyframes import half_joints
+from .fit import FIT_PAIRS, keyframe_pairs
+from .keyframes import TORSO, half_joints
 from .pool import map_chunks
-from .transfer import transfer_moves
+from .transfer import placed, transfer_moves
 
 MATCHERS = ("order", "shape-context", "chamfer")
 HALVES = ("upper", "lower", "whole")
@@ -27,6 +28,8 @@ SCORES = ("residual", "own", "combined")
 # w fitted on a rendered training sequence (seed 7, not the sample) by maximising the mean
 # Spearman correlation with the true pose distance: w = 0.1 (benchmarks/compare_matchers.py)
 COMBINED_WEIGHT = 0.1
+TORSO_OFF = 0.15  # x the region's height: a transfer whose torso is off the placed key frame
+PLACED_CONFIDENCE = 0.5  # confidence of a key-frame joint placed on the region (no evidence)
 
 
 def score_table(results, score: str, weight: float = COMBINED_WEIGHT) -> np.ndarray:
@@ -239,8 +242,15 @@ def default_workers() -> int:
 
 # -- from frame results to a track ------------------------------------------------------------
 def choose_keyframes(results: FrameResults, library: Library, markov: bool,
-                     score: str = "residual") -> dict[str, np.ndarray]:
-    """Chosen key frame (library index, -1 none) per frame for every half in the library."""
+                     score: str = "residual", appearance: np.ndarray | None = None
+                     ) -> dict[str, np.ndarray]:
+    """Chosen key frame (library index, -1 none) per frame for every half in the library.
+
+    With ``appearance`` (N, K) (``track.appearance``), a frame where the key frame the score
+    chose has fewer than FIT_PAIRS agreeing pairs takes the key frame it looks most like
+    instead: without the matcher's evidence its score ranks nothing. (Taking the look on
+    every frame instead was measured too, on the nine golf pairs of docs/cross-person.md:
+    better on golfer 3's own swing, 0.899 -> 0.940, worse on four pairs, by up to 0.05.)"""
     chosen = {}
     table = score_table(results, score)
     for half in HALVES:
@@ -250,21 +260,51 @@ def choose_keyframes(results: FrameResults, library: Library, markov: bool,
         d = table[:, idx]
         local = choose_markov(d) if markov else choose_lowest(d)
         no_match = ~np.isfinite(d).any(axis=1)
-        chosen[half] = np.where(no_match | (local < 0), -1, np.asarray(idx)[np.maximum(local, 0)])
+        ch = np.where(no_match | (local < 0), -1, np.asarray(idx)[np.maximum(local, 0)])
+        if appearance is not None:
+            look = np.asarray(appearance, np.float64)[:, idx]
+            pairs = np.stack([keyframe_pairs(results.own_costs, results.n_edges, library, i)
+                              for i in idx], axis=1)
+            weak = pairs[np.arange(len(ch)), np.maximum(local, 0)] < FIT_PAIRS
+            weak &= np.isfinite(look).any(axis=1) & ~no_match
+            ch = np.where(weak, np.asarray(idx)[np.argmin(np.where(np.isfinite(look), look,
+                                                                   np.inf), axis=1)], ch)
+        chosen[half] = ch
     return chosen
+
+
+def _torso_off(moved: np.ndarray, put: np.ndarray, seen: np.ndarray, torso: np.ndarray,
+               height: float) -> bool:
+    """Whether transferred joints' torso lies farther than TORSO_OFF x the region's height
+    (median over the torso joints) from the key frame placed on the region: correspondences
+    that put the torso off the person (pairs that agree with each other on the wrong part)."""
+    use = seen & torso & (put[:, 2] > 0)
+    if not use.any():
+        return False
+    off = np.hypot(*(moved[use, :2] - put[use, :2]).T)
+    return float(np.median(off)) > TORSO_OFF * max(height, 1e-9)
 
 
 def build_track(results: FrameResults, library: Library, *, fps: float, video: str,
                 markov: bool = False,
                 keyframe_frames: dict[int, tuple[Keyframe, ...]] | None = None,
-                score: str = "residual") -> Track:
+                score: str = "residual", boxes: np.ndarray | None = None,
+                appearance: np.ndarray | None = None) -> Track:
     """Assemble the track: per half, the chosen key frame's transferred joints.
+
+    With ``boxes`` (N, 4), the frames' regions of interest, a frame's transferred joints are
+    blended with the chosen key frame's skeleton placed on the region (``transfer.placed``)
+    by the evidence behind them: weight min(1, agreeing pairs / FIT_PAIRS) on the
+    transferred joints, the rest on the placed ones (PLACED_CONFIDENCE). A frame whose key
+    frame agrees keeps its transfer; one where nothing agrees (another person's video) gets
+    the key-frame skeleton at the person's place and size instead of correspondences that
+    disagree.
 
     ``keyframe_frames`` maps frame indices of this video to the key frames made from them
     (an upper and a lower one may share a frame):
     there the key frame's own joints are used, with provenance "keyframe".
     """
-    chosen = choose_keyframes(results, library, markov, score)
+    chosen = choose_keyframes(results, library, markov, score, appearance)
     n = len(results.distances)
     n_j = len(library.skeleton.joints)
     joints = np.zeros((n, n_j, 4), np.float32)
@@ -272,11 +312,31 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     halves = tuple(chosen)
     for half, ch in chosen.items():
         ids = list(half_joints(library.skeleton, half))
+        torso = np.isin([library.skeleton.joints[j] for j in ids], TORSO)
+        weight = np.ones(n)
+        if boxes is not None:
+            for c in np.unique(ch[ch >= 0]):
+                at = ch == c
+                weight[at] = np.minimum(keyframe_pairs(results.own_costs, results.n_edges,
+                                                       library, int(c))[at] / FIT_PAIRS, 1.0)
         for t in np.flatnonzero(ch >= 0):
             joints[t, ids] = results.joints[t, ch[t]][ids]
             # a joint the key frame could not transfer (no correspondence at all) is no
             # observation: as "matched" at (0, 0) the fusion pulled it to the image's corner
             seen = results.joints[t, ch[t]][ids, 2] > 0
+            if boxes is not None:
+                k = library.keyframes[ch[t]]
+                put = placed(k, boxes[t])[ids]
+                if weight[t] > 0 and _torso_off(joints[t, ids], put, seen, torso,
+                                                boxes[t][3] - boxes[t][1]):
+                    weight[t] = 0.0
+            if weight[t] < 1.0:
+                w = np.where(seen, weight[t], 0.0)[:, None]
+                joints[t, ids, :2] = w * joints[t, ids, :2] + (1 - w) * put[:, :2]
+                joints[t, ids, 3] = (w[:, 0] * joints[t, ids, 3]
+                                     + (1 - w[:, 0]) * PLACED_CONFIDENCE)
+                seen = k.joints[ids, 2] > 0
+                joints[t, ids, 2] = seen
             prov[t, ids] = np.where(seen, PROVENANCE.index("matched"), 0)
     for t, k in ((t, k) for t, ks in (keyframe_frames or {}).items() for k in ks):
         if 0 <= t < n:

@@ -62,6 +62,7 @@ class RegionConfig:
         lost_sd: per-step spread when median flow fails (too few points come back).
         fb_max: a feature whose forward-backward error exceeds this (px) is dropped.
         confident_sd: the smoothed sd (x height) at which confidence is 1/e.
+        grow: grow a detector window that holds only part of a person (``grow_windows``).
     """
 
     detect: str = "always"
@@ -75,6 +76,7 @@ class RegionConfig:
     lost_sd: float = 0.15
     fb_max: float = 1.5
     confident_sd: float = 0.05
+    grow: bool = True
 
     def __post_init__(self) -> None:
         if self.detect not in ("always", "never", "auto"):
@@ -220,17 +222,62 @@ def _hog() -> cv2.HOGDescriptor:
     return _HOG[0]
 
 
-def detect_people(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """HOG people in an image: region boxes (M, 4) and scores (M,)."""
+GROW_THRESHOLD = -1.0  # the second, permissive pass whose windows may hold a part's person
+GROW_HEIGHT = (1.2, 3.0)  # a window that holds a detection is this many times its height ...
+GROW_INSIDE = 0.8  # ... and holds at least this share of its area
+
+
+def _windows(image: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    rects, scores = _hog().detectMultiScale(image, hitThreshold=threshold, winStride=(8, 8),
+                                            padding=(8, 8), scale=1.05)
+    if len(rects) == 0:
+        return np.zeros((0, 4)), np.zeros(0)
+    r = np.asarray(rects, np.float64)
+    return (np.column_stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]]),
+            np.ravel(scores).astype(np.float64))
+
+
+def grow_windows(windows: np.ndarray, larger: np.ndarray) -> np.ndarray:
+    """Each detector window (M, 4) replaced by the tallest of ``larger`` (L, 4) that holds
+    it (GROW_INSIDE of its area) and is GROW_HEIGHT times as tall, if any.
+
+    The people detector was trained on upright pedestrians: on a golfer bent over the ball
+    its best window is her legs (hip to feet look like a walker), and a window over the
+    whole person scores below zero. A permissive pass finds that window; a window that
+    holds a detection and is up to 3 times taller is the person the part belongs to.
+    Measured against the reference region on the real golf swings (``docs/cross-person.md``):
+    median IoU 0.14 -> 0.73 on golfer 1, unchanged (0.57, 0.67) on golfers 2 and 3."""
+    out = np.array(windows, np.float64).reshape(-1, 4)
+    big = np.asarray(larger, np.float64).reshape(-1, 4)
+    if not len(big):
+        return out
+    order = np.argsort(-(big[:, 3] - big[:, 1]))
+    for i, w in enumerate(out):
+        h = w[3] - w[1]
+        iw = np.clip(np.minimum(big[:, 2], w[2]) - np.maximum(big[:, 0], w[0]), 0, None)
+        ih = np.clip(np.minimum(big[:, 3], w[3]) - np.maximum(big[:, 1], w[1]), 0, None)
+        ratio = (big[:, 3] - big[:, 1]) / max(h, 1e-9)
+        ok = ((iw * ih >= GROW_INSIDE * (w[2] - w[0]) * h) & (ratio > GROW_HEIGHT[0])
+              & (ratio < GROW_HEIGHT[1]))
+        for j in order:
+            if ok[j]:
+                out[i] = big[j]
+                break
+    return out
+
+
+def detect_people(image: np.ndarray, grow: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """HOG people in an image: region boxes (M, 4) and scores (M,) (windows grown to the
+    whole person, ``grow_windows``)."""
     h = image.shape[0]
     up = max(1.0, DETECT_HEIGHT / h)
     img = cv2.resize(image, None, fx=up, fy=up) if up > 1 else image
-    rects, scores = _hog().detectMultiScale(img, winStride=(8, 8), padding=(8, 8), scale=1.05)
-    if len(rects) == 0:
+    windows, scores = _windows(img, 0.0)
+    if len(windows) == 0:
         return np.zeros((0, 4)), np.zeros(0)
-    r = np.asarray(rects, np.float64) / up
-    windows = np.column_stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]])
-    return person_to_region(windows, WINDOW_TO_REGION), np.ravel(scores).astype(np.float64)
+    if grow:
+        windows = grow_windows(windows, _windows(img, GROW_THRESHOLD)[0])
+    return person_to_region(windows / up, WINDOW_TO_REGION), scores
 
 
 def associate(detections: dict[int, tuple[np.ndarray, np.ndarray]], miss: float = 2.0,
@@ -316,7 +363,7 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
     for t, image in enumerate(frames):
         grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         if detect and t % config.detect_stride == 0 and image.ndim == 3:
-            found[t] = detect_people(image)
+            found[t] = detect_people(image, config.grow)
         greys.append(cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
                      if scale < 1 else grey)
         if progress:

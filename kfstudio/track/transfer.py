@@ -51,6 +51,22 @@ def transfer_moves(keyframe: Keyframe, key_points: np.ndarray, disp_all: np.ndar
     return out
 
 
+def placed(keyframe: Keyframe, box) -> np.ndarray:
+    """The key frame's joints (J, 3) moved by the similarity that takes its region of
+    interest onto ``box`` (x0, y0, x1, y1): centre onto centre, scaled by the heights.
+
+    Regions are anchored on the torso with one aspect (``keyframes.body_box``), so this is
+    the key-frame skeleton at the size and place of the frame's person: where the matcher
+    finds no agreement (another person's video) it is a better guess than correspondences
+    that do not agree (measured in docs/cross-person.md)."""
+    kb = np.asarray(keyframe.box, np.float64)
+    b = np.asarray(box, np.float64)
+    scale = (b[3] - b[1]) / max(kb[3] - kb[1], 1e-9)
+    out = np.array(keyframe.joints, np.float64)
+    out[:, :2] = (out[:, :2] - (kb[:2] + kb[2:]) / 2) * scale + (b[:2] + b[2:]) / 2
+    return out
+
+
 def pair_of_point(keyframe: Keyframe, pairs: np.ndarray) -> np.ndarray:
     """(n,) index into ``pairs`` of each key-frame edge point's correspondence, -1 if none."""
     return _where(keyframe, pairs[:, 0])

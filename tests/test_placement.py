@@ -1,0 +1,161 @@
+"""A library on another person: the key-frame skeleton placed on the region, the key frame
+chosen by how the region looks, detector windows grown to the whole person, and the fit by
+look; each checked by hand-made cases, and end to end on a real golfer with another
+golfer's library (skipped without the shared data)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from kfstudio.model import PROVENANCE, EdgeSet, Keyframe, Library, Skeleton
+from kfstudio.track.appearance import appearance_distances, descriptor, region_crop
+from kfstudio.track.fit import FIT_PAIRS, LOOK_FIT, LOOK_ZERO, library_fit, look_fit
+from kfstudio.track.pipeline import FrameResults, build_track, choose_keyframes
+from kfstudio.track.region import grow_windows
+from kfstudio.track.transfer import placed
+
+SK = Skeleton.person()
+
+
+def _keyframe(name: str, box, crop=None, n_edges: int = 100, seed: int = 0) -> Keyframe:
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = box
+    joints = np.column_stack([rng.uniform(x0, x1, len(SK.joints)),
+                              rng.uniform(y0, y1, len(SK.joints)), np.ones(len(SK.joints))])
+    edges = EdgeSet(rng.uniform(0, 100, (n_edges, 2)), rng.uniform(0, np.pi, n_edges))
+    return Keyframe(name, "whole", "v.mp4", 0, tuple(map(float, box)), edges, joints,
+                    tuple(np.zeros(0, np.int64) for _ in SK.joints), crop=crop)
+
+
+def test_placed_is_the_similarity_between_the_regions():
+    k = _keyframe("a", (10, 20, 74, 120))
+    np.testing.assert_allclose(placed(k, k.box), k.joints)
+    # twice as tall, centred elsewhere: every joint's offset from the centre doubles
+    out = placed(k, (100, 100, 228, 300))
+    centre_k, centre = np.array([42.0, 70.0]), np.array([164.0, 200.0])
+    np.testing.assert_allclose(out[:, :2] - centre, 2 * (k.joints[:, :2] - centre_k))
+    np.testing.assert_array_equal(out[:, 2], k.joints[:, 2])
+
+
+def test_grow_windows_takes_the_person_a_part_belongs_to():
+    legs = np.array([[100.0, 200, 160, 320]])
+    person = np.array([[80.0, 60, 200, 330]])  # holds the legs, 2.25 x as tall
+    np.testing.assert_allclose(grow_windows(legs, person), person)
+    # too tall, not holding it, or barely taller: unchanged
+    for other in ([[0.0, 0, 400, 600]], [[300.0, 60, 420, 330]], [[95.0, 190, 165, 330]]):
+        np.testing.assert_allclose(grow_windows(legs, np.array(other)), legs)
+    np.testing.assert_allclose(grow_windows(legs, np.zeros((0, 4))), legs)
+    # of two that hold it, the taller
+    two = np.vstack([person, [[90.0, 100, 180, 325]]])
+    np.testing.assert_allclose(grow_windows(legs, two), person)
+
+
+def _figure(pose: int, size=(200, 300)) -> np.ndarray:
+    """A grey image with a stick figure whose arms are down (0) or up (1)."""
+    img = np.full((size[1], size[0], 3), 90, np.uint8)
+    cv2.circle(img, (100, 60), 18, (230, 230, 230), -1)
+    cv2.line(img, (100, 80), (100, 190), (230, 230, 230), 12)
+    cv2.line(img, (100, 190), (70, 280), (230, 230, 230), 10)
+    cv2.line(img, (100, 190), (130, 280), (230, 230, 230), 10)
+    ends = [((60, 170), (140, 170)), ((55, 30), (145, 30))][pose]
+    for end in ends:
+        cv2.line(img, (100, 95), end, (230, 230, 230), 9)
+    return img
+
+
+def test_appearance_chooses_the_key_frame_the_region_looks_like():
+    box = (20.0, 10.0, 180.0, 295.0)
+    keys = tuple(_keyframe(f"pose{p}", box, region_crop(_figure(p), box), seed=p)
+                 for p in (0, 1))
+    lib = Library(SK, keys)
+    d = descriptor(keys[0].crop)
+    assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-5)
+    # the same figures bigger and elsewhere: the region scales them to one window
+    frames = [cv2.resize(_figure(p), (400, 600)) for p in (1, 0, 1)]
+    boxes = np.array([[40.0, 20, 360, 590]] * 3)
+    look = appearance_distances(frames, boxes, lib)
+    assert look.shape == (3, 2)
+    np.testing.assert_array_equal(look.argmin(axis=1), [1, 0, 1])
+    assert look.min() >= -1e-6 and look.min(axis=1).max() < LOOK_FIT
+    with pytest.raises(ValueError, match="2 frames for 3 regions"):
+        appearance_distances(frames[:2], boxes, lib)
+    no_crop = Library(SK, (keys[0], _keyframe("bare", box)))
+    assert np.isinf(appearance_distances(frames, boxes, no_crop)[:, 1]).all()
+    # no agreeing pairs (own cost 1): the look decides; full agreement: the score does
+    n = 3
+    results = FrameResults(np.tile([[1.0, 2.0]], (n, 1)), np.ones((n, 2)),
+                           np.zeros((n, 2, len(SK.joints), 4)), np.full((n, 2), 100))
+    np.testing.assert_array_equal(choose_keyframes(results, lib, False, appearance=look)
+                                  ["whole"], [1, 0, 1])
+    agreeing = FrameResults(results.distances, np.full((n, 2), 0.5), results.joints,
+                            results.n_edges)
+    np.testing.assert_array_equal(choose_keyframes(agreeing, lib, False, appearance=look)
+                                  ["whole"], [0, 0, 0])
+    np.testing.assert_array_equal(choose_keyframes(results, lib, False)["whole"], [0, 0, 0])
+
+
+def test_build_track_places_the_key_frame_where_nothing_agrees():
+    k = _keyframe("a", (0, 0, 64, 100), n_edges=100)
+    lib = Library(SK, (k,))
+    n, n_j = 3, len(SK.joints)
+    moved = np.zeros((n, 1, n_j, 4))
+    moved[:, 0, :, :2] = k.joints[:, :2] + 2.0  # the transfer: a small move
+    moved[:, 0, :, 2:] = 1.0
+    moved[2, 0, :, :2] = k.joints[:, :2] + 60.0  # frame 2: the torso far off the person
+    own = np.array([[1.0], [1 - 2 * FIT_PAIRS / 100], [1 - 2 * FIT_PAIRS / 100]])
+    results = FrameResults(np.ones((n, 1)), own, moved, np.full((n, 2), 100))
+    boxes = np.array([k.box] * n, np.float64)
+    t = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes)
+    np.testing.assert_allclose(t.joints[0, :, :2], k.joints[:, :2], atol=1e-4)  # placed
+    np.testing.assert_allclose(t.joints[1, :, :2], k.joints[:, :2] + 2, atol=1e-4)  # moved
+    np.testing.assert_allclose(t.joints[2, :, :2], k.joints[:, :2], atol=1e-4)  # rejected
+    assert (t.provenance == PROVENANCE.index("matched")).all()
+    plain = build_track(results, lib, fps=25, video="v.mp4")
+    np.testing.assert_allclose(plain.joints[0, :, :2], k.joints[:, :2] + 2, atol=1e-4)
+
+
+def test_look_fit_and_the_fit_with_appearance():
+    look = np.array([[0.1, 0.5], [LOOK_FIT, 0.9], [LOOK_ZERO, 0.5], [0.9, np.inf],
+                     [(LOOK_FIT + LOOK_ZERO) / 2, 1.0]])
+    np.testing.assert_allclose(look_fit(look), [1, 1, 0, 0, 0.5])
+    k = _keyframe("a", (0, 0, 64, 100))
+    lib = Library(SK, (k, _keyframe("b", (0, 0, 64, 100), seed=1)))
+    own = np.ones((5, 2))  # no agreeing pairs anywhere
+    edges = np.full((5, 2), 100)
+    assert library_fit(own, edges, lib).verdict == "does not fit"
+    fit = library_fit(own, edges, lib, look)
+    np.testing.assert_allclose(fit.per_frame, [1, 1, 0, 0, 0.5])
+    assert fit.share == pytest.approx(0.4) and fit.verdict == "fits"
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
+    """Golfer 3's 4 phase key frames on golfer 1 (a woman, smaller in the frame, bent over
+    the ball: the detector's window sits on her legs and is grown to her): upper-body
+    PCK@0.2 0.97 measured (0.09 before the placement); the tennis sample's library on the
+    same swing (another action) does not fit."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from cross_person import golf_library
+
+    from kfstudio.analysis import analyse, track
+    from kfstudio.evaluation.cases import SAMPLE
+    from kfstudio.io.library import read_library
+    from kfstudio.io.shared import read_golf_swing
+    from kfstudio.track.metrics import pck
+
+    target = read_golf_swing(1)
+    lib = golf_library(3, tmp_path)
+    a = analyse(target.video, lib, workers=2, cache_dir=str(tmp_path / "cache"))
+    t = track(a, lib, workers=2)
+    truth = target.truth
+    assert pck(t.joints, truth.joints, truth.boxes, 0.2, lib.skeleton.upper) > 0.85
+    assert t.meta["fit"]["verdict"] == "fits"
+    tennis = read_library(SAMPLE / "library.kfl")
+    a = analyse(target.video, tennis, workers=2, cache_dir=str(tmp_path / "cache"))
+    assert track(a, tennis, workers=2).meta["fit"]["verdict"] == "does not fit"
