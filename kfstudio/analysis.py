@@ -208,7 +208,11 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     ``boxes`` (N, 4): regions of interest from elsewhere for every frame (reference joints
     in an evaluation) instead; torso-anchored like the key frames' (``body_box``).
 
-    ``progress(stage, done, total)`` reports every stage ("region", "body", "match");
+    Each frame's region is compared with every key frame's crop (``track.appearance``:
+    ``Analysis.appearance``, cached), which chooses the key frame where none agrees.
+
+    ``progress(stage, done, total)`` reports every stage ("region", "body", "appearance",
+    "match");
     ``partial(frames, distances, columns)`` receives the distances (len(frames),
     len(columns)) of the key frames being computed as chunks finish (the studio fills its
     curves with it); an exception raised by either cancels the run."""

@@ -10,9 +10,10 @@ compared by cosine with the key frames' crops described the same way.
 
 Measured on the three real golf swings (library of 4 phase key frames from one golfer,
 upper body; the key-frame skeleton placed on the estimated region, ``transfer.placed``):
-choosing the key frame by this distance gave PCK@0.2 0.87 / 0.86 / 0.87 / 0.96 / 0.88 on
-five foreign pairs where the matcher's choice gave 0.74 / 0.85 / 0.85 / 0.94 / 0.72, and
-0.96 / 0.99 / 0.93 against 0.95 / 0.89 / 0.89 with own key frames (docs/cross-person.md).
+choosing the key frame by this distance gave PCK@0.2 0.87 / 0.86 / 0.87 / 0.87 / 0.96 /
+0.88 on the six foreign pairs where the matcher's choice gave 0.74 / 0.85 / 0.70 / 0.85 /
+0.94 / 0.72, and 0.96 / 0.99 / 0.93 against 0.95 / 0.89 / 0.89 with own key frames
+(docs/cross-person.md).
 """
 
 from __future__ import annotations

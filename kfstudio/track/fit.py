@@ -26,7 +26,7 @@ import numpy as np
 
 from ..model import Library
 
-LOOK_FIT = 0.33  # appearance distance (track.appearance) at or below which a frame fits ...
+LOOK_FIT = 0.32  # appearance distance (track.appearance) at or below which a frame fits ...
 LOOK_ZERO = 0.40  # ... and above which its look says nothing (linear in between)
 FIT_PAIRS = 8.0  # agreeing pairs of a frame's best key frame for the frame to fit
 FITS_SHARE = 0.25  # a video fits where at least this share of its frames fit ...
@@ -126,8 +126,10 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     distance is 0.04-0.11 (median) with a golfer's own key frames, 0.22-0.32 with another
     golfer's (tracked at PCK@0.2 0.80-0.97 by the placed key frames, ``pipeline``), and
     0.36-0.39 with the shipped tennis library on a golfer and a golfer's library on the
-    tennis sample (another action: nothing carries). LOOK_FIT sits between the last two,
-    set on these clips."""
+    tennis sample (another action: nothing carries); Pose2Sim's camera 1 key frames on
+    cameras 2 / 3 / 4 0.32 / 0.33 / 0.36 (PCK@0.2 0.78 / 0.28 / 0.00). LOOK_FIT was set on
+    these clips: 0.33 called camera 3 a fit, 0.31 golfer 2's library on golfer 1 (0.86)
+    only a fit in part; at 0.32 camera 3 fits in part, the rest as PCK says."""
     per_half = agreeing_pairs(own_costs, n_edges, library)
     if not per_half:
         raise ValueError("the library has no key frames")
