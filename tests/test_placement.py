@@ -159,3 +159,43 @@ def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
     tennis = read_library(SAMPLE / "library.kfl")
     a = analyse(target.video, tennis, workers=2, cache_dir=str(tmp_path / "cache"))
     assert track(a, tennis, workers=2).meta["fit"]["verdict"] == "does not fit"
+
+
+def test_detect_keeps_a_start_only_where_the_frame_looks_like_its_key_frame():
+    """Two strokes that the matcher finds equally (every frame agrees); at the second the
+    region looks like another phase (by more than LOOK_MARGIN): only the first stands."""
+    from dataclasses import replace
+
+    from kfstudio.analysis import LOOK_MARGIN, Analysis, detect
+    from kfstudio.track.region import Regions
+
+    box = (0.0, 0.0, 64.0, 100.0)
+    keys = tuple(replace(_keyframe(f"k{i}", box, seed=i), half="upper", frame=10 * i)
+                 for i in range(3))
+    lib = Library(SK, keys)
+    n = 300
+    rng = np.random.default_rng(2)
+    own = 0.5 + 0.02 * rng.standard_normal((n, 3))  # 50 agreeing pairs: every frame fits
+    for start in (60, 200):
+        for i in range(3):
+            own[start + 10 * i - 1:start + 10 * i + 2, i] -= 0.3
+    results = FrameResults(own, own, np.zeros((n, 3, len(SK.joints), 4)), np.full((n, 2), 100))
+    regions = Regions(np.zeros((n, 4)), np.zeros(n, np.uint8), np.ones(n))
+    look = np.full((n, 3), 0.2)
+    look[:, 0] = 0.2 + 2 * LOOK_MARGIN  # most frames look like another phase ...
+    look[55:66, 0] = 0.1  # ... the first stroke's start like its first key frame
+    a = Analysis("v.mp4", 25.0, (480, 360), np.zeros((n, 4)), None, results, (), regions,
+                 appearance=look)
+
+    def near(frames, want):
+        return len(frames) == len(want) and all(abs(f - w) <= 2 for f, w in zip(
+            sorted(frames), want, strict=True))
+
+    out = detect(a, lib, "k0")
+    assert near([d["frame"] for d in out["detections"]], [60])
+    second = [d for d in out["rejected"] if abs(d["frame"] - 200) <= 2]
+    assert second and not second[0]["looks_like"] and second[0]["fit"] == 1.0
+    look[195:206, 0] = 0.2 + LOOK_MARGIN / 2  # nearly as alike as the nearest: kept
+    assert near([d["frame"] for d in detect(a, lib, "k0")["detections"]], [60, 200])
+    unmeasured = replace(a, appearance=None)  # no look: the matcher's minima all stand
+    assert len(detect(unmeasured, lib, "k0")["detections"]) > 2
