@@ -53,6 +53,9 @@ def _add_server_options(p) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=port, default=8080, help="port (the next free one if busy)")
+    from .cli_pipeline import add_cache_max
+
+    add_cache_max(p)
     p.add_argument("--no-token", action="store_true",
                    help="serve without the per-run access token in the URL (any program on "
                         "this machine, or on the network with --host, can then drive it)")
@@ -112,10 +115,38 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--noise", type=non_negative_float, default=3.0,
                        help="sensor noise, grey levels")
     synth.set_defaults(func=_cmd_synth)
-    from .cli_pipeline import add_pipeline_commands
+    from .cli_pipeline import add_cache_max, add_pipeline_commands
 
     add_pipeline_commands(sub)
+    cache = sub.add_parser("cache", help="what the results cache holds, or empty it",
+                           epilog="examples:\n  kfstudio cache info\n  kfstudio cache clear",
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    cache.add_argument("action", choices=["info", "clear"])
+    cache.add_argument("--cache", default=None,
+                       help="cache folder (default: the per-user cache, "
+                            "~/.cache/kfstudio/results on Linux)")
+    add_cache_max(cache)
+    cache.set_defaults(func=_cmd_cache)
     return parser
+
+
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .io.cache import cache_info, clear_cache, describe_size, results_cache_dir
+
+    root = Path(args.cache) if args.cache else results_cache_dir()
+    if args.cache and root.exists() and not root.is_dir():
+        raise CliError(f"--cache {root} is not a folder")
+    if args.action == "clear":
+        files, freed = clear_cache(root)
+        print(f"removed {files} entries ({describe_size(freed)}) from {root}")
+        return 0
+    info = cache_info(root)
+    videos = f"{info['videos']} video{'' if info['videos'] == 1 else 's'}"
+    print(f"{root}: {info['entries']} entries for {videos}, "
+          f"{describe_size(info['bytes'])} of a cap of {describe_size(info['cap'])}")
+    return 0
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -160,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     from .io.boxes import BoxesFormatError
+    from .io.cache import CacheSettingError, evicted, eviction_note, set_cache_max
     from .io.library import LibraryFormatError
     from .io.params import ParamsFormatError
     from .io.poses import PosesFormatError
@@ -169,11 +201,17 @@ def main(argv: list[str] | None = None) -> int:
     from .io.video import VideoError
     from .studio.session import ProjectFormatError
 
+    set_cache_max(getattr(args, "cache_max", None))  # None: KFSTUDIO_CACHE_MAX or 2 GB
+    before = evicted()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        note = eviction_note(before)
+        if note:
+            print(note, file=sys.stderr)
+        return code
     except (CliError, VideoError, LibraryFormatError, TrackFormatError, TruthFormatError,
             ParamsFormatError, BoxesFormatError, ProjectFormatError, PosesFormatError,
-            SkeletonFormatError,
+            SkeletonFormatError, CacheSettingError,
             KeyError, FileNotFoundError) as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"kfstudio {args.command}: error: {message}", file=sys.stderr)

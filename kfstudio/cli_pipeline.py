@@ -61,6 +61,23 @@ def _analyse(args, library):
     return library, analysis
 
 
+def _size(text: str) -> int:
+    import argparse
+
+    from .io.cache import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_cache_max(p) -> None:
+    p.add_argument("--cache-max", type=_size, default=None, metavar="SIZE",
+                   help="the cache's cap, e.g. 500M or 4G (default 2G or KFSTUDIO_CACHE_MAX); "
+                        "least recently used entries go first")
+
+
 def _cache(args):
     """The cache folder: --cache, else the per-user cache (never beside the input)."""
     from .io.cache import results_cache_dir
@@ -123,6 +140,7 @@ def _add_run_options(p) -> None:
                    help="cache folder (default: the per-user cache, ~/.cache/kfstudio/results "
                         "on Linux)")
     p.add_argument("--no-cache", action="store_true", help="recompute everything")
+    add_cache_max(p)
     p.add_argument("--mirror", action="store_true",
                    help="also match every key frame's mirror image (left-handed players, the "
                         "other walking direction); off by default: it did not help on the sample")

@@ -8,6 +8,12 @@ its inputs) and ``fuse-<hash>.npz`` (the fused joints). The video key covers the
 and modification time; every stage's hash covers what changes its result, so editing one
 key frame invalidates only its file and the frames whose inputs it changed.
 The default folder is the per-user cache (``results_cache_dir``), never beside the input.
+
+The cache is bounded: after every write, entries are removed least recently used first
+(a read marks an entry used) until the whole folder is under its cap (``cache_max``:
+CACHE_MAX_DEFAULT, ``KFSTUDIO_CACHE_MAX`` or ``--cache-max``, e.g. "500M", "2G"); the
+entry just written is never removed. ``evicted()`` counts what this process removed, so
+that a run can say so. ``kfstudio cache info|clear`` shows and empties the folder.
 """
 
 from __future__ import annotations
@@ -15,7 +21,9 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import re
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +62,152 @@ def user_data_dir() -> Path:
 def results_cache_dir() -> Path:
     """Where analysis results are cached unless ``--cache`` says otherwise."""
     return user_cache_dir() / "results"
+
+
+CACHE_MAX_DEFAULT = 2 * 1024**3  # bytes
+_UNITS = {"": 1, "B": 1, "K": 1024, "KB": 1024, "M": 1024**2, "MB": 1024**2, "G": 1024**3,
+          "GB": 1024**3, "T": 1024**4, "TB": 1024**4}
+_LIMIT: list[int] = []  # set by set_cache_max (the --cache-max flag)
+_EVICTED = {"files": 0, "bytes": 0}
+_LOCK = threading.Lock()
+ENTRY = re.compile(r"^[a-z]+-[0-9a-f]+\.npz$")  # a stage's file: <kind>-<hash>.npz
+
+
+class CacheSettingError(ValueError):
+    """A cache setting (``KFSTUDIO_CACHE_MAX``) that cannot be read."""
+
+
+def parse_size(text: str) -> int:
+    """Bytes in a size such as "2G", "500M", "1.5GB", "100000" (binary units)."""
+    m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]+)?)\s*([A-Za-z]*)\s*", str(text))
+    unit = m.group(2).upper() if m else ""
+    if not m or unit not in _UNITS:
+        raise ValueError(f"not a size: {text!r} (write it like 500M or 2G)")
+    return int(float(m.group(1)) * _UNITS[unit])
+
+
+def set_cache_max(limit: int | None) -> None:
+    """The cache's cap in bytes for this process (None: back to the environment's)."""
+    _LIMIT.clear()
+    if limit is not None:
+        if limit < 0:
+            raise ValueError(f"the cache's cap must be >= 0, got {limit}")
+        _LIMIT.append(int(limit))
+
+
+def cache_max() -> int:
+    """The cap in bytes: ``set_cache_max``, else ``KFSTUDIO_CACHE_MAX``, else 2 GB."""
+    if _LIMIT:
+        return _LIMIT[0]
+    env = os.environ.get("KFSTUDIO_CACHE_MAX")
+    if env:
+        try:
+            return parse_size(env)
+        except ValueError as exc:
+            raise CacheSettingError(f"KFSTUDIO_CACHE_MAX: {exc}") from None
+    return CACHE_MAX_DEFAULT
+
+
+def describe_size(n: int) -> str:
+    """A size for people: 812 KB, 1.4 GB."""
+    for unit, f in (("GB", 1024**3), ("MB", 1024**2), ("KB", 1024)):
+        if n >= f:
+            return f"{n / f:.1f} {unit}"
+    return f"{n} B"
+
+
+def eviction_note(before: tuple[int, int]) -> str | None:
+    """One line when entries were removed since ``before`` (an ``evicted()``), else None."""
+    files, freed = (a - b for a, b in zip(evicted(), before, strict=True))
+    if not files:
+        return None
+    return (f"cache: removed {files} least recently used entries ({describe_size(freed)}) to "
+            f"stay under its cap of {describe_size(cache_max())} (--cache-max or "
+            "KFSTUDIO_CACHE_MAX)")
+
+
+def evicted() -> tuple[int, int]:
+    """(files, bytes) this process removed to keep caches under their cap, so far."""
+    with _LOCK:
+        return _EVICTED["files"], _EVICTED["bytes"]
+
+
+def cache_entries(root) -> list[tuple[Path, int, float]]:
+    """Every entry of a cache folder as (path, size, last use), oldest use first."""
+    out = []
+    root = Path(root)
+    if not root.is_dir():
+        return out
+    for video in os.scandir(root):
+        if not video.is_dir(follow_symlinks=False):
+            continue
+        for f in os.scandir(video.path):
+            if f.is_file(follow_symlinks=False) and ENTRY.match(f.name):
+                try:
+                    st = f.stat(follow_symlinks=False)
+                except FileNotFoundError:  # removed by another process meanwhile
+                    continue
+                out.append((Path(f.path), st.st_size, st.st_mtime))
+    out.sort(key=lambda e: e[2])
+    return out
+
+
+def enforce_cap(root, cap: int, keep=()) -> tuple[int, int]:
+    """Remove entries of ``root``, least recently used first, until it holds at most
+    ``cap`` bytes (never the paths in ``keep``); (files, bytes) removed."""
+    entries = cache_entries(root)
+    total = sum(size for _, size, _ in entries)
+    keep = {Path(k) for k in keep}
+    files = freed = 0
+    for path, size, _ in entries:
+        if total <= cap:
+            break
+        if path in keep:
+            continue
+        try:
+            path.unlink()
+        except FileNotFoundError:  # another process removed it first
+            pass
+        total -= size
+        files += 1
+        freed += size
+    for video in {p.parent for p, _, _ in entries}:
+        try:
+            video.rmdir()  # only when emptied
+        except OSError:
+            pass
+    if files:
+        with _LOCK:
+            _EVICTED["files"] += files
+            _EVICTED["bytes"] += freed
+    return files, freed
+
+
+def cache_info(root) -> dict:
+    """What a cache folder holds: videos, entries, bytes, and the cap."""
+    entries = cache_entries(root)
+    return {"folder": str(root), "videos": len({p.parent for p, _, _ in entries}),
+            "entries": len(entries), "bytes": sum(s for _, s, _ in entries),
+            "cap": cache_max()}
+
+
+def clear_cache(root) -> tuple[int, int]:
+    """Remove every entry of a cache folder (nothing else in it); (files, bytes) removed."""
+    files = freed = 0
+    entries = cache_entries(root)
+    for path, size, _ in entries:
+        try:
+            path.unlink()
+            files += 1
+            freed += size
+        except FileNotFoundError:
+            pass
+    for video in {p.parent for p, _, _ in entries}:
+        try:
+            video.rmdir()
+        except OSError:
+            pass
+    return files, freed
 
 
 def digest(*parts) -> str:
@@ -117,13 +271,16 @@ def video_key(path) -> str:
 
 class ResultCache:
     def __init__(self, root, video_path):
-        self.dir = Path(root) / video_key(video_path)
+        self.root = Path(root)
+        self.dir = self.root / video_key(video_path)
         self.dir.mkdir(parents=True, exist_ok=True)
 
     def _save(self, name: str, **arrays) -> None:
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
+        self.dir.mkdir(parents=True, exist_ok=True)  # another video's run may have emptied it
         write_bytes_atomic(self.dir / name, buf.getvalue())
+        enforce_cap(self.root, cache_max(), keep=(self.dir / name,))
 
     def load_array(self, kind: str, key: str) -> np.ndarray | None:
         """A per-frame array (boxes, quadrangles) saved under ``kind`` and ``key``."""
@@ -141,9 +298,14 @@ class ResultCache:
             return None
         try:  # the file opened here, so that it is closed when np.load fails on it
             with open(p, "rb") as fh, np.load(fh, allow_pickle=False) as d:
-                return {k: d[k] for k in d.files}
+                out = {k: d[k] for k in d.files}
         except Exception:  # BadZipFile, zlib.error, a truncated file: the cache is disposable
             return None
+        try:
+            os.utime(p)  # used now: the last to go when the cache is over its cap
+        except OSError:
+            pass
+        return out
 
     def save_arrays(self, kind: str, key: str, **arrays: np.ndarray) -> None:
         self._save(f"{kind}-{key}.npz", **arrays)

@@ -8,7 +8,7 @@ import threading
 import numpy as np
 
 from ..analysis import analyse, detect, track
-from ..io.cache import results_cache_dir
+from ..io.cache import evicted, eviction_note, results_cache_dir
 from ..track.pipeline import PipelineOptions
 from .panels import LOG
 
@@ -94,6 +94,7 @@ class MatcherJob:
                 self.redraw_curves()
 
             options = PipelineOptions(prune=self.level != "transfer")
+            removed_before = evicted()
             analysis = analyse(self.session.video, library, options, workers=self.workers,
                                cache_dir=results_cache_dir(), progress=progress,
                                partial=partial, user_regions=self.session.regions())
@@ -122,6 +123,9 @@ class MatcherJob:
                             "Library fits in part", fit["message"],
                             color="red" if fit["verdict"] == "does not fit" else "yellow",
                             stay=True)
+            removed = eviction_note(removed_before)
+            if removed:  # the next run of what was removed recomputes it
+                self.notify("Cache full", removed)
         except Cancelled:
             if note:
                 note.title, note.body = "Matching cancelled", "results so far are kept"
