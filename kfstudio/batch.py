@@ -27,7 +27,7 @@ def boxes_for(video: Path, boxes_dir) -> Path | None:
 
 def track_one(video: str, library_path: str, out: str, options, workers: int = 1,
               level: str = "full", config=None, boxes: str | None = None, region=None,
-              fuse: bool = True, cache_dir=None, stages=None) -> str:
+              fuse: bool = True, cache_dir=None, stages=None, place: bool = True) -> str:
     """Analyse and track one video, writing ``out`` (a .kft track); returns ``out``.
     ``stages(name)`` gives (update, close) for per-stage progress (the CLI's bars)."""
     from .analysis import analyse, track
@@ -42,7 +42,7 @@ def track_one(video: str, library_path: str, out: str, options, workers: int = 1
                            config=config, user_boxes=read_boxes(boxes) if boxes else None,
                            region=region, progress=update)
         result = track(analysis, library, level=level, config=config, fuse=fuse,
-                       workers=workers, progress=update)
+                       workers=workers, progress=update, place=place)
     finally:
         close()
     write_track(out, result)
@@ -52,7 +52,7 @@ def track_one(video: str, library_path: str, out: str, options, workers: int = 1
 def run_batch(folder, library_path, out_dir, options, *, workers: int = 2,
               scheduler: str | None = None, level: str = "full", config=None,
               boxes_dir=None, region=None, fuse: bool = True, cache_dir=None, stages=None,
-              say=None) -> list[str]:
+              say=None, place: bool = True) -> list[str]:
     """Track the videos of ``folder`` whose track is not yet in ``out_dir``; a video's boxes
     (``boxes_for``) anchor its region when ``boxes_dir`` holds them. ``cache_dir``: where
     results are cached (never ``out_dir`` unless it is given so); ``stages``: per-stage
@@ -80,13 +80,14 @@ def run_batch(folder, library_path, out_dir, options, *, workers: int = 2,
         with Client(scheduler) as client:
             futures = [client.submit(track_one, str(v), str(library_path), str(o), options,
                                      1, level, config, _str(boxes_for(v, boxes_dir)), region,
-                                     fuse, _str(cache_dir), pure=False) for v, o in todo]
+                                     fuse, _str(cache_dir), None, place, pure=False)
+                       for v, o in todo]
             return [f.result() for f in tqdm(futures, desc="videos", unit="video")]
     done = []
     for v, o in tqdm(todo, desc="videos", unit="video"):
         done.append(track_one(str(v), str(library_path), str(o), options, workers, level,
                               config, _str(boxes_for(v, boxes_dir)), region, fuse,
-                              cache_dir, stages))
+                              cache_dir, stages, place))
     return done
 
 

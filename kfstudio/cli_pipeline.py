@@ -160,6 +160,11 @@ def _add_run_options(p) -> None:
                         "or box anchors it; default always)")
     p.add_argument("--no-fuse", action="store_true",
                    help="do not fuse the joints over time with their optical flow")
+    p.add_argument("--no-place", action="store_true",
+                   help="where no key frame agrees with a frame, keep the matcher's choice and "
+                        "transfer instead of the key frame the region looks like, placed on "
+                        "it (better on the rendered Penn players, worse on real golfers: "
+                        "docs/cross-person.md)")
 
 
 def _cmd_library_info(args) -> int:
@@ -320,7 +325,8 @@ def _cmd_track(args) -> int:
     try:
         result = track(analysis, library, markov=args.markov, score=args.score,
                        level=args.localise, config=_config(args), fuse=not args.no_fuse,
-                       workers=args.workers, progress=update)
+                       workers=args.workers, progress=update,
+                       place=not getattr(args, "no_place", False))
     finally:
         close()
     write_track(args.out, result)
@@ -402,7 +408,8 @@ def _cmd_batch(args) -> int:
     done = run_batch(args.folder, args.library, args.out, _options(args), workers=args.workers,
                      scheduler=args.scheduler, level=args.localise, config=_config(args),
                      boxes_dir=args.boxes, region=_region(args), fuse=not args.no_fuse,
-                     cache_dir=_cache(args), stages=_stages, say=print)
+                     cache_dir=_cache(args), stages=_stages, say=print,
+                     place=not args.no_place)
     print(f"{len(done)} videos done -> {args.out}")
     from .io.track import read_track
 

@@ -16,7 +16,7 @@ from ..shape.match import OWN_INLIER
 from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
 from .config import LocaliseConfig
-from .fit import FIT_PAIRS, keyframe_pairs
+from .fit import FIT_PAIRS, keyframe_pairs, look_fit
 from .keyframes import TORSO, half_joints
 from .pool import map_chunks
 from .transfer import placed, transfer_moves
@@ -247,8 +247,9 @@ def choose_keyframes(results: FrameResults, library: Library, markov: bool,
     """Chosen key frame (library index, -1 none) per frame for every half in the library.
 
     With ``appearance`` (N, K) (``track.appearance``), a frame where the key frame the score
-    chose has fewer than FIT_PAIRS agreeing pairs takes the key frame it looks most like
-    instead: without the matcher's evidence its score ranks nothing. (Taking the look on
+    chose has fewer than FIT_PAIRS agreeing pairs, and whose region looks like a key frame
+    (``fit.look_fit`` >= 0.5), takes the key frame it looks most like instead: without the
+    matcher's evidence its score ranks nothing. (Taking the look on
     every frame instead was measured too, on the nine golf pairs of docs/cross-person.md:
     better on golfer 3's own swing, 0.899 -> 0.940, worse on four pairs, by up to 0.05.)"""
     chosen = {}
@@ -266,7 +267,7 @@ def choose_keyframes(results: FrameResults, library: Library, markov: bool,
             pairs = np.stack([keyframe_pairs(results.own_costs, results.n_edges, library, i)
                               for i in idx], axis=1)
             weak = pairs[np.arange(len(ch)), np.maximum(local, 0)] < FIT_PAIRS
-            weak &= np.isfinite(look).any(axis=1) & ~no_match
+            weak &= (look_fit(look) >= 0.5) & ~no_match
             ch = np.where(weak, np.asarray(idx)[np.argmin(np.where(np.isfinite(look), look,
                                                                    np.inf), axis=1)], ch)
         chosen[half] = ch
@@ -295,10 +296,15 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     With ``boxes`` (N, 4), the frames' regions of interest, a frame's transferred joints are
     blended with the chosen key frame's skeleton placed on the region (``transfer.placed``)
     by the evidence behind them: weight min(1, agreeing pairs / FIT_PAIRS) on the
-    transferred joints, the rest on the placed ones (PLACED_CONFIDENCE). A frame whose key
-    frame agrees keeps its transfer; one where nothing agrees (another person's video) gets
-    the key-frame skeleton at the person's place and size instead of correspondences that
-    disagree.
+    transferred joints, the rest on the placed ones (PLACED_CONFIDENCE), and with
+    ``appearance`` that rest scaled by how much the region looks like a key frame
+    (``fit.look_fit``): a region that looks like none gets no placed key frame. A frame whose
+    key frame agrees keeps its transfer; one where nothing agrees but the region looks like
+    a key frame (another person's video of the same action) gets that key frame's skeleton at
+    the person's place and size instead of correspondences that disagree. (Without the look
+    gate, on the accuracy report's rendered Penn players, whose regions look like none of
+    the key frames (0.31-0.40) and whose transfers are good with about one agreeing pair:
+    PCK@0.2 0.839 -> 0.628; with it 0.744, at 0.863 against 0.875 on the real golfers.)
 
     ``keyframe_frames`` maps frame indices of this video to the key frames made from them
     (an upper and a lower one may share a frame):
@@ -310,6 +316,7 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     joints = np.zeros((n, n_j, 4), np.float32)
     prov = np.zeros((n, n_j), np.uint8)
     halves = tuple(chosen)
+    idx_of = {h: [i for i, k in enumerate(library.keyframes) if k.half == h] for h in chosen}
     for half, ch in chosen.items():
         ids = list(half_joints(library.skeleton, half))
         torso = np.isin([library.skeleton.joints[j] for j in ids], TORSO)
@@ -319,6 +326,11 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
                 at = ch == c
                 weight[at] = np.minimum(keyframe_pairs(results.own_costs, results.n_edges,
                                                        library, int(c))[at] / FIT_PAIRS, 1.0)
+            if appearance is not None:  # a region that looks like no key frame: no placing
+                looks = look_fit(np.asarray(appearance, np.float64)[:, idx_of[half]])
+                weight = 1.0 - (1.0 - weight) * looks
+            else:
+                looks = np.ones(n)
         for t in np.flatnonzero(ch >= 0):
             joints[t, ids] = results.joints[t, ch[t]][ids]
             # a joint the key frame could not transfer (no correspondence at all) is no
@@ -327,9 +339,9 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             if boxes is not None:
                 k = library.keyframes[ch[t]]
                 put = placed(k, boxes[t])[ids]
-                if weight[t] > 0 and _torso_off(joints[t, ids], put, seen, torso,
-                                                boxes[t][3] - boxes[t][1]):
-                    weight[t] = 0.0
+                if looks[t] >= 0.5 and _torso_off(joints[t, ids], put, seen, torso,
+                                                  boxes[t][3] - boxes[t][1]):
+                    weight[t] = min(weight[t], 1.0 - looks[t])
             if weight[t] < 1.0:
                 w = np.where(seen, weight[t], 0.0)[:, None]
                 joints[t, ids, :2] = w * joints[t, ids, :2] + (1 - w) * put[:, :2]
