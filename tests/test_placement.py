@@ -199,3 +199,21 @@ def test_detect_keeps_a_start_only_where_the_frame_looks_like_its_key_frame():
     assert near([d["frame"] for d in detect(a, lib, "k0")["detections"]], [60, 200])
     unmeasured = replace(a, appearance=None)  # no look: the matcher's minima all stand
     assert len(detect(unmeasured, lib, "k0")["detections"]) > 2
+
+
+def test_no_place_reaches_track_and_batch(monkeypatch, tmp_path):
+    """``--no-place`` is parsed for track and batch, and batch hands it to every video."""
+    from kfstudio import batch
+    from kfstudio.cli import build_parser
+
+    args = build_parser().parse_args(["track", "v.mp4", "--library", "l.kfl", "--no-place",
+                                      "--out", "t.kft"])
+    assert args.no_place
+    assert not build_parser().parse_args(["batch", "f", "--library", "l.kfl",
+                                          "--out", "o"]).no_place
+    seen = []
+    monkeypatch.setattr(batch, "track_one", lambda *a, **k: seen.append(a[-1]) or a[2])
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "a.mp4").write_bytes(b"x")
+    batch.run_batch(tmp_path / "in", "l.kfl", tmp_path / "out", None, place=False)
+    assert seen == [False]
