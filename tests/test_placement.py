@@ -127,7 +127,9 @@ def test_look_fit_and_the_fit_with_appearance():
     assert library_fit(own, edges, lib).verdict == "does not fit"
     fit = library_fit(own, edges, lib, look)
     np.testing.assert_allclose(fit.per_frame, [1, 1, 0, 0, 0.5])
-    assert fit.share == pytest.approx(0.4) and fit.verdict == "fits"
+    # by look alone: at most in part, and said so
+    assert fit.share == pytest.approx(0.4) and fit.verdict == "fits in part"
+    assert fit.agreeing == 0 and "by look only" in fit.message()
 
 
 @pytest.mark.slow
@@ -135,8 +137,8 @@ def test_look_fit_and_the_fit_with_appearance():
 def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
     """Golfer 3's 4 phase key frames on golfer 1 (a woman, smaller in the frame, bent over
     the ball: the detector's window sits on her legs and is grown to her): upper-body
-    PCK@0.2 0.97 measured (0.09 before the placement); the tennis sample's library on the
-    same swing (another action) does not fit."""
+    PCK@0.2 0.96 measured (0.09 before the placement), a fit (a third of the frames agree);
+    the tennis sample's library on the same swing (another action) does not fit."""
     import sys
     from pathlib import Path
 
@@ -155,6 +157,7 @@ def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
     t = track(a, lib, workers=2)
     truth = target.truth
     assert pck(t.joints, truth.joints, truth.boxes, 0.2, lib.skeleton.upper) > 0.85
+    # its key frames agree with a third of her frames (the grown region holds her edges)
     assert t.meta["fit"]["verdict"] == "fits"
     tennis = read_library(SAMPLE / "library.kfl")
     a = analyse(target.video, tennis, workers=2, cache_dir=str(tmp_path / "cache"))

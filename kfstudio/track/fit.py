@@ -46,12 +46,15 @@ class Fit:
         per_half: half -> (N,) agreeing pairs of its best key frame (0 where nothing matched).
         share: share of frames that fit.
         verdict: one of VERDICTS.
+        agreeing: share of frames that fit by agreeing pairs alone (``share`` counts the
+            look too); a video fits only by these, by look alone at most in part.
     """
 
     per_frame: np.ndarray
     per_half: dict
     share: float
     verdict: str
+    agreeing: float = 0.0
 
     @property
     def fits(self) -> bool:
@@ -63,6 +66,11 @@ class Fit:
         if self.verdict == "fits":
             return (f"the library fits this video ({pct} of frames agree with its key frames "
                     "or look like them)")
+        if self.verdict == "fits in part" and self.share >= FITS_SHARE:
+            return (f"the library fits this video by look only ({pct} of frames look like its "
+                    f"key frames, {100 * self.agreeing:.0f}% agree with them): the skeleton is "
+                    "the nearest key frame placed on the person; check it, or mark a key "
+                    "frame on this video")
         if self.verdict == "fits in part":
             return (f"the library fits this video in part ({pct} of frames): check the track "
                     "where the timeline's fit is low, or mark a key frame there")
@@ -135,8 +143,12 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
         raise ValueError("the library has no key frames")
     best = np.max(np.stack(list(per_half.values())), axis=0)
     per_frame = np.minimum(best / FIT_PAIRS, 1.0)
+    agreeing = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
     if appearance is not None:
         per_frame = np.maximum(per_frame, look_fit(appearance))
     share = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
-    verdict = VERDICTS[0 if share >= FITS_SHARE else 1 if share >= NO_FIT_SHARE else 2]
-    return Fit(per_frame, per_half, share, verdict)
+    # by look alone at most "in part": on the two golf swings without reference joints
+    # (swing6, the unlabelled one) other golfers' libraries fit by look (48 %, 100 % of
+    # frames) while the placed skeleton sat above the golfer and on his hips (by eye)
+    verdict = VERDICTS[0 if agreeing >= FITS_SHARE else 1 if share >= NO_FIT_SHARE else 2]
+    return Fit(per_frame, per_half, share, verdict, agreeing)
