@@ -68,6 +68,9 @@ class Analysis:
     # (N, K) how unlike each key frame each frame's region looks (track.appearance); None:
     # not measured (the key frames are then chosen by the matcher's score alone)
     appearance: np.ndarray | None = None
+    # the matcher the results come from: only order structure's own cost counts agreeing
+    # pairs (track.fit), so the fit's gates and the placement apply to it alone
+    matcher: str = "order"
 
     def empty_frames(self) -> np.ndarray:
         """Frames whose region held no edge points in any tracked half (no distance)."""
@@ -251,7 +254,8 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     return Analysis(str(video_path), fps, size, regions.boxes, quads, results,
                     tuple(names[i] for i in recomputed), regions,
                     None if cache_dir is None else str(cache_dir),
-                    tuple(names[i] for i in again if i not in recomputed), look)
+                    tuple(names[i] for i in again if i not in recomputed), look,
+                    options.matcher)
 
 
 def _counted(video, stage: str, progress):
@@ -430,6 +434,7 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     the fit counts the look too (``track.fit``). Off: the matcher's choice and transfer
     alone, as before (docs/cross-person.md compares the two)."""
     check_level(level)
+    place = place and analysis.matcher == "order"  # agreeing pairs mean nothing elsewhere
     workers = memory_workers(workers, analysis.size)
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
@@ -661,8 +666,11 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
               for p, o in zip(pairs, offsets, strict=True)]
         d["fit"] = round(float(min(max(at, default=0.0) / FIT_PAIRS, 1.0)), 3)
         d["looks_like"] = _looks_like(analysis, library, col, d["frame"])
-    rejected = [d for d in found if d["fit"] < 1.0 or not d["looks_like"]]
-    found = [d for d in found if d["fit"] >= 1.0 and d["looks_like"]]
+    # the pairs gate only where the own cost counts agreeing pairs (order structure): the
+    # chamfer matcher's never does, and it lost every detection to it
+    agree = analysis.matcher != "order" or None
+    rejected = [d for d in found if not ((agree or d["fit"] >= 1.0) and d["looks_like"])]
+    found = [d for d in found if (agree or d["fit"] >= 1.0) and d["looks_like"]]
     curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
               for i, n in enumerate(names)}
     return {"keyframe": chosen, "score": score, "mirrored": chosen != name,
