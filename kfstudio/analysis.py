@@ -581,9 +581,10 @@ def _looks_like(analysis: Analysis, library: Library, col: int, frame: int) -> b
     A stroke's start detected where the frame looks like another phase is a minimum of a
     flat stretch: on the real golf swings with own key frames, golfer 1's address frames
     gave five "tops" besides the labelled one (their key frames agree with the frames
-    everywhere; the top key frame is 0.06-0.11 farther than the nearest there), golfer 3's
-    two (0.09 and 0.007). The margin keeps a start whose frame is between two close phases
-    (a render's forehand start 3 frames late: 0.015 nearer the contact key frame)."""
+    everywhere; the top key frame is 0.06-0.11 farther than the nearest there: all left
+    out), golfer 3's two (0.09: left out; 0.007: kept). The margin keeps a start whose frame
+    is between two close phases (a render's forehand start 3 frames late: 0.015 nearer the
+    contact key frame). A key frame without a crop (no look) is not gated."""
     look = analysis.appearance
     if look is None:
         return True
@@ -593,7 +594,8 @@ def _looks_like(analysis: Analysis, library: Library, col: int, frame: int) -> b
     if not np.isfinite(row).any():
         return True
     row = np.where(np.isfinite(row), row, np.inf)
-    return bool(row[idx.index(col)] <= row.min() + LOOK_MARGIN)
+    own = row[idx.index(col)]
+    return bool(not np.isfinite(own) or own <= row.min() + LOOK_MARGIN)
 
 
 def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
@@ -668,9 +670,13 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
         d["looks_like"] = _looks_like(analysis, library, col, d["frame"])
     # the pairs gate only where the own cost counts agreeing pairs (order structure): the
     # chamfer matcher's never does, and it lost every detection to it
-    agree = analysis.matcher != "order" or None
-    rejected = [d for d in found if not ((agree or d["fit"] >= 1.0) and d["looks_like"])]
-    found = [d for d in found if (agree or d["fit"] >= 1.0) and d["looks_like"]]
+    gate = analysis.matcher == "order"
+
+    def stands(d: dict) -> bool:
+        return (d["fit"] >= 1.0 or not gate) and d["looks_like"]
+
+    rejected = [d for d in found if not stands(d)]
+    found = [d for d in found if stands(d)]
     curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
               for i, n in enumerate(names)}
     return {"keyframe": chosen, "score": score, "mirrored": chosen != name,
