@@ -326,7 +326,7 @@ def _cmd_track(args) -> int:
         result = track(analysis, library, markov=args.markov, score=args.score,
                        level=args.localise, config=_config(args), fuse=not args.no_fuse,
                        workers=args.workers, progress=update,
-                       place=not getattr(args, "no_place", False))
+                       place=not args.no_place)
     finally:
         close()
     write_track(args.out, result)

@@ -171,11 +171,7 @@ def enforce_cap(root, cap: int, keep=()) -> tuple[int, int]:
         total -= size
         files += 1
         freed += size
-    for video in {p.parent for p, _, _ in entries}:
-        try:
-            video.rmdir()  # only when emptied
-        except OSError:
-            pass
+    _remove_emptied(entries)
     if files:
         with _LOCK:
             _EVICTED["files"] += files
@@ -202,12 +198,17 @@ def clear_cache(root) -> tuple[int, int]:
             freed += size
         except FileNotFoundError:
             pass
+    _remove_emptied(entries)
+    return files, freed
+
+
+def _remove_emptied(entries) -> None:
+    """The video folders of ``entries`` that are empty now, removed."""
     for video in {p.parent for p, _, _ in entries}:
         try:
-            video.rmdir()
+            video.rmdir()  # only when emptied
         except OSError:
             pass
-    return files, freed
 
 
 def digest(*parts) -> str:

@@ -264,14 +264,21 @@ def choose_keyframes(results: FrameResults, library: Library, markov: bool,
         ch = np.where(no_match | (local < 0), -1, np.asarray(idx)[np.maximum(local, 0)])
         if appearance is not None:
             look = np.asarray(appearance, np.float64)[:, idx]
-            pairs = np.stack([keyframe_pairs(results.own_costs, results.n_edges, library, i)
-                              for i in idx], axis=1)
-            weak = pairs[np.arange(len(ch)), np.maximum(local, 0)] < FIT_PAIRS
+            weak = _chosen_pairs(results, library, ch) < FIT_PAIRS
             weak &= (look_fit(look) >= 0.5) & ~no_match
             ch = np.where(weak, np.asarray(idx)[np.argmin(np.where(np.isfinite(look), look,
                                                                    np.inf), axis=1)], ch)
         chosen[half] = ch
     return chosen
+
+
+def _chosen_pairs(results: FrameResults, library: Library, chosen: np.ndarray) -> np.ndarray:
+    """(N,) agreeing pairs of each frame's chosen key frame (library index; 0 where -1)."""
+    out = np.zeros(len(chosen))
+    for c in np.unique(chosen[chosen >= 0]):
+        at = chosen == c
+        out[at] = keyframe_pairs(results.own_costs, results.n_edges, library, int(c))[at]
+    return out
 
 
 def _torso_off(moved: np.ndarray, put: np.ndarray, seen: np.ndarray, torso: np.ndarray,
@@ -322,10 +329,7 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
         torso = np.isin([library.skeleton.joints[j] for j in ids], TORSO)
         weight = np.ones(n)
         if boxes is not None:
-            for c in np.unique(ch[ch >= 0]):
-                at = ch == c
-                weight[at] = np.minimum(keyframe_pairs(results.own_costs, results.n_edges,
-                                                       library, int(c))[at] / FIT_PAIRS, 1.0)
+            weight = np.minimum(_chosen_pairs(results, library, ch) / FIT_PAIRS, 1.0)
             if appearance is not None:  # a region that looks like no key frame: no placing
                 looks = look_fit(np.asarray(appearance, np.float64)[:, idx_of[half]])
                 weight = 1.0 - (1.0 - weight) * looks

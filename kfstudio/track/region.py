@@ -259,10 +259,9 @@ def grow_windows(windows: np.ndarray, larger: np.ndarray) -> np.ndarray:
         ratio = (big[:, 3] - big[:, 1]) / max(h, 1e-9)
         ok = ((iw * ih >= GROW_INSIDE * (w[2] - w[0]) * h) & (ratio > GROW_HEIGHT[0])
               & (ratio < GROW_HEIGHT[1]))
-        for j in order:
-            if ok[j]:
-                out[i] = big[j]
-                break
+        holding = order[ok[order]]  # tallest first
+        if len(holding):
+            out[i] = big[holding[0]]
     return out
 
 
