@@ -300,3 +300,61 @@ def _short_clip(tmp_path, n: int):
     with open_video(VIDEO) as v:
         write_video(short, (v[i] for i in range(n)), v.fps, v.size)
     return short
+
+
+def test_a_new_key_frames_copied_joints_stay_unconfirmed_until_placed_or_confirmed(tmp_path):
+    """Joints a new key frame copies from the track show as unconfirmed (rings) until the
+    user places, drags, hides or confirms them; what the user corrected is confirmed."""
+    pytest.importorskip("viser")
+    from kfstudio.io.track import write_track
+    from kfstudio.model import PROVENANCE, Skeleton, Track
+    from kfstudio.studio import overlays, panels
+    from kfstudio.studio.serve import start
+
+    short = _short_clip(tmp_path, 20)
+    joints = np.zeros((20, 14, 4), np.float32)
+    joints[:, :, 0], joints[:, :, 1] = np.arange(14) * 10 + 30, 60
+    joints[:, :, 2:] = 1
+    joints[:, 13, 2] = 0  # one joint not seen: nothing to confirm there
+    t = Track(Skeleton.person(), 25.0, str(short), (), (), np.zeros((20, 0), np.int32),
+              np.zeros((20, 0), np.float32), joints,
+              np.full((20, 14), PROVENANCE.index("imported"), np.uint8))
+    write_track(tmp_path / "t.kft", t)
+    server, st = start([str(short)], project=tmp_path / "p", port=0,
+                       track=str(tmp_path / "t.kft"))
+    try:
+        st.go(7)
+        st.session.edit("correct_joint", frame=7, joint=2, x=44.0, y=55.0)
+        st.make_keyframe("", "upper")
+        spec = st.session.spec("upper_7")
+        assert spec["unconfirmed"] == [j for j in range(13) if j != 2]
+        _, prov = st.frame_joints(7)
+        assert prov[2] == "keyframe" and prov[0] == "unconfirmed"
+        assert overlays.joint_style(prov[0]) == (overlays.PROVENANCE_COLOURS["keyframe"], True)
+        ring = overlays.disk_image((60, 235, 60), hollow=True)
+        assert ring[16, 16, 3] == 0 and overlays.disk_image((60, 235, 60))[16, 16, 3] == 255
+        assert "12 joints copied from the track" in st._readout(7, prov)
+        st.gui.joint.value = "head"
+        st.click_pixel((70.0, 80.0))  # placing a joint confirms it
+        assert 0 not in st.session.spec("upper_7")["unconfirmed"]
+        st.gui.joint.value = "neck"
+        panels._toggle(st, st.gui)  # so does hiding it
+        assert 1 not in st.session.spec("upper_7")["unconfirmed"]
+        st.session.edit("remove_joint", name="head")  # indices follow a removed joint
+        assert st.session.spec("upper_7")["unconfirmed"] == list(range(2, 12))
+        panels._confirm(st)
+        assert "unconfirmed" not in st.session.spec("upper_7")
+        with pytest.raises(ValueError, match="confirmed already"):
+            panels._confirm(st)
+        st.go(3)
+        with pytest.raises(ValueError, match="not a key frame"):
+            panels._confirm(st)
+        st.session.undo()  # the confirmation, undone: the rings are back, and saved so
+        st.session.snapshot()
+        saved = json.loads((st.session.project / "project.json").read_text())
+        kept = next(k for k in saved["state"]["keyframes"]
+                    if k["name"] == "upper_7")["unconfirmed"]
+        assert kept == list(range(2, 12))
+    finally:
+        st.close()
+        server.stop()

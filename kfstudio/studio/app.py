@@ -303,7 +303,9 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
         sk = self.session.skeleton
         spec = self.session.keyframe_at(t)
         if spec is not None:
-            return as_array(spec["joints"]), ["keyframe"] * len(sk.joints)
+            copied = set(spec.get("unconfirmed", []))
+            return as_array(spec["joints"]), ["unconfirmed" if j in copied else "keyframe"
+                                              for j in range(len(sk.joints))]
         joints = np.zeros((len(sk.joints), 3))
         prov = ["none"] * len(sk.joints)
         if self.result is not None:

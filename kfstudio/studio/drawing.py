@@ -67,10 +67,10 @@ class Drawing:
                     node.visible = bool(seen)
                     if seen:
                         node.position = tuple(v.to_world(joints[j, :2], Z_JOINT))
-                        colour = overlays.joint_colour(prov[j], conf[j])
-                        if colour != self._joint_colours[j]:
-                            node.image = overlays.disk_image(colour)
-                            self._joint_colours[j] = colour
+                        style = overlays.joint_style(prov[j], conf[j])
+                        if style != self._joint_colours[j]:
+                            node.image = overlays.disk_image(*style[:1], hollow=style[1])
+                            self._joint_colours[j] = style
                 self.n_skeleton.points = skeleton_segments(v, joints, sk.edges)
                 box = self._box(t, spec)
                 self.n_roi.points = box_segments(v, box) if box is not None else np.zeros(
@@ -170,6 +170,10 @@ class Drawing:
         spec = self.session.keyframe_at(t)
         if spec:
             lines.append(f"key frame **{spec['name']}** ({spec['half']})")
+            copied = spec.get("unconfirmed", [])
+            if copied:
+                lines.append(f"{len(copied)} joints copied from the track, not confirmed "
+                             "(rings): place or drag them, or press Confirm joints")
         if self.result is not None:
             for h, half in enumerate(self.result.halves):
                 k = int(self.result.chosen[t, h])

@@ -183,14 +183,15 @@ class Editing:
         return "set_joint", {"name": name, "joint": j, "x": x, "y": y}
 
     def make_keyframe(self, name: str, half: str) -> None:
-        joints, _ = self.frame_joints(self.frame)
+        joints, prov = self.frame_joints(self.frame)
         # a neutral name unless a new one is typed: the field shows the key frame last
         # visited, and taking its name ("forehand_backswing_2") would make the new key frame
         # join that stroke without the user saying so
         taken = {k["name"] for k in self.session.keyframe_specs()}
         name = name.strip() if name and name.strip() not in taken else ""
         self.session.edit("add_keyframe", frame=self.frame, name=name or f"{half}_{self.frame}",
-                          half=half, joints=joints.tolist())
+                          half=half, joints=joints.tolist(),
+                          unconfirmed=copied_joints(joints, prov))
         self.refresh_keyframe_list()
 
     def promote(self) -> None:
@@ -199,7 +200,7 @@ class Editing:
         user = [j for j, p in enumerate(prov) if p == "user"]
         half = "lower" if user and all(j in sk.lower for j in user) else "upper"
         self.session.edit("promote", frame=self.frame, name=f"promoted_{self.frame}", half=half,
-                          joints=joints.tolist())
+                          joints=joints.tolist(), unconfirmed=copied_joints(joints, prov))
         self.refresh_keyframe_list()
         self.run_matcher()
 
@@ -207,3 +208,8 @@ class Editing:
         self.gui.keyframes.options = ["(none)"] + [k["name"] for k in
                                                    self.session.keyframe_specs()]
 
+
+def copied_joints(joints, prov) -> list[int]:
+    """The visible joints a new key frame copies from the track (not placed or corrected by
+    the user): shown as unconfirmed until the user places, moves or confirms them."""
+    return [j for j, p in enumerate(prov) if joints[j][2] > 0 and p not in ("user", "keyframe")]

@@ -17,7 +17,10 @@ from ..track.transfer import joint_support, pair_of_point
 REGION_COLOURS = {"keyframe": (40, 220, 40), "user": (60, 140, 255), "detected": (255, 160, 0),
                   "tracked": (255, 255, 0), "template": (160, 160, 160), "none": (160, 160, 160)}
 PROVENANCE_COLOURS = {"keyframe": (60, 235, 60), "user": (40, 190, 255),
-                      "imported": (190, 120, 255), "none": (140, 140, 140)}
+                      "imported": (190, 120, 255), "none": (140, 140, 140),
+                      # a key frame's joint copied from the track, not yet placed, moved or
+                      # confirmed: drawn as a green ring (``joint_style``)
+                      "unconfirmed": (60, 235, 60)}
 MATCHED_GOOD = (255, 225, 0)  # confidence 1
 MATCHED_DOUBT = (255, 40, 40)  # confidence 0
 SILHOUETTE = (255, 0, 230)
@@ -44,14 +47,23 @@ def joint_colour(prov: str, confidence: float = 1.0) -> tuple[int, int, int]:
     return PROVENANCE_COLOURS.get(prov, PROVENANCE_COLOURS["none"])
 
 
-def disk_image(colour, size: int = DISK_PX) -> np.ndarray:
+def joint_style(prov: str, confidence: float = 1.0) -> tuple[tuple[int, int, int], bool]:
+    """(colour, hollow) of a joint's marker: a key frame's unconfirmed joint is a ring."""
+    return joint_colour(prov, confidence), prov == "unconfirmed"
+
+
+def disk_image(colour, size: int = DISK_PX, hollow: bool = False) -> np.ndarray:
     """(size, size, 4) uint8 RGBA: a filled disk in ``colour`` with a dark rim, transparent
-    outside (a flat, unlit marker that reads on light and dark backgrounds)."""
+    outside (a flat, unlit marker that reads on light and dark backgrounds); ``hollow``: a
+    ring, transparent inside (a key frame's joint not yet confirmed)."""
     yy, xx = np.mgrid[:size, :size]
     r = np.hypot(xx - (size - 1) / 2, yy - (size - 1) / 2) / (size / 2)
     out = np.zeros((size, size, 4), np.uint8)
     out[r <= 1.0] = (20, 20, 20, 255)
     out[r <= 0.72, :3] = colour
+    if hollow:
+        out[r <= 0.38] = 0
+        out[(r > 0.38) & (r <= 0.46)] = (20, 20, 20, 255)
     return out
 
 
@@ -104,6 +116,10 @@ def _swatch(colour, shape: str = "dot") -> str:
     if shape == "line":
         return (f'<span style="display:inline-block;width:16px;height:3px;background:'
                 f'rgb({r},{g},{b});vertical-align:middle;margin-right:4px"></span>')
+    if shape == "ring":
+        return (f'<span style="display:inline-block;width:6px;height:6px;border-radius:50%;'
+                f'border:3px solid rgb({r},{g},{b});outline:1px solid #222;'
+                f'vertical-align:middle;margin-right:4px"></span>')
     return (f'<span style="display:inline-block;width:10px;height:10px;border-radius:50%;'
             f'background:rgb({r},{g},{b});border:1px solid #222;vertical-align:middle;'
             f'margin-right:4px"></span>')
@@ -113,6 +129,8 @@ def legend_html(region_colours: dict = REGION_COLOURS) -> str:
     """The overlays' legend for the panel (HTML)."""
     items = [
         (_swatch(PROVENANCE_COLOURS["keyframe"]), "key frame"),
+        (_swatch(PROVENANCE_COLOURS["unconfirmed"], "ring"),
+         "key frame, copied from the track: not confirmed yet"),
         (_swatch(MATCHED_GOOD), "matched, confident"),
         (_swatch(MATCHED_DOUBT), "matched, doubtful"),
         (_swatch(PROVENANCE_COLOURS["user"]), "corrected by you"),

@@ -115,6 +115,8 @@ def build_gui(studio) -> SimpleNamespace:
         g.joint = gui.add_dropdown("Joint", list(studio.skeleton.joints))
         toggle = gui.add_button("Toggle joint visibility")
         toggle.on_click(guard(studio, lambda _: _toggle(studio, g)))
+        confirm = gui.add_button("Confirm joints")
+        confirm.on_click(guard(studio, lambda _: _confirm(studio)))
         close = gui.add_button("Close silhouette")
         close.on_click(guard(studio, lambda _: _close(studio)))
         promote = gui.add_button("Promote frame to key frame")
@@ -267,6 +269,13 @@ def _rename(studio, g) -> None:
         studio.session.edit("rename_keyframe", name=spec["name"], new_name=g.name.value)
     studio.session.edit("set_half", name=g.name.value, half=g.half.value)
     studio.refresh_keyframe_list()
+
+
+def _confirm(studio) -> None:
+    spec = _keyframe_here(studio, "confirm")
+    if not spec.get("unconfirmed"):
+        raise ValueError(f"every joint of {spec['name']!r} is confirmed already")
+    studio.session.edit("confirm_joints", name=spec["name"])
 
 
 def _delete(studio) -> None:

@@ -535,6 +535,10 @@ def check_state(st, skeleton: Skeleton, frames=None) -> None:
             safe.text(imp.get("name"), err, at, "imported name")
         if "source" in k:
             safe.text(k["source"], err, at, "source", empty=True)
+        marked = k.get("unconfirmed", [])
+        if not isinstance(marked, list) or any(
+                isinstance(j, bool) or not isinstance(j, int) or not 0 <= j < n for j in marked):
+            raise err(f"{at}: unconfirmed must list joint indices 0..{n - 1}")
     corrections = st["corrections"]
     if frames is not None:
         corrections = {str(f): corrections[str(f)] for f in frames
@@ -576,12 +580,33 @@ def _unique(state: dict, name: str) -> str:
 
 
 def op_add_keyframe(s: Session, st: dict, frame: int, name: str, half: str = "upper",
-                    joints=None) -> None:
+                    joints=None, unconfirmed=()) -> None:
+    """A key frame of this video; ``unconfirmed``: indices of joints copied from the track,
+    shown as unconfirmed until placed, moved or confirmed (``op_confirm_joints``)."""
     if half not in HALVES:
         raise ValueError(f"half must be one of {HALVES}, got {half!r}")
-    st["keyframes"].append({"name": _unique(st, name), "half": half, "frame": int(frame),
-                            "joints": joints or _joints(s.skeleton_in(st)), "box": None,
-                            "silhouette": [], "closed": False, "erase": [], "imported": None})
+    joints = joints or _joints(s.skeleton_in(st))
+    n = len(s.skeleton_in(st).joints)
+    spec = {"name": _unique(st, name), "half": half, "frame": int(frame), "joints": joints,
+            "box": None, "silhouette": [], "closed": False, "erase": [], "imported": None}
+    marked = sorted({int(j) for j in unconfirmed if 0 <= int(j) < n})
+    if marked:
+        spec["unconfirmed"] = marked
+    st["keyframes"].append(spec)
+
+
+def _confirmed(k: dict, j: int) -> None:
+    """Joint j of key frame k was placed, moved or confirmed by the user."""
+    left = [i for i in k.get("unconfirmed", []) if i != j]
+    if left:
+        k["unconfirmed"] = left
+    else:
+        k.pop("unconfirmed", None)
+
+
+def op_confirm_joints(s: Session, st: dict, name: str) -> None:
+    """Every joint of a key frame taken as it is (the copied ones included)."""
+    _find(st, name).pop("unconfirmed", None)
 
 
 def op_remove_keyframe(s: Session, st: dict, name: str) -> None:
@@ -628,9 +653,13 @@ def _spec_of(s: Session, st: dict) -> dict:
 def _remap(st: dict, keep: list[int], added: int = 0) -> None:
     """Key frames' joints and corrections after the skeleton's joints became ``keep`` (old
     indices, in order) plus ``added`` new ones at the end."""
+    new_of = {old: new for new, old in enumerate(keep)}
     for k in st["keyframes"]:
         k["joints"] = [k["joints"][i] for i in keep] + [[0.0, 0.0, 0.0]] * added
-    new_of = {old: new for new, old in enumerate(keep)}
+        if "unconfirmed" in k:
+            k["unconfirmed"] = [new_of[j] for j in k["unconfirmed"] if j in new_of]
+            if not k["unconfirmed"]:
+                del k["unconfirmed"]
     for f, c in list(st["corrections"].items()):
         moved = {str(new_of[int(j)]): v for j, v in c.items() if int(j) in new_of}
         if moved:
@@ -725,12 +754,15 @@ def skeleton_spec_checked(spec: dict) -> dict:
 
 def op_set_joint(s: Session, st: dict, name: str, joint: int, x: float, y: float,
                  visible: float = 1.0) -> None:
-    _find(st, name)["joints"][_joint_index(s, st, joint)] = [float(x), float(y), float(visible)]
+    k, j = _find(st, name), _joint_index(s, st, joint)
+    k["joints"][j] = [float(x), float(y), float(visible)]
+    _confirmed(k, j)
 
 
 def op_toggle_visible(s: Session, st: dict, name: str, joint: int) -> None:
-    j = _find(st, name)["joints"][_joint_index(s, st, joint)]
-    j[2] = 0.0 if j[2] > 0 else 1.0
+    k, j = _find(st, name), _joint_index(s, st, joint)
+    k["joints"][j][2] = 0.0 if k["joints"][j][2] > 0 else 1.0
+    _confirmed(k, j)
 
 
 def op_set_box(s: Session, st: dict, name: str, box) -> None:
@@ -800,8 +832,10 @@ def op_import_keyframes(s: Session, st: dict, file: str, names: list[str]) -> No
                                 "imported": {"file": file, "name": n}})
 
 
-def op_promote(s: Session, st: dict, frame: int, name: str, half: str, joints) -> None:
-    op_add_keyframe(s, st, frame, name, half, [list(map(float, j)) for j in joints])
+def op_promote(s: Session, st: dict, frame: int, name: str, half: str, joints,
+               unconfirmed=()) -> None:
+    op_add_keyframe(s, st, frame, name, half, [list(map(float, j)) for j in joints],
+                    unconfirmed)
     st["corrections"].pop(str(int(frame)), None)
 
 
