@@ -30,8 +30,10 @@ from .track.pipeline import (
 )
 from .track.pool import memory_workers
 from .track.recognise import (
+    PROMINENCE,
     SEARCH_SLACK,
     SLACK,
+    STROKE_PROMINENCE,
     Z_MAX_SEARCH,
     detect_strokes,
     find_minima,
@@ -651,8 +653,9 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
                                         strict=True)]
         fit = _evidence(curve)
         if best is None or fit < best[0]:
-            best = (fit, cand, col, found)
-    _, chosen, col, found = best
+            rule = prominence or (PROMINENCE if single or len(idx) < 2 else STROKE_PROMINENCE)
+            best = (fit, cand, col, found, curve, rule)
+    _, chosen, col, found, curve, rule = best
     for d in found:
         d.update({"keyframe": chosen, "distance": float(analysis.results.distances[d["frame"],
                                                                                   col])})
@@ -679,9 +682,17 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
     found = [d for d in found if stands(d)]
     curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
               for i, n in enumerate(names)}
+    # the curve the rule read and how deep a minimum of it must be to count (the studio's
+    # timeline draws both)
+    # (over its median, as the timeline plots curves: 1 is as close as usual)
+    c = finite_curve(curve)
+    med = float(np.median(c)) if len(c) else 0.0
+    c = c / med if med > 0 else c
+    depth = rule * float(np.percentile(c, 90) - np.percentile(c, 10)) if len(c) else 0.0
     return {"keyframe": chosen, "score": score, "mirrored": chosen != name,
             "span": int(max(offsets, default=0)), "detections": found,
-            "rejected": rejected, "curves": curves}
+            "rejected": rejected, "curves": curves,
+            "stroke_score": [round(float(v), 4) for v in c], "depth": round(depth, 4)}
 
 
 def merge_events(per_library: dict[str, dict]) -> list[dict]:

@@ -358,3 +358,23 @@ def test_a_new_key_frames_copied_joints_stay_unconfirmed_until_placed_or_confirm
     finally:
         st.close()
         server.stop()
+
+
+def test_the_timeline_zooms_about_the_current_frame_and_follows_it(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.studio.serve import start
+
+    short = _short_clip(tmp_path, 60)
+    server, st = start([str(short)], project=tmp_path / "p", port=0, workers=1)
+    try:
+        st.go(30)
+        st.zoom_timeline(0.5)
+        assert st.window == (15, 45) and st.view.timeline.start == 15
+        st.go(59)  # out of view: the window pans, its width kept
+        assert st.window == (30, 60) and st.view.timeline.visible(59)
+        assert len(st.view.marker(59)) == 1 and len(st.view.marker(5)) == 0
+        st.zoom_timeline(None)
+        assert st.window is None and st.view.timeline.shown == 60
+    finally:
+        st.close()
+        server.stop()

@@ -142,3 +142,80 @@ def test_correspondence_arrows_have_heads_at_the_frame_point():
         assert h[1][0] < 10.0 and np.hypot(*(h[1] - h[0])) == pytest.approx(3.0)
     assert out[2][1][1] == pytest.approx(-out[4][1][1])
     np.testing.assert_allclose(out[3], [[5, 5], [5, 5]])  # no length, no head
+
+
+def test_timeline_names_fit_and_detection_labels_never_overlap():
+    long = "forehand_backswing_second_phase"
+    data = _data()
+    data.names[1] = long
+    data.detections = [(120, "forehand_start", 1.0), (126, "forehand_start", 1.0),
+                       (280, "forehand_start_of_a_long_name", 1.0)]
+    img, lay = timeline.render(data)
+    assert lay.x0 >= timeline._width(long) + 26  # the whole name has room
+    top = lay.lane_top(3)  # the detections' lane
+    lane = img[top : top + timeline.LANE_H]
+    pink = np.all(lane == (255, 170, 170), axis=2).any(axis=0)  # label text columns
+    x120, x126 = _column(lay, 120), _column(lay, 126)
+    # the first label stays left of the second detection; the last ends before the scale
+    assert not pink[x120 + 2 : x126].any() or pink[x120 + 2 : x126].nonzero()[0].max() < \
+        x126 - x120 - 2
+    assert not pink[lay.x1:].any()
+
+
+def test_timeline_zooms_about_a_frame_pans_to_follow_and_maps_clicks_back():
+    n = 300
+    w = timeline.zoomed(None, n, 150, 0.5)
+    assert w == (75, 225)
+    w2 = timeline.zoomed(w, n, 200, 0.5)
+    assert w2[1] - w2[0] == 75 and w2[0] <= 200 < w2[1]
+    assert timeline.zoomed((0, 30), n, 5, 0.1) == (2, 22)  # at least 20, frame 5 kept in place
+    assert timeline.zoomed(w, n, 150, 4.0) is None  # the whole video again
+    assert timeline.following(w, n, 100) == w
+    assert timeline.following(w, n, 290) == (150, 300)
+    data = _data(n)
+    data.window = w
+    img, lay = timeline.render(data)
+    assert (lay.start, lay.shown) == (75, 150)
+    for t in (75, 100, 224):
+        assert lay.frame_at(float(lay.frame_x(t))) == t
+    assert not lay.visible(10) and lay.visible(75)
+    # key frame 10 and the correction at 50 are outside the window: no tick for them (and
+    # none drawn over the labels); key frame 200 has its tick
+    marks = img[lay.lane_top(4) : lay.lane_top(4) + timeline.LANE_H]
+    assert not np.all(marks == timeline.MARK_CORRECTION, axis=2).any()
+    ticks = np.all(marks == timeline.MARK_KEYFRAME, axis=2).any(axis=0)
+    assert ticks[_column(lay, 200)] and not ticks[lay.x0 - 40 : lay.x0].any()
+    view = View(640, 360, n)
+    view.set_timeline(lay)
+    assert len(view.marker(10)) == 0  # outside the window: no marker
+    seg = view.marker(100)
+    axis = view.strip_top + lay.axis_y / lay.height * view.strip_height
+    assert seg[0, 1, 1] == pytest.approx(axis)  # stops at the axis, above its numbers
+    assert seg[0, 1, 1] < view.strip_top + view.strip_height
+
+
+def test_timeline_plots_the_curves_the_stroke_score_and_the_depth_to_count():
+    n = 200
+    data = _data(n, 2)
+    score = np.ones(n)
+    score[120] = 0.4
+    data.stroke_score, data.depth, data.plotted = score, 0.3, [0]
+    img, lay = timeline.render(data)
+    assert lay.plot_h == timeline.PLOT_H and lay.axis_y == lay.plot_top + lay.plot_h
+    plot = img[lay.plot_top : lay.axis_y]
+    white = np.all(plot == timeline.STROKE, axis=2)
+    # the score's line at 1.0 across the plot, dipping at frame 120 to its detection's dot
+    y1 = int(round(float(timeline.plot_y(lay, 1.0)))) - lay.plot_top
+    assert white[y1, _column(lay, 40)] and white[y1, _column(lay, 180)]
+    x = _column(lay, 120)
+    y = int(round(float(timeline.plot_y(lay, 0.4)))) - lay.plot_top
+    assert np.all(plot[y, x] == timeline.MARK_DETECTION)
+    # the depth bar from 1.0 down by 0.3 at the plot's left
+    y0 = int(round(float(timeline.plot_y(lay, 0.7)))) - lay.plot_top
+    assert white[y0 + 1 : y1, lay.x0 + 4].all()
+    # only key frame 0's curve is drawn (its colour), not key frame 1's
+    assert np.all(plot == timeline.key_colour(0), axis=2).any()
+    assert not np.all(plot == timeline.key_colour(1), axis=2).any()
+    # without distances there is no plot
+    empty = timeline.TimelineData(n, np.full((n, 2), np.nan), ["a", "b"])
+    assert timeline.render(empty)[1].plot_h == 0

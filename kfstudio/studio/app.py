@@ -108,6 +108,8 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
                 self.result = self.imported
             self.detections: list[int] = []
             self.detection_info: dict[int, dict] = {}
+            self.stroke: dict = {}  # detect's output: the stroke's score curve and depth
+            self.window: tuple[int, int] | None = None  # the timeline's frames (None: all)
             self.curves = np.full((len(self.reader), 0), np.nan)
             self.curve_names: list[str] = []
             self._edges_cache: dict = {}

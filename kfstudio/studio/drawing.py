@@ -224,14 +224,36 @@ class Drawing:
             keyframe_frames=sorted({k["frame"] for k in specs if k["frame"] >= 0
                                     and self.session.keyframe_at(k["frame"]) is not None}),
             corrections=sorted(self.session.corrections()), detections=dets,
-            confidence=conf)
+            confidence=conf, window=self.window, **self._stroke_curves(names))
+
+    def _stroke_curves(self, names: list[str]) -> dict:
+        """The plot's stroke: detection's score and depth, and its key frames' curves."""
+        st = self.stroke or {}
+        score = st.get("stroke_score")
+        if score is None or len(score) != len(self.reader):
+            return {}
+        stroke = st.get("keyframe", "").removesuffix("_mirrored")
+        source = next((k.get("source") for k in self.session.keyframe_specs()
+                       if k["name"] == stroke), None)
+        same = [i for i, n in enumerate(names) for k in self.session.keyframe_specs()
+                if k["name"] == n and k.get("source") == source]
+        return {"stroke_score": np.asarray(score, float), "depth": st.get("depth"),
+                "plotted": same or None}
+
+    def zoom_timeline(self, factor: float | None) -> None:
+        """Zoom the timeline about the current frame (``factor`` < 1: in), or show every
+        frame (None)."""
+        self.window = (None if factor is None else
+                       timeline.zoomed(self.window, len(self.reader), self.frame, factor))
+        self.redraw_timeline(force=True)
 
     def redraw_timeline(self, force: bool = False) -> None:
         """Render the timeline again when what it shows changed (``force``: always)."""
         with self.lock:
             data = self.timeline_data()
             key = (data.names, data.keyframe_frames, data.corrections, len(data.detections),
-                   int(np.isfinite(data.curves).sum()), data.confidence is not None)
+                   int(np.isfinite(data.curves).sum()), data.confidence is not None,
+                   data.window, data.stroke_score is not None)
             if not force and key == self._timeline_key:
                 return
             self._timeline_key = key

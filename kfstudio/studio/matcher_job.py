@@ -103,13 +103,15 @@ class MatcherJob:
             result = track(analysis, library, level=self.level, workers=self.workers,
                            progress=progress)
             try:
-                det = detect(analysis, library)["detections"]
+                found = detect(analysis, library)
             except ValueError:
-                det = []
+                found = {"detections": []}
+            det = found["detections"]
             detections = [d["frame"] for d in det]
             with self.lock:
                 self.analysis, self.result, self.detections = analysis, result, detections
                 self.detection_info = {d["frame"]: d for d in det}
+                self.stroke = found
                 self.curves = np.where(np.isfinite(analysis.results.distances),
                                        analysis.results.distances, np.nan)
             self.redraw_timeline(force=True)

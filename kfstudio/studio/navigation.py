@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..track.suggest import suggest_frame
+from .timeline import following
 
 
 class Navigation:
@@ -14,6 +15,10 @@ class Navigation:
     def go(self, t: int) -> None:
         t = int(np.clip(t, 0, len(self.reader) - 1))
         self.frame = t
+        window = following(self.window, len(self.reader), t)
+        if window != self.window:  # the zoomed timeline pans to keep the frame in view
+            self.window = window
+            self.redraw_timeline(force=True)
         if self.gui.frame.value != t:
             self.gui.frame.value = t  # its on_update redraws
         else:

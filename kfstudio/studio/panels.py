@@ -23,16 +23,21 @@ Wheel zooms, right-drag pans; the arrow at the panel's top folds it away.
 unusually close to that key frame (robust z of its distances on this video, -3 .. +3: the
 same scale for every key frame and video), grey where not computed yet; then the
 detections (red, with the key frame found), the key frames (green) and your corrections
-(blue), and the track's mean joint confidence (red 0 .. green 1). The white line is the
-current frame.
+(blue), and the track's mean joint confidence (red 0 .. green 1). Under the lanes the
+curves as lines: each key frame of the detected stroke, its distance over its median (1:
+as close as usual), and in white the stroke's score that detection reads, red dots at its
+detections; the white bar at the left is how deep a minimum must be to count. The white
+line is the current frame. Arrow up / down zoom the timeline in / out about it, 0 shows the
+whole video; a zoomed timeline follows the current frame.
 
 **Keys** — J / L: previous / next frame; page up / page down: 10 frames; K: play / pause;
 B / N: previous / next key frame; F / G: previous / next detection; V: worst frame by
 distance; C: worst frame by confidence; X: the next frame to check (where a correction is
-expected to help most: uncertain, jumpy, far from what you fixed); ctrl+Z / ctrl+shift+Z:
-undo / redo.
+expected to help most: uncertain, jumpy, far from what you fixed); arrow up / down: zoom
+the timeline in / out, 0: the whole video; ctrl+Z / ctrl+shift+Z: undo / redo.
 
-Joint colours: green key frame, yellow matched (through orange to red as its confidence
+Joint colours: green key frame (a green ring: copied from the track, not confirmed yet),
+yellow matched (through orange to red as its confidence
 falls), blue corrected by you, violet imported from another tool
 (`kfstudio studio VIDEO --track T.kft`), grey none. The legend is in the Sequence tab.
 """
@@ -222,6 +227,9 @@ def _hotkeys(studio, gui, g) -> None:
             ("Worst frame by distance", "V", None, lambda: studio.jump("worst-distance")),
             ("Worst frame by confidence", "C", None, lambda: studio.jump("worst-confidence")),
             ("Next frame to check", "X", None, lambda: studio.jump("suggest")),
+            ("Zoom the timeline in", "arrowup", None, lambda: studio.zoom_timeline(0.5)),
+            ("Zoom the timeline out", "arrowdown", None, lambda: studio.zoom_timeline(2.0)),
+            ("The whole video in the timeline", "0", None, lambda: studio.zoom_timeline(None)),
             ("Undo", "Z", "cmd/ctrl", lambda: _undo(studio)),
             ("Redo", "Z", "cmd/ctrl+shift", lambda: _undo(studio, redo=True))]
     for label, key, mod, fn in keys:

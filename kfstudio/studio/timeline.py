@@ -1,8 +1,12 @@
 """The timeline under the frame: one lane per key frame (the distance matrix, with names,
 a frame axis and a colour scale), detections, key-frame and correction marks, a confidence
-lane. Drawn into an image from plain data, so it is tested without a browser; the studio
-shows it in the scene under the frame (a click on it jumps to its frame) and draws the
-current-frame marker over it.
+lane, and the distance curves as lines (each key frame's distance over its median, and the
+stroke's score that detection reads, with the depth a minimum needs to count). Drawn into an
+image from plain data, so it is tested without a browser; the studio shows it in the scene
+under the frame (a click on it jumps to its frame) and draws the current-frame marker over
+it. It shows a window of the video's frames (``TimelineData.window``): the studio's = and -
+keys zoom it about the current frame, 0 shows every frame, and it pans to keep the current
+frame in view.
 
 Colour of a key frame's lane at frame t: the robust z of its distance curve,
 (d - median) / (1.4826 MAD) over the video (``recognise.robust_z``), clipped to +/- 3: bright
@@ -19,12 +23,17 @@ import numpy as np
 
 from ..track.recognise import robust_z
 
-WIDTH = 960  # px of the rendered timeline (the browser scales it to the frame's width)
-LABEL_W = 150  # name column
+WIDTH = 1440  # px of the rendered timeline (the browser scales it to the frame's width;
+# drawn wider than it is shown, the text stays sharp)
+LABEL_W = 150  # name column, at least; as wide as the longest name needs, up to LABEL_MAX
+LABEL_MAX = 360
 SCALE_W = 80  # colour scales at the right
 LANE_H = 16
 GAP = 3
 AXIS_H = 22
+PLOT_H = 90  # the distance curves as lines
+PLOT_TOP = 2.0  # the plot's y range: distance / median from 0 to this (clipped above)
+STROKE = (250, 250, 250)  # the stroke's score, as detection reads it
 Z_RANGE = 3.0
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 BACKGROUND = (24, 24, 28)
@@ -52,42 +61,99 @@ class TimelineData:
     corrections: list[int] = field(default_factory=list)
     detections: list[tuple[int, str, float | None]] = field(default_factory=list)
     confidence: np.ndarray | None = None
+    # the frames shown, [start, stop) (None: all)
+    window: tuple[int, int] | None = None
+    # the stroke's score curve as detection reads it (N,), and how far a minimum must stand
+    # out below its neighbouring ridges to count (the rule's depth), or None before a run
+    stroke_score: np.ndarray | None = None
+    depth: float | None = None
+    # key frames whose curves the plot draws (indices into names; None: every one)
+    plotted: list[int] | None = None
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Where things are in the rendered image (pixels)."""
+    """Where things are in the rendered image (pixels): the frames [start, stop) across the
+    plot, the lanes, then the curves' plot (``plot_h`` high), then the frame axis."""
 
     n_frames: int
     n_lanes: int
     width: int = WIDTH
+    start: int = 0
+    stop: int | None = None
+    label_w: int = LABEL_W
+    plot_h: int = 0
+
+    @property
+    def shown(self) -> int:
+        """How many frames the plot shows."""
+        return max((self.n_frames if self.stop is None else self.stop) - self.start, 1)
 
     @property
     def x0(self) -> int:
-        return LABEL_W
+        return self.label_w
 
     @property
     def x1(self) -> int:
         return self.width - SCALE_W
 
     @property
+    def plot_top(self) -> int:
+        return self.lane_top(self.n_lanes)
+
+    @property
+    def axis_y(self) -> int:
+        """The frame axis' line: the current-frame marker stops here, above its numbers."""
+        return self.plot_top + self.plot_h
+
+    @property
     def height(self) -> int:
-        return GAP + self.n_lanes * (LANE_H + GAP) + AXIS_H
+        return self.axis_y + AXIS_H
 
     def lane_top(self, i: int) -> int:
         return GAP + i * (LANE_H + GAP)
 
     def frame_x(self, t) -> np.ndarray:
-        """Centre pixel column of frame t."""
+        """Centre pixel column of frame t (outside [x0, x1) for a frame outside the window)."""
         span = self.x1 - self.x0
-        return self.x0 + (np.asarray(t, float) + 0.5) * span / max(self.n_frames, 1)
+        return self.x0 + (np.asarray(t, float) - self.start + 0.5) * span / self.shown
 
     def frame_at(self, u: float) -> int | None:
         """The frame under pixel column u, or None outside the plot."""
         if not self.x0 <= u < self.x1:
             return None
-        t = int((u - self.x0) * self.n_frames / (self.x1 - self.x0))
+        t = self.start + int((u - self.x0) * self.shown / (self.x1 - self.x0))
         return min(max(t, 0), self.n_frames - 1)
+
+    def visible(self, t: int) -> bool:
+        return self.start <= t < self.start + self.shown
+
+
+def zoomed(window: tuple[int, int] | None, n_frames: int, centre: int,
+           factor: float) -> tuple[int, int] | None:
+    """The window ``factor`` times as wide (0.5: zoom in), about frame ``centre``, inside
+    the video; None when it covers every frame. At least 20 frames stay in view."""
+    start, stop = window or (0, n_frames)
+    width = int(round(min(max((stop - start) * factor, min(20, n_frames)), n_frames)))
+    if width >= n_frames:
+        return None
+    left = int(round(centre - (centre - start) * width / max(stop - start, 1)))
+    left = min(max(left, 0), n_frames - width)
+    return (left, left + width)
+
+
+def following(window: tuple[int, int] | None, n_frames: int, t: int
+              ) -> tuple[int, int] | None:
+    """The window panned (its width kept) so that frame t is in view."""
+    if window is None:
+        return None
+    start, stop = window
+    width = stop - start
+    if start <= t < stop:
+        return window
+    left = t - width // 2
+    left = min(max(left, 0), n_frames - width)
+    return (left, left + width)
 
 
 def lanes_of(data: TimelineData) -> list[str]:
@@ -96,7 +162,17 @@ def lanes_of(data: TimelineData) -> list[str]:
 
 
 def layout_of(data: TimelineData) -> Layout:
-    return Layout(max(int(data.n_frames), 1), len(lanes_of(data)))
+    n = max(int(data.n_frames), 1)
+    start, stop = data.window or (0, n)
+    need = max((_width(name) for name in data.names), default=0) + 30
+    label = int(min(max(LABEL_W, need), LABEL_MAX))
+    has_plot = np.isfinite(np.asarray(data.curves, float)).sum() >= 3
+    return Layout(n, len(lanes_of(data)), start=int(start), stop=int(stop), label_w=label,
+                  plot_h=PLOT_H if has_plot else 0)
+
+
+def _width(s: str, scale: float = 0.42) -> int:
+    return cv2.getTextSize(s, FONT, scale, 1)[0][0]
 
 
 def key_colour(i: int) -> tuple[int, int, int]:
@@ -146,21 +222,22 @@ def _fit(s: str, width: int, scale: float = 0.42) -> str:
 def _strip(img, top: int, lay: Layout, colours: np.ndarray) -> None:
     """Fill a lane with one colour per frame (nearest frame per pixel column)."""
     cols = np.arange(lay.x0, lay.x1)
-    t = np.minimum(((cols - lay.x0 + 0.5) * lay.n_frames / (lay.x1 - lay.x0)).astype(int),
-                   lay.n_frames - 1)
+    t = np.minimum(lay.start + ((cols - lay.x0 + 0.5) * lay.shown
+                                / (lay.x1 - lay.x0)).astype(int), lay.n_frames - 1)
     img[top : top + LANE_H, lay.x0 : lay.x1] = colours[t][None]
 
 
-def _ticks(n_frames: int) -> np.ndarray:
-    """Round frame numbers for the axis, about 10 of them."""
-    raw = max(n_frames / 10, 1)
+def _ticks(lay: Layout) -> np.ndarray:
+    """Round frame numbers for the axis in the window, about 10 of them."""
+    raw = max(lay.shown / 10, 1)
     step = min(m * 10**e for e in range(8) for m in (1, 2, 5) if m * 10**e >= raw)
-    return np.arange(0, n_frames, step)
+    first = -(-lay.start // step) * step
+    return np.arange(first, lay.start + lay.shown, step)
 
 
 def _marks(img, top: int, lay: Layout, frames, colour, height: int = LANE_H) -> None:
     for f in frames:
-        if 0 <= f < lay.n_frames:
+        if 0 <= f < lay.n_frames and lay.visible(f):
             x = int(round(float(lay.frame_x(f))))
             cv2.line(img, (x, top), (x, top + height - 1), colour, 2)
 
@@ -175,7 +252,7 @@ def render(data: TimelineData) -> tuple[np.ndarray, Layout]:
     for k, name in enumerate(data.names):
         top = lay.lane_top(lane)
         cv2.rectangle(img, (4, top + 3), (14, top + LANE_H - 4), key_colour(k), -1)
-        _text(img, _fit(name, LABEL_W - 24), 20, top + LANE_H - 4)
+        _text(img, _fit(name, lay.x0 - 26), 20, top + LANE_H - 4)
         col = curves[:, k] if k < curves.shape[1] else np.full(lay.n_frames, np.nan)
         done = np.isfinite(col)
         z = np.full(lay.n_frames, np.nan)
@@ -187,14 +264,15 @@ def render(data: TimelineData) -> tuple[np.ndarray, Layout]:
     top = lay.lane_top(lane)
     _text(img, "detections", 20, top + LANE_H - 4, DIM)
     img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
-    last = -10**9
-    for f, label, _score in sorted(data.detections, key=lambda d: d[0]):
+    shown = sorted((d for d in data.detections if lay.visible(d[0])), key=lambda d: d[0])
+    xs = [int(round(float(lay.frame_x(f)))) for f, _, _ in shown]
+    for i, (f, label, _score) in enumerate(shown):
         _marks(img, top, lay, [f], MARK_DETECTION)
-        x = int(round(float(lay.frame_x(f))))
-        if x - last > 90 and x + 60 < lay.x1:
-            _text(img, _fit(str(label), 80, 0.36), x + 4, top + LANE_H - 4, (255, 170, 170),
-                  0.36)
-            last = x
+        # the label in the room up to the next detection (or the plot's end), cut to it
+        room = (xs[i + 1] if i + 1 < len(shown) else lay.x1) - xs[i] - 8
+        if room >= 24:
+            _text(img, _fit(str(label), room, 0.36), xs[i] + 4, top + LANE_H - 4,
+                  (255, 170, 170), 0.36)
     lane += 1
     # key frames (green) and corrected frames (blue)
     top = lay.lane_top(lane)
@@ -212,16 +290,80 @@ def render(data: TimelineData) -> tuple[np.ndarray, Layout]:
     else:
         img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
         _text(img, "no track yet", lay.x0 + 6, top + LANE_H - 4, DIM, 0.36)
+    if lay.plot_h:
+        _plot(img, lay, data, curves)
     # frame axis
-    y = lay.lane_top(lay.n_lanes)
+    y = lay.axis_y
     cv2.line(img, (lay.x0, y), (lay.x1 - 1, y), DIM, 1)
-    for f in _ticks(lay.n_frames):
+    for f in _ticks(lay):
         x = int(round(float(lay.frame_x(f))))
         cv2.line(img, (x, y), (x, y + 4), DIM, 1)
         _text(img, str(int(f)), x - 4 * len(str(int(f))) + 2, y + 16, DIM, 0.38)
-    _text(img, "frame", 20, y + 16, DIM, 0.38)
+    _text(img, "frame" if data.window is None else
+          f"frames {lay.start}-{lay.start + lay.shown - 1} of {lay.n_frames}", 20, y + 16,
+          DIM, 0.38)
     _scales(img, lay, len(data.names))
     return img, lay
+
+
+def plot_y(lay: Layout, value) -> np.ndarray:
+    """Pixel row of a value (distance / median) in the curves' plot."""
+    v = np.clip(np.asarray(value, float), 0, PLOT_TOP)
+    top, bottom = lay.plot_top + 4, lay.plot_top + lay.plot_h - 4
+    return bottom - v / PLOT_TOP * (bottom - top)
+
+
+def _plot(img, lay: Layout, data: TimelineData, curves: np.ndarray) -> None:
+    """The distance curves as lines: each plotted key frame's distance over its median (1:
+    as close as usual; a stroke's key frames dip together where it starts), the stroke's
+    score as detection reads it (white), its detections (red dots) and, at the left, a bar
+    as long as the depth a minimum of the score must have below its neighbouring ridges to
+    count (the rule has no fixed threshold)."""
+    top, h = lay.plot_top, lay.plot_h
+    img[top : top + h, lay.x0 : lay.x1] = (32, 32, 38)
+    for v in (0.5, 1.0, 1.5):
+        y = int(round(float(plot_y(lay, v))))
+        cv2.line(img, (lay.x0, y), (lay.x1 - 1, y), (60, 60, 70) if v != 1.0 else (90, 90, 100),
+                 1)
+        _text(img, f"{v:.1f}", lay.x0 - 26, y + 4, DIM, 0.34)
+    _text(img, "distance", 20, top + 14, DIM, 0.38)
+    _text(img, "/ median", 20, top + 28, DIM, 0.38)
+    frames = np.arange(lay.start, lay.start + lay.shown)
+    xs = lay.frame_x(frames)
+    picked = range(curves.shape[1]) if data.plotted is None else data.plotted
+    for k in picked:
+        if k >= curves.shape[1]:
+            continue
+        col = curves[:, k]
+        ok = np.isfinite(col)
+        if ok.sum() < 3:
+            continue
+        med = float(np.median(col[ok]))
+        rel = np.where(ok, col / med if med > 0 else col, np.nan)[frames]
+        _polyline(img, xs, plot_y(lay, rel), key_colour(k), rel)
+    if data.stroke_score is not None and len(data.stroke_score) == lay.n_frames:
+        score = np.asarray(data.stroke_score, float)[frames]
+        _polyline(img, xs, plot_y(lay, score), STROKE, score, 2)
+        for f, _, _ in data.detections:
+            if lay.visible(f) and np.isfinite(data.stroke_score[f]):
+                c = (int(round(float(lay.frame_x(f)))),
+                     int(round(float(plot_y(lay, data.stroke_score[f])))))
+                cv2.circle(img, c, 4, MARK_DETECTION, -1, cv2.LINE_AA)
+        if data.depth:
+            y1 = int(round(float(plot_y(lay, 1.0))))
+            y0 = int(round(float(plot_y(lay, 1.0 - data.depth))))
+            cv2.line(img, (lay.x0 + 4, y0), (lay.x0 + 4, y1), STROKE, 3)
+            _text(img, "depth to count", lay.x0 + 10, max(y0, top + 12), STROKE, 0.34)
+
+
+def _polyline(img, xs, ys, colour, values, thickness: int = 1) -> None:
+    """Line segments between consecutive finite values."""
+    ok = np.isfinite(values)
+    pts = np.column_stack([xs, ys]).round().astype(np.int32)
+    runs = np.split(np.arange(len(values)), np.flatnonzero(np.diff(ok.astype(int))) + 1)
+    for run in runs:
+        if len(run) >= 2 and ok[run[0]]:
+            cv2.polylines(img, [pts[run]], False, colour, thickness, cv2.LINE_AA)
 
 
 def _scales(img, lay: Layout, n_keys: int) -> None:

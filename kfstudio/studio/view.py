@@ -73,10 +73,16 @@ class View:
         return self.timeline.frame_at(self._strip_u(float(xyz[0])))
 
     def marker(self, t: int) -> np.ndarray:
-        """The current-frame marker: a segment across the timeline's lanes at frame t."""
+        """The current-frame marker: a segment across the timeline's lanes and curves at
+        frame t, ending at the frame axis (its numbers stay readable); none while frame t is
+        outside the timeline's window."""
+        lay = getattr(self, "timeline", None)
+        if lay is not None and not lay.visible(t):
+            return np.zeros((0, 2, 3), np.float32)
         x = float(self.frame_x(t))
+        bottom = self.strip_height if lay is None else lay.axis_y / lay.height * self.strip_height
         return np.array([[[x, self.strip_top, Z_OVERLAY],
-                          [x, self.strip_top + self.strip_height, Z_OVERLAY]]], np.float32)
+                          [x, self.strip_top + bottom, Z_OVERLAY]]], np.float32)
 
     def strip_centre(self) -> tuple[float, float, float]:
         return (0.0, self.strip_top + self.strip_height / 2, 0.0)

@@ -8,6 +8,7 @@ import numpy as np
 from scipy.signal import find_peaks, peak_prominences
 
 PROMINENCE = 0.3  # x the curve's spread (90th - 10th percentile)
+STROKE_PROMINENCE = 0.6  # ... of a stroke's aligned score (detect_strokes)
 
 
 def finite_curve(curve: np.ndarray) -> np.ndarray:
@@ -211,7 +212,8 @@ def null_minima(curves: np.ndarray, offsets, scales=(1.0,), slack: float = SLACK
 
 
 def detect_strokes(curves: np.ndarray, offsets, *, min_separation: int | None = None,
-                   prominence: float = 0.6, slack: float = SLACK, scales=(1.0,),
+                   prominence: float = STROKE_PROMINENCE, slack: float = SLACK,
+                   scales=(1.0,),
                    normalise: str = "median", z_max: float = np.inf, p_max: float = P_MAX,
                    permutations: int = 0) -> Strokes:
     """Stroke starts (``Strokes``) of a stroke's key-frame curves; see ``aligned_score`` and
