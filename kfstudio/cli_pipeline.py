@@ -200,6 +200,34 @@ def _cmd_library_merge(args) -> int:
     return 0
 
 
+def _cmd_library_adapt(args) -> int:
+    from .adapt import adapt_library
+    from .analysis import track
+    from .io.library import read_library, write_library
+
+    library = read_library(args.library)
+    library, analysis = _analyse(args, library)
+    update, close = _stages(Path(args.video).name)
+    try:
+        first = track(analysis, library, level=args.localise, config=_config(args),
+                      fuse=not args.no_fuse, workers=args.workers, progress=update)
+    finally:
+        close()
+    try:
+        adapted, plan = adapt_library(analysis, library, first)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    write_library(args.out, adapted)
+    print(f"the library's fit before: {first.meta['fit']['message']}")
+    for p in plan:
+        print(f"  {p['name']:24s} {p['half']:5s} -> frame {p['frame']:<6d} "
+              f"(looks {p['look']:.2f} from the key frame)")
+    print(f"wrote {len(adapted.keyframes)} key frames of {Path(args.video).name} to "
+          f"{args.out}: their joints are the first pass's; check them (kfstudio studio "
+          f"{args.video} --library {args.out}) before tracking with it")
+    return 0
+
+
 def _cmd_library_make(args) -> int:
     from .analysis import library_from_truth
     from .io.library import write_library
@@ -500,6 +528,18 @@ def add_pipeline_commands(sub) -> None:
     merge.add_argument("libraries", nargs="+", metavar="LIBRARY")
     merge.add_argument("--out", required=True, type=output_file)
     merge.set_defaults(func=_cmd_library_merge)
+    adapt = lsub.add_parser(
+        "adapt", help="make another person's library this video's: its key frames re-made at "
+                      "the frames that look most like them, with the tracked joints",
+        formatter_class=fmt,
+        epilog="example:\n  kfstudio library adapt swing2.mp4 --library golfer1.kfl --out "
+               "swing2.kfl\nThe joints are the first pass's: check and correct them in the "
+               "studio, then track with the adapted library (docs/cross-person.md).")
+    adapt.add_argument("video")
+    adapt.add_argument("--library", required=True, help="the library made on another video")
+    adapt.add_argument("--out", required=True, type=output_file)
+    _add_run_options(adapt)
+    adapt.set_defaults(func=_cmd_library_adapt)
 
     det = sub.add_parser(
         "detect", help="find the action: minima of the key frames' distance curves",

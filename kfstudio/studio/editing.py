@@ -3,6 +3,8 @@ A drag's target is fixed when it starts, and its work is done off the event loop
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .panels import LOG
@@ -203,6 +205,37 @@ class Editing:
                           joints=joints.tolist(), unconfirmed=copied_joints(joints, prov))
         self.refresh_keyframe_list()
         self.run_matcher()
+
+    def adapt_library(self) -> None:
+        """The library's key frames from other videos made this video's (``kfstudio.adapt``):
+        each at the frame that looks most like it, with the run's joints there, unconfirmed
+        until the user checks them; the run is the user's next step."""
+        from ..adapt import adapt_plan
+
+        if self.result is None or self.analysis is None or self.result.distances.shape[1] == 0:
+            raise ValueError("run the matcher first: adapting puts each key frame where this "
+                             "video looks most like it, with the joints the run tracked there")
+        library = self.library
+        if [k.name for k in library.keyframes] != list(self.result.keyframe_names):
+            raise ValueError("the key frames changed since the last run: run the matcher "
+                             "again, then adapt")
+        here = Path(self.session.video).name
+        foreign = {k["name"] for k in self.session.keyframe_specs()
+                   if k.get("imported") and k.get("source") != here}
+        if not foreign:
+            raise ValueError("every key frame is this video's already: nothing to adapt")
+        plan = [p for p in adapt_plan(self.analysis, library, self.result)
+                if p["name"] in foreign]
+        self.session.edit("adapt_keyframes", items=[
+            {"replaces": p["name"], "frame": p["frame"], "joints": p["joints"].tolist()}
+            for p in plan])
+        self.refresh_keyframe_list()
+        where = ", ".join(f"{p['name']} {p['frame']}" for p in plan)
+        self.notify("Library adapted", f"{len(plan)} key frames made on this video ({where}); "
+                    "their joints are the run's (rings): check each (N: next key frame), drag "
+                    "what is off or press Confirm joints, then Run matcher. Undo brings the "
+                    "library's key frames back.", stay=True)
+        self.redraw()
 
     def refresh_keyframe_list(self) -> None:
         self.gui.keyframes.options = ["(none)"] + [k["name"] for k in

@@ -96,6 +96,10 @@ def build_gui(studio) -> SimpleNamespace:
         g.run.on_click(guard(studio, lambda ev: studio.run_matcher(ev.client)))
         g.cancel = gui.add_button("Cancel", disabled=True)
         g.cancel.on_click(guard(studio, lambda _: studio.cancel.set()))
+        # a library made on another person: its key frames re-made on this video (rings to
+        # check), the step from "does not fit" to the video's own key frames
+        g.adapt = gui.add_button("Adapt the library to this video")
+        g.adapt.on_click(guard(studio, lambda _: studio.adapt_library()))
         g.progress = gui.add_progress_bar(0.0)
         # off by default: on a player they cover him, on a net they carpet the region
         g.show_edges = gui.add_checkbox("Edge points", False)

@@ -832,6 +832,22 @@ def op_import_keyframes(s: Session, st: dict, file: str, names: list[str]) -> No
                                 "imported": {"file": file, "name": n}})
 
 
+def op_adapt_keyframes(s: Session, st: dict, items) -> None:
+    """Key frames of another video made this video's (``kfstudio.adapt``): each item names
+    the key frame it replaces and gives its frame, half and joints here, all unconfirmed;
+    one undo step brings the library's back."""
+    if not isinstance(items, list) or not items:
+        raise ValueError("adapting needs at least one key frame")
+    for item in items:
+        if not isinstance(item, dict):
+            raise ValueError("each adapted key frame must be an object")
+        old = _find(st, item.get("replaces"))
+        st["keyframes"].remove(old)
+        joints = [list(map(float, j)) for j in item["joints"]]
+        op_add_keyframe(s, st, int(item["frame"]), old["name"], old["half"], joints,
+                        [j for j, v in enumerate(joints) if v[2] > 0])
+
+
 def op_promote(s: Session, st: dict, frame: int, name: str, half: str, joints,
                unconfirmed=()) -> None:
     op_add_keyframe(s, st, frame, name, half, [list(map(float, j)) for j in joints],
