@@ -7,6 +7,12 @@ the upper-body PCK@0.2 of `kfstudio track` against the estimator's joints, the f
 (`kfstudio.track.fit`) and its verdict, and the top of the backswing found by `detect`.
 
     .venv/bin/python benchmarks/cross_person.py [--libraries 1 2 3] [--targets 1 2 3]
+
+``--adapt``: each foreign pair again with the library adapted to the target (``kfstudio.adapt``,
+what `kfstudio library adapt` and the studio's button do), tracked as it is and after a
+simulated user corrects the adapted key frames: every joint of the key frame's half more
+than 0.1 x the reference box off is dragged to the reference (one click each; the clicks are
+counted). Marking 4 key frames from scratch costs 4 x 14 = 56 clicks, plus finding the frames.
 """
 
 from __future__ import annotations
@@ -79,6 +85,50 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
             "frame_ok": (_frame_pck(t.joints, swing.truth, sk.upper) >= 0.5).tolist()}
 
 
+def adapted_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -> dict:
+    """The foreign library adapted to the target: tracked as adapted, and after a simulated
+    user corrects the adapted key frames' joints (see the module's doc)."""
+    from dataclasses import replace
+
+    from kfstudio.adapt import adapt_library
+    from kfstudio.io.video import open_video
+    from kfstudio.track.keyframes import make_keyframe
+
+    swing = read_golf_swing(target)
+    a = analyse(swing.video, lib, workers=workers, cache_dir=cache)
+    first = track(a, lib, workers=workers)
+    adapted, plan = adapt_library(a, lib, first)
+    sk, truth = lib.skeleton, swing.truth
+    frames = np.arange(truth.n_frames)
+    out = {"library": lib_no, "target": target, "frames": {p["name"]: p["frame"] for p in plan}}
+    fixed, clicks = [], 0
+    with open_video(swing.video) as video:
+        for k in adapted.keyframes:
+            joints, f = k.joints.copy(), k.frame
+            box = truth.boxes[f]
+            size = max(box[2] - box[0], box[3] - box[1])
+            for j in (sk.upper if k.half == "upper" else sk.lower):
+                ref = truth.joints[f, j]
+                if ref[2] > 0 and np.hypot(*(joints[j, :2] - ref[:2])) > 0.1 * size:
+                    joints[j] = (ref[0], ref[1], 1.0)
+                    clicks += 1
+            fixed.append(make_keyframe(video[f], joints, name=k.name, half=k.half,
+                                       skeleton=sk, source=k.source, frame=f))
+    corrected = replace(adapted, keyframes=tuple(fixed))
+    for label, library in (("adapted", adapted), ("corrected", corrected)):
+        a2 = analyse(swing.video, library, workers=workers, cache_dir=cache)
+        t2 = track(a2, library, workers=workers)
+        out[f"pck20_upper_{label}"] = round(pck(t2.joints[frames], truth.joints[frames],
+                                                truth.boxes[frames], 0.2, sk.upper), 3)
+        events = detect(a2, library, "upper_top")["detections"]
+        out[f"top_f1_{label}"] = round(f1([int(e["frame"]) for e in events],
+                                          [swing.phases[TOP]]), 3)
+    out["clicks"] = clicks
+    out["pck20_upper_first"] = round(pck(first.joints[frames], truth.joints[frames],
+                                         truth.boxes[frames], 0.2, sk.upper), 3)
+    return out
+
+
 def _frame_pck(joints, truth, ids) -> np.ndarray:
     return np.array([pck(joints[f:f + 1], truth.joints[f:f + 1], truth.boxes[f:f + 1], 0.2, ids)
                      for f in range(len(joints))])
@@ -114,14 +164,36 @@ def main() -> None:
     parser.add_argument("--targets", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", default=None, help="write every pair's figures here")
+    parser.add_argument("--cache", default=None,
+                        help="results cache to keep between runs (default: a temporary one)")
     parser.add_argument("--pose2sim", action="store_true",
                         help="instead: Pose2Sim, a library from camera 1 (the shipped clip) "
                              "tracking cameras 2-4 (the same person from other viewpoints)")
     parser.add_argument("--merged", action="store_true",
                         help="also: a library of two golfers (library merge) on the third")
+    parser.add_argument("--adapt", action="store_true",
+                        help="instead: each foreign pair adapted to the target (library "
+                             "adapt), as it is and with its key frames corrected")
     args = parser.parse_args()
     if args.pose2sim:
         return pose2sim_cameras(args.workers)
+    if args.adapt:
+        with tempfile.TemporaryDirectory() as tmp:
+            work = Path(tmp)
+            for lib_no in args.libraries:
+                lib = golf_library(lib_no, work)
+                for target in args.targets:
+                    if target == lib_no:
+                        continue
+                    r = adapted_pair(lib_no, target, lib, args.cache or str(work / "cache"),
+                                     args.workers)
+                    print(f"library golfer {lib_no} -> golfer {target}: upper PCK@0.2 "
+                          f"{r['pck20_upper_first']:.3f}, adapted {r['pck20_upper_adapted']:.3f}"
+                          f", corrected with {r['clicks']} clicks "
+                          f"{r['pck20_upper_corrected']:.3f}; top F1 adapted "
+                          f"{r['top_f1_adapted']:.2f}, corrected {r['top_f1_corrected']:.2f}  "
+                          f"frames {r['frames']}", flush=True)
+        return None
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
