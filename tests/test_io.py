@@ -158,3 +158,24 @@ def test_the_subject_is_followed_past_a_bystander_and_a_split_detection():
     np.testing.assert_allclose(out[3][:, :2], base + (6.0, 2.0))
     # choosing by confidence alone would have taken the bystander in frame 1
     assert max(frames[1], key=lambda p: p[:, 2].mean()) is bystander
+
+
+def test_a_cut_short_mp4_is_one_line_without_ffmpegs_own(tmp_path):
+    """FFmpeg's "moov atom not found" (printed by C code inside OpenCV) no longer comes
+    before kfstudio's line."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes((sample / "video.mp4").read_bytes()[2000:5000])
+    env = {k: v for k, v in os.environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"}
+    run = subprocess.run([sys.executable, "-c", "import sys; from kfstudio.cli import main; "
+                          "sys.exit(main(sys.argv[1:]))", "track", str(cut), "--library",
+                          str(sample / "library.kfl"), "--out", str(tmp_path / "t.kft")],
+                         capture_output=True, text=True, timeout=120, env=env)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        f"kfstudio track: error: {cut}: OpenCV cannot open it (corrupt or unknown format)"]
