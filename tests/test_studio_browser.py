@@ -258,6 +258,9 @@ def test_a_rejected_upload_says_why_once_and_keeps_nothing(browser, studio):
     note = page.locator(".mantine-Notification-root", has_text="Library rejected")
     note.wait_for(timeout=20_000)
     assert "broken.kfl" in note.inner_text() and note.count() == 1
+    # viser's own "File uploaded successfully." never shows beside it
+    page.wait_for_timeout(500)
+    assert not page.get_by_text("File uploaded successfully.").is_visible()
     assert len(st.session.keyframe_specs()) == n
     assert sorted(p.name for p in (st.session.project / "imported").iterdir()) == before
     shot(page, "upload-rejected")

@@ -68,10 +68,26 @@ KEEP_SHORTCUTS = (
 )
 
 
+# viser's upload button shows its own "File uploaded successfully." when the bytes arrive,
+# before the studio has read them: beside a red "Library rejected" it said the opposite. The
+# studio's own notification is the outcome, so viser's is hidden as it appears.
+HIDE_UPLOAD_NOTICE = (
+    '<img src="data:," alt="" style="display:none" onerror="'
+    "if(!window.__kfUpload){window.__kfUpload=1;"
+    "new MutationObserver(function(){"
+    "document.querySelectorAll('.mantine-Notification-root').forEach(function(n){"
+    "if(n.textContent.indexOf('File uploaded successfully.')>=0){"
+    "n.style.display='none';}});})"
+    ".observe(document.body,{childList:true,subtree:true,characterData:true});}"
+    '">'
+)
+
+
 def build_gui(studio) -> SimpleNamespace:
     gui = studio.server.gui
     g = SimpleNamespace()
     gui.add_html(KEEP_SHORTCUTS)
+    gui.add_html(HIDE_UPLOAD_NOTICE)
     tabs = gui.add_tab_group()
     with tabs.add_tab("Sequence"):
         if len(studio.videos) > 1:
