@@ -194,9 +194,11 @@ def test_matching_shows_curves_and_a_second_client_sees_edits(browser, studio):
     # yellow (confident) to red (doubtful)
     from kfstudio.studio import overlays
 
-    assert wait_until(lambda: st._joint_colours[6] == overlays.PROVENANCE_COLOURS["user"])
+    assert wait_until(lambda: st._joint_colours[6] == overlays.joint_style("user"))
     conf = st.frame_confidence(40)
-    assert st._joint_colours[4] == overlays.joint_colour("matched", conf[4])
+    assert st._joint_colours[4] == overlays.joint_style("matched", conf[4])
+    # the timeline plots the distance curves: the stroke's score that detection read
+    assert len(st.stroke["stroke_score"]) == len(st.reader) and st.view.timeline.plot_h > 0
     # the correspondence field: only the selected joint's support points, coloured
     st.gui.joint.value = "r_elbow"
     page.get_by_label("Correspondence field").click()
@@ -313,6 +315,16 @@ def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studi
     if not wait_until(lambda: st.frame < f + 10, 5):
         page.keyboard.press("j")
     assert wait_until(lambda: st.frame < f + 10), st.frame
+    # arrow up zooms the timeline in about the current frame, 0 shows the whole video
+    page.keyboard.press("ArrowUp")
+    if not wait_until(lambda: st.window is not None, 5):
+        page.keyboard.press("ArrowUp")
+    assert wait_until(lambda: st.window is not None), st.window
+    assert st.window[0] <= st.frame < st.window[1]
+    page.keyboard.press("0")
+    if not wait_until(lambda: st.window is None, 5):
+        page.keyboard.press("0")
+    assert wait_until(lambda: st.window is None)
     # the legend explains the overlays' colours
     legend = page.get_by_text("matched, doubtful")
     legend.wait_for(timeout=10_000)
