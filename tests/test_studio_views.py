@@ -213,9 +213,18 @@ def test_timeline_plots_the_curves_the_stroke_score_and_the_depth_to_count():
     # the depth bar from 1.0 down by 0.3 at the plot's left
     y0 = int(round(float(timeline.plot_y(lay, 0.7)))) - lay.plot_top
     assert white[y0 + 1 : y1, lay.x0 + 4].all()
-    # only key frame 0's curve is drawn (its colour), not key frame 1's
-    assert np.all(plot == timeline.key_colour(0), axis=2).any()
-    assert not np.all(plot == timeline.key_colour(1), axis=2).any()
+    # only key frame 0's curve is drawn (its colour, anti-aliased), not key frame 1's
+    def near(area, colour):
+        return (np.abs(area.astype(int) - colour).sum(axis=2) < 40).sum()
+
+    assert near(plot, timeline.key_colour(0)) > 50 and near(plot, timeline.key_colour(1)) == 0
+    # a run still filling the curves in (NaN: not computed yet) draws what it has
+    data.curves[50:, :] = np.nan
+    data.stroke_score = None
+    img, lay = timeline.render(data)
+    part = img[lay.plot_top : lay.axis_y]
+    assert near(part[:, : _column(lay, 49) + 3], timeline.key_colour(0)) > 20
+    assert near(part[:, _column(lay, 52):], timeline.key_colour(0)) == 0
     # without distances there is no plot
     empty = timeline.TimelineData(n, np.full((n, 2), np.nan), ["a", "b"])
     assert timeline.render(empty)[1].plot_h == 0

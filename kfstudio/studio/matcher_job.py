@@ -92,7 +92,10 @@ class MatcherJob:
                 with self.lock:
                     for c_local, c in enumerate(columns):
                         self.curves[frames, c] = dist[:, c_local]
-                self.redraw_curves()
+                try:
+                    self.redraw_curves()
+                except Exception:  # a drawing fault must not cost the run its results
+                    LOG.exception("drawing the partial curves failed")
 
             options = PipelineOptions(prune=self.level != "transfer")
             removed_before = evicted()

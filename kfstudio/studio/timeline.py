@@ -358,8 +358,8 @@ def _plot(img, lay: Layout, data: TimelineData, curves: np.ndarray) -> None:
 
 def _polyline(img, xs, ys, colour, values, thickness: int = 1) -> None:
     """Line segments between consecutive finite values."""
-    ok = np.isfinite(values)
-    pts = np.column_stack([xs, ys]).round().astype(np.int32)
+    ok = np.isfinite(values) & np.isfinite(ys)
+    pts = np.column_stack([xs, np.where(ok, ys, 0.0)]).round().astype(np.int32)
     runs = np.split(np.arange(len(values)), np.flatnonzero(np.diff(ok.astype(int))) + 1)
     for run in runs:
         if len(run) >= 2 and ok[run[0]]:
