@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from stage_clock import StageClock
 
 from kfstudio.analysis import analyse, track
 from kfstudio.evaluation.cases import trimmed
@@ -23,7 +24,6 @@ from kfstudio.io import open_video, read_truth
 from kfstudio.io.library import read_library
 from kfstudio.track.baselines import lucas_kanade
 from kfstudio.track.pipeline import PipelineOptions
-from stage_clock import StageClock
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
 

@@ -7,7 +7,7 @@ import os
 # and only where the user has not set it (OPENCV_FFMPEG_LOGLEVEL=24 brings them back)
 os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
-from .model import EdgeSet  # noqa: E402
+from .model import EdgeSet
 
 __version__ = "0.1.0"
 

@@ -201,6 +201,10 @@ class Library:
 
     skeleton: Skeleton
     keyframes: tuple[Keyframe, ...]
+    # what each body half's key frames match with, fixed once for the library (see
+    # ``track.pipeline.half_settings``): {"upper": {"step": int, "height": float}, ...};
+    # None (or a half missing): derived from the half's key frames
+    settings: dict | None = None
 
     def __post_init__(self) -> None:
         names = [k.name for k in self.keyframes]

@@ -67,7 +67,8 @@ def write_library(path, library: Library) -> None:
                 "files": files,
             })
         manifest = {"format": FORMAT, "format_version": FORMAT_VERSION,
-                    "skeleton": skeleton_to_dict(library.skeleton), "keyframes": entries}
+                    "skeleton": skeleton_to_dict(library.skeleton), "keyframes": entries,
+                    "settings": library_settings(library)}
         zf.writestr("manifest.json", json.dumps(manifest, indent=1))
 
 
@@ -133,10 +134,42 @@ def read_library(path) -> Library:
             _fail(path, 'manifest.json: "keyframes" must be a list')
         keyframes = [_read_keyframe(zf, path, i, entry, skeleton)
                      for i, entry in enumerate(entries)]
+        settings = settings_from_doc(manifest.get("settings"), LibraryFormatError,
+                                     f"{path}: manifest.json")
     try:
-        return Library(skeleton, tuple(keyframes))
+        return Library(skeleton, tuple(keyframes), settings)
     except ValueError as exc:
         _fail(path, str(exc))
+
+
+def library_settings(library: Library) -> dict:
+    """The settings a library is written with: its fixed ones, and for a half without them
+    what its key frames derive now (``track.pipeline.half_settings``), so that key frames
+    added to it later (the studio, another library) change no other key frame's matches."""
+    from ..track.pipeline import half_settings
+
+    return {**half_settings(library.keyframes), **(library.settings or {})}
+
+
+def settings_from_doc(doc, err, at: str) -> dict | None:
+    """Validated ``{"upper": {"step": int, "height": float or null}, ...}`` (None: absent,
+    as in libraries written before the settings were kept)."""
+    if doc is None:
+        return None
+    if not isinstance(doc, dict):
+        safe.fail(err, at, '"settings" must be an object')
+    out = {}
+    for half, v in doc.items():
+        where = f"{at}: settings of {half!r}"
+        if half not in ("upper", "lower", "whole") or not isinstance(v, dict):
+            safe.fail(err, at, f'"settings" maps upper, lower or whole to an object, got '
+                               f"{half!r}")
+        height = v.get("height")
+        if height is not None:
+            height = safe.number(height, err, where, "height", 1e-3, 1e6)
+        out[half] = {"step": safe.integer(v.get("step"), err, where, "step", 1, STEP_MAX),
+                     "height": height}
+    return out
 
 
 def _member(zf, path, where, name):

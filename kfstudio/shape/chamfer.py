@@ -89,7 +89,7 @@ class ChamferMatcher:
         scores[pairs[:, 0], pairs[:, 1]] = 1.0 / (1.0 + d[keep])
         return Match(pairs, residual, scores, transform, cost)
 
-    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
+    def shared_settings(self, edge_sets: list[EdgeSet], height: float | None = None) -> dict:
         return {}
 
     def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:

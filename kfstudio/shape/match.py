@@ -87,8 +87,9 @@ class Matcher(Protocol):
         """Prepare several key frames (they may share settings, e.g. a locality radius;
         ``shared``, from ``shared_settings`` of a larger group, fixes them)."""
 
-    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
-        """The settings key frames prepared together share (none unless a matcher says)."""
+    def shared_settings(self, edge_sets: list[EdgeSet], height: float | None = None) -> dict:
+        """The settings key frames prepared together share (none unless a matcher says);
+        ``height``: their shape height fixed beforehand (``Library.settings``)."""
         return {}
 
     def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
@@ -187,13 +188,16 @@ class OrderStructureMatcher:
         radius = radius if radius is not None else self._radius_for(edges)
         return type_histogram(edges, radius=radius, parts=self.parts)
 
-    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
+    def shared_settings(self, edge_sets: list[EdgeSet], height: float | None = None) -> dict:
         """One common locality radius for key frames matched together (from their median
-        size), so that a frame's histogram is computed once for all of them."""
+        size, or the ``height`` fixed for them), so that a frame's histogram is computed once
+        for all of them."""
         radius = self.radius
         if radius is None and self.mode == "fast":
-            sizes = [shape_height(e) for e in edge_sets if len(e) >= 4]
-            radius = FAST_RADIUS_FRACTION * float(np.median(sizes)) if sizes else None
+            if height is None:
+                sizes = [shape_height(e) for e in edge_sets if len(e) >= 4]
+                height = float(np.median(sizes)) if sizes else None
+            radius = FAST_RADIUS_FRACTION * height if height else None
         return {"radius": radius}
 
     def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:

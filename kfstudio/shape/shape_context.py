@@ -101,7 +101,7 @@ class ShapeContextMatcher:
             lambda pairs: float(np.mean(cost[pairs[:, 0], pairs[:, 1]])), allowed=allowed,
         )
 
-    def shared_settings(self, edge_sets: list[EdgeSet]) -> dict:
+    def shared_settings(self, edge_sets: list[EdgeSet], height: float | None = None) -> dict:
         return {}
 
     def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:

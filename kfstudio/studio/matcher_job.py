@@ -69,6 +69,9 @@ class MatcherJob:
             library = self.library
             if not library.keyframes:
                 raise ValueError("make or upload a key frame first")
+            # each half's settings fixed at its first run: a key frame added later is
+            # matched alone, the others' matches stay cached (Session.pin_settings)
+            library = self.session.pin_settings(library)
             n = len(self.reader)
             with self.lock:
                 self.curves = np.full((n, len(library.keyframes)), np.nan)

@@ -147,6 +147,7 @@ class Session:
         self.listeners: list = []
         self.recovery: list[str] = []  # journal lines skipped when the project was opened
         self._journal = None
+        self.settings = self._load_settings()
         self._load()
         self._journal = open(self.project / "journal.jsonl", "a", encoding="utf-8")
         if self.recovery:
@@ -438,7 +439,8 @@ class Session:
             return {int(f): list(b) for f, b in self.live_state().get("regions", {}).items()}
 
     def library(self, image_of) -> Library:
-        """The key frames as a Library; ``image_of(frame)`` gives a frame's image (BGR)."""
+        """The key frames as a Library, with the project's fixed matching settings;
+        ``image_of(frame)`` gives a frame's image (BGR)."""
         out = []
         for spec in self.keyframe_specs():
             key = digest(json.dumps(spec, sort_keys=True))
@@ -446,7 +448,37 @@ class Session:
                 self._keyframes[key] = build_keyframe(spec, image_of, self.skeleton,
                                                       self.project / "imported", self.video)
             out.append(self._keyframes[key])
-        return Library(self.skeleton, tuple(out))
+        return Library(self.skeleton, tuple(out), self.settings or None)
+
+    # -- the matching settings, fixed at a half's first run ------------------------------------
+    def _load_settings(self) -> dict:
+        from ..io.library import settings_from_doc
+
+        path = self.project / "settings.json"
+        if not path.is_file():
+            return {}
+        try:
+            doc = safe.parse_json(path.read_bytes(), ValueError, str(path))
+            return settings_from_doc(doc, ValueError, str(path)) or {}
+        except (OSError, ValueError) as exc:  # derived again at the next run: said, not fatal
+            self.recovery.append(f"{path.name} could not be read ({exc}); the matching "
+                                 "settings are derived again at the next run")
+            return {}
+
+    def pin_settings(self, library: Library) -> Library:
+        """The library with each half's matching settings fixed: kept from the project's
+        settings.json, or, for a half matched for the first time, derived from its key
+        frames now and stored. Adding, removing or editing a key frame then changes no
+        other key frame's matches (issue of speed: one new key frame matches alone). Not an
+        edit: undo leaves them (they are the project's, not one key frame's)."""
+        from ..track.pipeline import pinned
+
+        fixed = pinned(replace_settings(library, self.settings)).settings
+        with self.lock:
+            if fixed != self.settings:
+                self.settings = dict(fixed)
+                write_text_atomic(self.project / "settings.json", json.dumps(fixed))
+        return replace_settings(library, self.settings)
 
     def import_library(self, data: bytes) -> list[str]:
         """Add the key frames of an uploaded .kfl; returns their names. The file is checked
@@ -860,3 +892,9 @@ OPS = {name[3:]: fn for name, fn in globals().items() if name.startswith("op_")}
 
 def as_array(joints) -> np.ndarray:
     return np.asarray(joints, dtype=np.float64).reshape(-1, 3)
+
+
+def replace_settings(library: Library, settings: dict | None) -> Library:
+    from dataclasses import replace
+
+    return replace(library, settings=dict(settings) if settings else None)

@@ -170,7 +170,7 @@ def with_mirrors(library, skeleton: Skeleton | None = None):
     names = set(library.names())
     extra = tuple(mirror_keyframe(k, sk) for k in library.keyframes
                   if not k.mirrored and f"{k.name}_mirrored" not in names)
-    return Library(library.skeleton, library.keyframes + extra)
+    return Library(library.skeleton, library.keyframes + extra, library.settings)
 
 
 def merge_libraries(libraries) -> tuple[Library, list[str]]:

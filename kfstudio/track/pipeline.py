@@ -98,17 +98,48 @@ class FrameResults:
     pairs: list | None = None
 
 
-def group_settings(library: Library, options: PipelineOptions) -> dict[str, tuple]:
-    """Per body half, what its key frames share when matched: the frames' edge sampling step
-    (the median of theirs) and the matcher's shared settings (a common radius). A key
-    frame's matches depend on these as much as on itself (they key its cache)."""
-    matcher = options.make_matcher()
+def half_settings(keyframes) -> dict[str, dict]:
+    """Per body half, what its key frames derive together: the frames' edge sampling step
+    (the median of theirs) and the shape height (the median of theirs) that sets the
+    matcher's common locality radius."""
+    from ..shape.match import shape_height
+
     out = {}
     for half in HALVES:
-        ks = [k for k in library.keyframes if k.half == half]
+        ks = [k for k in keyframes if k.half == half]
+        heights = [shape_height(k.edges) for k in ks if len(k.edges) >= 4]
         if ks:
-            out[half] = (int(np.median([k.step for k in ks])),
-                         matcher.shared_settings([k.edges for k in ks]))
+            out[half] = {"step": int(np.median([k.step for k in ks])),
+                         "height": float(np.median(heights)) if heights else None}
+    return out
+
+
+def pinned(library: Library) -> Library:
+    """The library with its halves' settings fixed (``Library.settings``) where they are
+    not yet: from then on adding, removing or editing a key frame changes no other key
+    frame's matches (the settings and with them the cache keys stay)."""
+    from dataclasses import replace
+
+    derived = half_settings(library.keyframes)
+    have = dict(library.settings or {})
+    return replace(library, settings={**derived, **{h: v for h, v in have.items()
+                                                    if h in derived}})
+
+
+def group_settings(library: Library, options: PipelineOptions) -> dict[str, tuple]:
+    """Per body half, what its key frames share when matched: the frames' edge sampling step
+    and the matcher's shared settings (a common radius), from the library's fixed settings
+    (``Library.settings``) or, where it has none, derived from the half's key frames. A key
+    frame's matches depend on these as much as on itself (they key its cache)."""
+    matcher = options.make_matcher()
+    fixed = library.settings or {}
+    derived = half_settings(library.keyframes)
+    out = {}
+    for half, d in derived.items():
+        ks = [k for k in library.keyframes if k.half == half]
+        s = fixed.get(half) or d
+        out[half] = (int(s["step"]), matcher.shared_settings([k.edges for k in ks],
+                                                             height=s.get("height")))
     return out
 
 
