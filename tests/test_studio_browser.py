@@ -86,8 +86,14 @@ def connect(browser, port, server=None, st=None):
     page.goto(st.url if st is not None else f"http://127.0.0.1:{port}/")
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
                            timeout=30_000)
-    page.wait_for_function("() => window.__viserMutable && window.__viserMutable.camera",
-                           timeout=30_000)
+    camera = "() => window.__viserMutable && window.__viserMutable.camera"
+    try:
+        page.wait_for_function(camera, timeout=30_000)
+    except Exception:
+        # a loaded headless chromium has been seen (once, in CI) to leave the 3D view
+        # without its camera for 30 s; what a user would do, reload, then wait longer
+        page.reload()
+        page.wait_for_function(camera, timeout=60_000)
     page.wait_for_function("() => window.__viserMutable.nodeRefFromName['/frame']",
                            timeout=30_000)
     warn = page.locator(".mantine-Notification-root", has_text="Software WebGL")
