@@ -349,3 +349,37 @@ def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studi
     assert wait_until(lambda: st.frame >= f + 1), st.frame
     assert st.gui.joint.value == "r_knee"
 
+
+
+def test_a_key_frame_made_from_a_tracked_frame_shows_rings_until_confirmed(browser, studio):
+    """In the browser: "Make key frame from this frame" on a tracked frame copies the track's
+    joints as unconfirmed (the readout says so, the markers are rings), "Confirm joints"
+    takes them."""
+    from kfstudio.model import PROVENANCE, Track
+    from kfstudio.studio import overlays
+
+    server, st = studio
+    n, sk = len(st.reader), st.session.skeleton
+    joints = np.zeros((n, len(sk.joints), 4), np.float32)
+    joints[:, :, 0], joints[:, :, 1] = np.arange(len(sk.joints)) * 15 + 60, 120
+    joints[:, :, 2:] = 1
+    with st.lock:  # a track as a run leaves it (its joints matched)
+        st.result = Track(sk, 25.0, st.session.video, (), (), np.zeros((n, 0), np.int32),
+                          np.zeros((n, 0), np.float32), joints,
+                          np.full((n, len(sk.joints)), PROVENANCE.index("matched"), np.uint8))
+    page = connect(browser, server.get_port(), server, st)
+    st.go(45)
+    page.get_by_role("tab", name="Key frames").click()
+    page.get_by_role("button", name="Make key frame from this frame").click()
+    assert wait_until(lambda: st.session.keyframe_at(45) is not None)
+    spec = st.session.keyframe_at(45)
+    assert spec["unconfirmed"] == list(range(len(sk.joints)))
+    page.get_by_role("tab", name="Sequence").click()  # the readout is there
+    page.get_by_text("joints copied from the track, not confirmed").wait_for(timeout=10_000)
+    ring = overlays.joint_style("unconfirmed")
+    assert wait_until(lambda: st._joint_colours[0] == ring)
+    page.get_by_role("tab", name="Key frames").click()
+    page.get_by_role("button", name="Confirm joints").click()
+    assert wait_until(lambda: "unconfirmed" not in st.session.keyframe_at(45))
+    assert wait_until(lambda: st._joint_colours[0] == overlays.joint_style("keyframe"))
+    shot(page, "keyframe-confirmed")

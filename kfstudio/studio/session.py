@@ -469,8 +469,8 @@ class Session:
         """The library with each half's matching settings fixed: kept from the project's
         settings.json, or, for a half matched for the first time, derived from its key
         frames now and stored. Adding, removing or editing a key frame then changes no
-        other key frame's matches (issue of speed: one new key frame matches alone). Not an
-        edit: undo leaves them (they are the project's, not one key frame's)."""
+        other key frame's matches (a new key frame is matched alone, the others stay
+        cached). Not an edit: undo leaves them (they are the project's, not one key frame's)."""
         from ..track.pipeline import pinned
 
         fixed = pinned(replace_settings(library, self.settings)).settings
