@@ -378,3 +378,25 @@ def test_the_timeline_zooms_about_the_current_frame_and_follows_it(tmp_path):
     finally:
         st.close()
         server.stop()
+
+
+def test_the_timeline_plots_the_detected_strokes_key_frames_of_its_half(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.studio.serve import start
+
+    short = _short_clip(tmp_path, 30)
+    server, st = start([str(short)], project=tmp_path / "p", port=0, workers=1,
+                       library=str(SAMPLE / "library.kfl"))
+    try:
+        specs = st.session.keyframe_specs()
+        names = [k["name"] for k in specs]
+        first = next(k for k in specs if k["half"] == "upper")
+        st.stroke = {"keyframe": first["name"], "stroke_score": [1.0] * 30, "depth": 0.2}
+        got = st._stroke_curves(names)
+        assert got["plotted"] == [i for i, k in enumerate(specs) if k["half"] == "upper"]
+        assert got["depth"] == 0.2 and len(got["stroke_score"]) == 30
+        st.stroke = {"keyframe": first["name"], "stroke_score": [1.0] * 5}  # another video's
+        assert st._stroke_curves(names) == {}
+    finally:
+        st.close()
+        server.stop()

@@ -233,10 +233,13 @@ class Drawing:
         if score is None or len(score) != len(self.reader):
             return {}
         stroke = st.get("keyframe", "").removesuffix("_mirrored")
-        source = next((k.get("source") for k in self.session.keyframe_specs()
-                       if k["name"] == stroke), None)
-        same = [i for i, n in enumerate(names) for k in self.session.keyframe_specs()
-                if k["name"] == n and k.get("source") == source]
+        specs = self.session.keyframe_specs()
+        first = next((k for k in specs if k["name"] == stroke), None)
+        # the stroke's key frames: its half's, from the same video (as detection reads them)
+        same = [] if first is None else [
+            i for i, n in enumerate(names) for k in specs
+            if k["name"] == n and k.get("source") == first.get("source")
+            and k["half"] == first["half"]]
         return {"stroke_score": np.asarray(score, float), "depth": st.get("depth"),
                 "plotted": same or None}
 
