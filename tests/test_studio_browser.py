@@ -81,21 +81,40 @@ def camera_settled(server, st) -> bool:
                                  and abs(abs(c.camera.wxyz[0]) - 1) < 1e-4 for c in clients)
 
 
+PAGES: list = []  # the pages a test opened: closed after it (close_pages)
+
+
+@pytest.fixture(autouse=True)
+def close_pages():
+    """Each test's pages closed when it ends: a module's pages left open (each with its WebGL
+    context) slowed the later tests' start-up until one timed out in CI."""
+    yield
+    while PAGES:
+        try:
+            PAGES.pop().close()
+        except Exception:
+            pass
+
+
+def _wait_or_reload(page, condition: str) -> None:
+    try:
+        page.wait_for_function(condition, timeout=30_000)
+    except Exception:
+        # a loaded headless chromium has been seen (in CI) to leave the 3D view without its
+        # camera or scene for 30 s; what a user would do, reload, then wait longer
+        page.reload()
+        page.wait_for_function(condition, timeout=60_000)
+
+
 def connect(browser, port, server=None, st=None):
     page = browser.new_page(viewport={"width": 1280, "height": 720}, accept_downloads=True)
+    PAGES.append(page)
     page.goto(st.url if st is not None else f"http://127.0.0.1:{port}/")
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
                            timeout=30_000)
-    camera = "() => window.__viserMutable && window.__viserMutable.camera"
-    try:
-        page.wait_for_function(camera, timeout=30_000)
-    except Exception:
-        # a loaded headless chromium has been seen (once, in CI) to leave the 3D view
-        # without its camera for 30 s; what a user would do, reload, then wait longer
-        page.reload()
-        page.wait_for_function(camera, timeout=60_000)
-    page.wait_for_function("() => window.__viserMutable.nodeRefFromName['/frame']",
-                           timeout=30_000)
+    _wait_or_reload(page, "() => window.__viserMutable && window.__viserMutable.camera")
+    _wait_or_reload(page, "() => window.__viserMutable && "
+                          "window.__viserMutable.nodeRefFromName['/frame']")
     warn = page.locator(".mantine-Notification-root", has_text="Software WebGL")
     try:
         warn.wait_for(timeout=3_000)
