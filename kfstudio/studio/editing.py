@@ -3,8 +3,6 @@ A drag's target is fixed when it starts, and its work is done off the event loop
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from .panels import LOG
@@ -219,9 +217,7 @@ class Editing:
         if [k.name for k in library.keyframes] != list(self.result.keyframe_names):
             raise ValueError("the key frames changed since the last run: run the matcher "
                              "again, then adapt")
-        here = Path(self.session.video).name
-        foreign = {k["name"] for k in self.session.keyframe_specs()
-                   if k.get("imported") and k.get("source") != here}
+        foreign = self.session.foreign_keyframes()
         if not foreign:
             raise ValueError("every key frame is this video's already: nothing to adapt")
         plan = [p for p in adapt_plan(self.analysis, library, self.result)

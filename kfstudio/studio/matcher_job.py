@@ -4,7 +4,6 @@ and what it says when the library does not fit."""
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import numpy as np
 
@@ -128,9 +127,7 @@ class MatcherJob:
                 note.body = run_summary(analysis, library, redone, len(detections))
             fit = result.meta["fit"]
             if fit["verdict"] != "fits":  # said plainly, and kept until closed
-                here = Path(self.session.video).name
-                foreign = any(k.get("imported") and k.get("source") != here
-                              for k in self.session.keyframe_specs())
+                foreign = bool(self.session.foreign_keyframes())
                 self.notify("Library does not fit" if fit["verdict"] == "does not fit" else
                             "Library fits in part", fit["message"] + (
                                 " Or press \"Adapt the library to this video\": its key "

@@ -428,6 +428,12 @@ class Session:
         return [k for k in self.live_state()["keyframes"] if k["frame"] == frame
                 and (not k.get("imported") or k.get("source") == here)]
 
+    def foreign_keyframes(self) -> set[str]:
+        """Names of the key frames imported from a library made on another video."""
+        here = Path(self.video).name
+        return {k["name"] for k in self.live_state()["keyframes"]
+                if k.get("imported") and k.get("source") != here}
+
     def corrections(self) -> dict[int, dict[int, list[float]]]:
         with self.lock:
             return {int(f): {int(j): v for j, v in c.items()}
