@@ -313,3 +313,33 @@ def test_boxes_beyond_the_video_are_refused(tmp_path):
     p.write_text("99,0,0,10,10\n")
     with pytest.raises(BoxesFormatError, match="beyond the video's 10 frames"):
         read_boxes(p, n_frames=10)
+
+
+def test_detector_windows_do_not_depend_on_the_order_opencv_returns_them(monkeypatch):
+    # OpenCV's HOG searches its scales in threads and returns the windows in the order they
+    # finished; the windows, and the person found from them, must not depend on that order
+    from kfstudio.track import region
+
+    rng = np.random.default_rng(4)
+    rects = rng.integers(0, 200, (12, 4)) + [0, 0, 64, 128]
+    rects[5] = rects[2]  # two windows of one size at one place: a tie to break
+    scores = rng.random(12).round(1)  # ties in score too
+
+    class Shuffled:
+        def __init__(self, seed):
+            self.rng = np.random.default_rng(seed)
+
+        def detectMultiScale(self, image, **kw):
+            p = self.rng.permutation(len(rects))
+            return rects[p].copy(), scores[p, None].copy()
+
+    image = np.zeros((360, 640, 3), np.uint8)
+    seen = []
+    for seed in range(6):
+        monkeypatch.setattr(region, "_HOG", [Shuffled(seed)])
+        seen.append((*region._windows(image, 0.0), *region.detect_people(image)))
+    for other in seen[1:]:
+        for a, b in zip(seen[0], other, strict=True):
+            np.testing.assert_array_equal(a, b)
+    corners = np.column_stack([rects[:, :2], rects[:, :2] + rects[:, 2:]])
+    assert sorted(map(tuple, seen[0][0])) == sorted(map(tuple, corners.astype(float)))

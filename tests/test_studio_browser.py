@@ -1,12 +1,15 @@
 """The studio end to end in a real browser: Debian's chromium through Playwright.
 
 Skipped, with the reason, where chromium or the playwright package is missing. Screenshots
-of the main views are saved under test-results/studio/.
+of the main views are saved under $KFSTUDIO_SCREENSHOTS when it is set, else in the system's
+temporary directory (kfstudio-screenshots/); never in the checkout.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -18,7 +21,8 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None,
                                 reason="no chromium on this machine (apt-get install chromium)")
 sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is absent")
 
-ARTIFACTS = Path(__file__).resolve().parents[1] / "test-results" / "studio"
+ARTIFACTS = Path(os.environ.get("KFSTUDIO_SCREENSHOTS")
+                 or Path(tempfile.gettempdir()) / "kfstudio-screenshots")
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
 

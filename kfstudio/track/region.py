@@ -233,8 +233,13 @@ def _windows(image: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarra
     if len(rects) == 0:
         return np.zeros((0, 4)), np.zeros(0)
     r = np.asarray(rects, np.float64)
-    return (np.column_stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]]),
-            np.ravel(scores).astype(np.float64))
+    boxes = np.column_stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]])
+    scores = np.ravel(scores).astype(np.float64)
+    # OpenCV searches the scales in parallel and returns the windows in the order its
+    # threads finished: sorted here, so that ties (the tallest window, the best score) are
+    # broken the same way on every run and a region never depends on thread timing
+    order = np.lexsort((boxes[:, 3], boxes[:, 2], boxes[:, 1], boxes[:, 0], -scores))
+    return boxes[order], scores[order]
 
 
 def grow_windows(windows: np.ndarray, larger: np.ndarray) -> np.ndarray:
