@@ -299,7 +299,7 @@ def _regions(video, library, cache, boxes, user, config, progress) -> Regions:
 
     tick = (lambda done, total: progress("region", done, total)) if progress else None
     regions = follow_regions(iter(video), size, anchors, config=config, fallback=fallback,
-                             progress=tick, n_frames=n)
+                             progress=tick, n_frames=n, reread=lambda: iter(video))
     if cache and (regions.source != REGION_SOURCES.index("template")).all():
         cache.save_array("regions", key, np.column_stack(
             [regions.boxes, regions.source, regions.confidence]))

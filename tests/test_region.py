@@ -139,6 +139,33 @@ def test_region_follows_between_anchors_and_holds_them():
     assert r.confidence[0] > r.confidence[15]  # farthest from the anchors: least sure
 
 
+def test_a_long_video_streams_its_frames_to_the_same_regions(monkeypatch):
+    # over GREY_BUDGET the region stage holds no frames but reads the video again for each
+    # motion pass, in batches of MOTION_BATCH pairs (three batches here): the same regions
+    from kfstudio.track import region
+
+    frames, truth = _moving_square(150, step=(1.0, 0.3))
+    anchors = {0: (truth[0], "keyframe"), 149: (truth[149], "user")}
+    reads = []
+
+    def reread():
+        reads.append(1)
+        return iter(frames)
+
+    held = follow_regions(iter(frames), (320, 240), anchors, n_frames=150, reread=reread)
+    assert reads == []  # under the budget: held, not read again
+    monkeypatch.setattr(region, "GREY_BUDGET", 0)
+    streamed = follow_regions(iter(frames), (320, 240), anchors, n_frames=150, reread=reread)
+    assert len(reads) == 2  # one reading per motion pass
+    np.testing.assert_array_equal(streamed.boxes, held.boxes)
+    np.testing.assert_array_equal(streamed.confidence, held.confidence)
+    np.testing.assert_array_equal(streamed.source, held.source)
+    assert box_iou(held.boxes, clip_boxes(truth, (320, 240))).min() > 0.7  # it follows
+    with pytest.raises(ValueError, match="149 frames on a second reading, 150 on the first"):
+        follow_regions(iter(frames), (320, 240), anchors, n_frames=150,
+                       reread=lambda: iter(frames[:149]))
+
+
 def test_region_with_one_anchor_tracks_forwards_and_backwards():
     frames, truth = _moving_square()
     r = follow_regions(frames, (320, 240), {15: (truth[15], "keyframe")})

@@ -351,7 +351,8 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
                    config: RegionConfig | None = None,
                    fallback: Callable[[], np.ndarray] | None = None,
                    progress: Callable[[int, int], None] | None = None,
-                   n_frames: int | None = None) -> Regions:
+                   n_frames: int | None = None,
+                   reread: Callable[[], Iterable[np.ndarray]] | None = None) -> Regions:
     """The region of interest of every frame.
 
     frames: the video's frames (BGR or grey), read once.
@@ -359,20 +360,24 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
         "user").
     fallback: called for boxes (N, 4) when nothing observes any frame (no anchor, no
         detection): the key-frame template localiser.
+    reread: the frames again from the start. Given it, and ``n_frames``, a video whose
+        work-size grey frames would take more than GREY_BUDGET bytes is read again for
+        each motion pass instead of being held (memory flat in the video's length; the
+        same regions, ``tests/test_region.py``); without it every grey frame is held.
     """
     config = config or RegionConfig()
     scale = _work_scale(size)
     detect = config.detect == "always" or (config.detect == "auto" and not anchors)
-    greys, found = [], {}
+    hold = reread is None or not n_frames or n_frames * _grey_bytes(size) <= GREY_BUDGET
+    greys, found, n = [], {}, 0
     for t, image in enumerate(frames):
-        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         if detect and t % config.detect_stride == 0 and image.ndim == 3:
             found[t] = detect_people(image, config.grow)
-        greys.append(cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-                     if scale < 1 else grey)
+        if hold:
+            greys.append(_work_grey(image, scale))
+        n = t + 1
         if progress:
             progress(t + 1, n_frames or 0)
-    n = len(greys)
     if n == 0:
         raise ValueError("the video has no frames")
     anchors = {t: a for t, a in anchors.items() if 0 <= t < n}
@@ -387,7 +392,8 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
                        np.full(n, 0.2))
     state = _initial_path(obs, var)
     for _ in range(2):  # measure the motion at the current path, smooth, once more
-        u, q = _motions(greys, from_state(state) * scale, config, scale)
+        source_greys = greys if hold else (_work_grey(im, scale) for im in reread())
+        u, q = _motions(source_greys, from_state(state) * scale, config, scale, n)
         state, p, _ = robust_smooth(obs, var, u, q, fixed=fixed)
     sd = np.sqrt(p[:, :2].max(axis=1)) / np.exp(state[:, 3])
     confidence = np.exp(-sd / config.confident_sd)
@@ -429,16 +435,47 @@ def _initial_path(obs: np.ndarray, var: np.ndarray) -> np.ndarray:
     return obs[nearest]
 
 
-def _motions(greys, boxes_work: np.ndarray, config: RegionConfig, scale: float):
+GREY_BUDGET = 256 * 2**20  # bytes of work-size grey frames the region stage may hold
+MOTION_BATCH = 64  # frame pairs measured together in threads when the frames stream
+
+
+def _grey_bytes(size: tuple[int, int]) -> int:
+    scale = _work_scale(size)
+    return int(round(size[0] * scale)) * int(round(size[1] * scale))
+
+
+def _work_grey(image: np.ndarray, scale: float) -> np.ndarray:
+    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    return (cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            if scale < 1 else grey)
+
+
+def _motions(greys, boxes_work: np.ndarray, config: RegionConfig, scale: float,
+             n: int | None = None):
     """Motion u (N-1, 4) of the state and its variance q, measured at ``boxes_work``.
 
-    The frame pairs are independent, so they run in threads (OpenCV releases the GIL and
-    runs these small LK problems on one core): 3.5 -> 1.4 ms per pair on 2 cores, the same
-    motions as one after the other (``_motions_reference``)."""
-    n = len(greys)
+    ``greys``: a list, or an iterable read once (then ``n`` frames of it, MOTION_BATCH + 1
+    held at a time). The frame pairs are independent, so they run in threads (OpenCV
+    releases the GIL and runs these small LK problems on one core): 3.5 -> 1.4 ms per pair
+    on 2 cores, the same motions as one after the other (``_motions_reference``)."""
+    n = len(greys) if n is None else n
+    found: list = []
     with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
-        found = list(pool.map(lambda t: median_flow(greys[t], greys[t + 1], boxes_work[t],
-                                                    config.fb_max), range(n - 1)))
+        batch: list[np.ndarray] = []
+        start, read = 0, 0  # the frame index of batch[0], the frames read
+        for t, grey in enumerate(greys):
+            if t >= n:
+                break
+            batch.append(grey)
+            read = t + 1
+            if len(batch) == MOTION_BATCH + 1 or t == n - 1:
+                found += pool.map(lambda i, b=batch, s=start: median_flow(
+                    b[i], b[i + 1], boxes_work[s + i], config.fb_max), range(len(batch) - 1))
+                start += len(batch) - 1
+                batch = batch[-1:]
+    if read != n:
+        raise ValueError(f"the video gave {read} frames on a second reading, {n} on the "
+                         "first")
     return _motion_arrays(found, boxes_work, config, scale)
 
 
