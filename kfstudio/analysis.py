@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io.cache import ResultCache, digest, keyframe_digest, match_digest
+from .io.cache import PairSpill, ResultCache, digest, keyframe_digest, match_digest
 from .io.video import open_video
 from .model import PROVENANCE, Keyframe, Library, Track
 from .track.appearance import appearance_distances
@@ -332,7 +332,7 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
     keys = [digest(match_digest(k, options, s), quad_digest if p else "", repr(shared[k.half]))
             for k, s, p in zip(library.keyframes, sides, pruned, strict=True)]
     joint_keys = [keyframe_digest(k, options) for k in library.keyframes]
-    pairs: dict[int, list] = {}
+    loaded: set[int] = set()  # key frames whose cached correspondences the cache keeps
     stale: dict[int, np.ndarray] = {}
     moved_joints = []
     for i, key in enumerate(keys):
@@ -344,7 +344,8 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
         if not _usable(p_i, library.keyframes[i], old_boxes.shape == boxes.shape):
             stale[i] = np.arange(n)  # a damaged or foreign entry: matched again
             continue
-        dist[:, i], own[:, i], n_edges, pairs[i] = d_i, o_i, e_i, p_i
+        dist[:, i], own[:, i], n_edges = d_i, o_i, e_i
+        loaded.add(i)
         if j_i.shape == joints[:, i].shape:
             joints[:, i] = j_i
         else:  # another skeleton: every frame's joints are transferred again
@@ -361,9 +362,10 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
         if j_key != joint_keys[i]:  # the same matches, other joints: transfer them again
             moved_joints.append(i)
             ids = half_joints(library.skeleton, library.keyframes[i].half)
-            for f, p in enumerate(pairs[i]):
+            for f, p in enumerate(p_i):
                 if p is not None and not moved[f]:
                     joints[f, i] = transfer_moves(library.keyframes[i], p[0], p[1], ids)
+        del p_i, hit  # a long video's correspondences are not held (reloaded to save)
     groups: dict[bytes, list[int]] = {}
     for i, frames in stale.items():
         groups.setdefault(frames.tobytes(), []).append(i)
@@ -375,29 +377,42 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
         if progress:
             progress("match", done[0], total)
 
-    for ids in groups.values():
-        frames = stale[ids[0]]
+    # the correspondences are only for the cache (to transfer moved joints again): spilled
+    # to disk chunk by chunk, so that a long video's never are all in memory
+    spill = PairSpill() if cache and stale else None
+    try:
+        for ids in groups.values():
+            frames = stale[ids[0]]
 
-        def chunk(fr, res, ids=ids) -> None:
-            if partial:
-                partial(fr, np.stack([r[0] for r in res]), ids)
+            def chunk(fr, res, ids=ids) -> None:
+                if spill:
+                    for col, i in enumerate(ids):
+                        spill.add(i, fr, [r[4][col] for r in res])
+                if partial:
+                    partial(fr, np.stack([r[0] for r in res]), ids)
 
-        res = match_frames(functools.partial(open_video, str(video_path)), library, boxes,
-                           options, frames=frames.tolist(), workers=workers, quads=quads,
-                           progress=tick, partial=chunk, only=ids)
-        cols = sorted({1 if library.keyframes[i].half == "lower" else 0 for i in ids})
-        n_edges[np.ix_(frames, cols)] = res.n_edges[:, cols]  # only the halves matched here
-        for col, i in enumerate(ids):
-            dist[frames, i] = res.distances[:, col]
-            own[frames, i] = res.own_costs[:, col]
-            joints[frames, i] = res.joints[:, col]
-            kept = pairs.setdefault(i, [None] * n)
-            for f, row in zip(frames.tolist(), res.pairs, strict=True):
-                kept[f] = row[col]
-    if cache:
-        for i in sorted(set(stale) | set(moved_joints)):
-            cache.save_keyframe(keys[i], dist[:, i], own[:, i], joints[:, i], joint_keys[i],
-                                n_edges, boxes, quads, pairs[i])
+            res = match_frames(functools.partial(open_video, str(video_path)), library, boxes,
+                               options, frames=frames.tolist(), workers=workers, quads=quads,
+                               progress=tick, partial=chunk, only=ids, keep_pairs=False)
+            cols = sorted({1 if library.keyframes[i].half == "lower" else 0 for i in ids})
+            n_edges[np.ix_(frames, cols)] = res.n_edges[:, cols]  # only the halves matched
+            for col, i in enumerate(ids):
+                dist[frames, i] = res.distances[:, col]
+                own[frames, i] = res.own_costs[:, col]
+                joints[frames, i] = res.joints[:, col]
+        if cache:
+            for i in sorted(set(stale) | set(moved_joints)):  # one key frame's pairs at a time
+                old = cache.load_keyframe(keys[i], n) if i in loaded else None
+                if i in loaded and old is None:
+                    continue  # evicted meanwhile: not saved, the next run matches it again
+                pairs = old[7] if old is not None else [None] * n
+                if spill:
+                    spill.take(i, pairs)
+                cache.save_keyframe(keys[i], dist[:, i], own[:, i], joints[:, i],
+                                    joint_keys[i], n_edges, boxes, quads, pairs)
+    finally:
+        if spill:
+            spill.close()
     return FrameResults(dist, own, joints, n_edges), sorted(stale), moved_joints
 
 

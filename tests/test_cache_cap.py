@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -131,3 +132,35 @@ def test_a_run_says_when_it_removed_entries(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "cache: removed" in err and "least recently used" in err
     assert len(C.cache_entries(cache)) == 1
+
+
+def test_spilled_correspondences_come_back_at_their_frames():
+    # a run's correspondences go to disk chunk by chunk (a long video's would not fit in
+    # memory) and come back per key frame at their frames; the folder goes with close
+    from kfstudio.io.cache import PairSpill
+
+    rng = np.random.default_rng(5)
+
+    def row():
+        m = int(rng.integers(0, 6))
+        return (rng.integers(0, 50, m), rng.normal(size=(m, 2)))
+
+    n, truth = 40, {0: [None] * 40, 3: [None] * 40}
+    spill = PairSpill()
+    folder = Path(spill._dir.name)
+    for frames in ([5, 6, 7], [30, 31], [0, 1, 2, 39]):  # in the order chunks finish
+        for i in truth:
+            rows = [None if f % 7 == 0 else row() for f in frames]
+            spill.add(i, frames, rows)
+            for f, r in zip(frames, rows, strict=True):
+                truth[i][f] = r
+    for i, want in truth.items():
+        got = spill.take(i, [None] * n)
+        for a, b in zip(got, want, strict=True):
+            assert (a is None) == (b is None)
+            if a is not None:
+                np.testing.assert_array_equal(a[0], b[0])
+                np.testing.assert_array_equal(a[1], b[1])
+    assert spill.take(0, [None] * n) == [None] * n  # taken once
+    spill.close()
+    assert not folder.exists()

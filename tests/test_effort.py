@@ -24,9 +24,14 @@ def test_annotation_effort_quick(tmp_path):
     lines = out.stdout.strip().splitlines()
     seqs = [line for line in lines if line.startswith(("sample", "render"))]
     assert len(seqs) == 2 and all("kfstudio" in s and "anchored LK" in s for s in seqs)
-    ratio = re.search(r"clicks ratio kfstudio/interpolation = ([0-9.]+)", out.stdout)
-    assert ratio and 0 < float(ratio.group(1)) < 5
-    floor = re.search(r"starting key frames allow .* = ([0-9.]+)", out.stdout)
-    assert floor and 0 < float(floor.group(1)) <= float(ratio.group(1))
+    assert all("after the shared start" in s for s in seqs)
+    for name in ("post-start clicks ratio kfstudio/interpolation",
+                 "post-start clicks ratio kfstudio/anchored"):
+        ratio = re.search(name + r" = ([0-9.]+)", out.stdout)
+        assert ratio and 0 <= float(ratio.group(1)) < 5, out.stdout
+    whole = re.search(r"all clicks ratio kfstudio/interpolation = ([0-9.]+), "
+                      r"kfstudio/anchored = ([0-9.]+)", out.stdout)
+    assert whole and 0 < float(whole.group(1)) < 5 and 0 < float(whole.group(2)) < 5
+    assert re.search(r"no more clicks than the best baseline on [0-2] of 2", out.stdout)
     assert (tmp_path / "annotation_effort.png").stat().st_size > 10_000
     assert time.monotonic() - t < 300

@@ -264,6 +264,38 @@ def unpack_pairs(counts: np.ndarray, keys: np.ndarray, disp: np.ndarray) -> list
     return out
 
 
+class PairSpill:
+    """Correspondences of a run's matched frames on disk as they arrive, instead of every
+    frame's in memory (a long video's would take GBs): per key frame, the pieces given
+    with ``add`` (frames, their per-frame pairs) come back together with ``take``. The
+    files live in a temporary folder, removed by ``close``."""
+
+    def __init__(self):
+        import tempfile
+
+        self._dir = tempfile.TemporaryDirectory(prefix="kfstudio-pairs-")
+        self._pieces: dict[int, list[Path]] = {}
+
+    def add(self, i: int, frames, pairs: list) -> None:
+        path = Path(self._dir.name) / f"{i}-{len(self._pieces.get(i, ()))}.npz"
+        with open(path, "wb") as fh:
+            np.savez(fh, frames=np.asarray(frames, np.int64), **pack_pairs(pairs))
+        self._pieces.setdefault(i, []).append(path)
+
+    def take(self, i: int, into: list) -> list:
+        """``into`` (per frame) with key frame ``i``'s pieces put at their frames."""
+        for path in self._pieces.pop(i, ()):
+            with np.load(path) as d:
+                rows = unpack_pairs(d["pair_counts"], d["pair_keys"], d["pair_disp"])
+                for f, row in zip(d["frames"].tolist(), rows, strict=True):
+                    into[f] = row
+            path.unlink()
+        return into
+
+    def close(self) -> None:
+        self._dir.cleanup()
+
+
 def video_key(path) -> str:
     p = Path(path).resolve()
     st = p.stat()

@@ -236,7 +236,7 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
                  options: PipelineOptions, *, frames: Sequence[int] | None = None,
                  workers: int = 1, quads=None, progress: Callable[[int], None] | None = None,
                  partial: Callable[[list, list], None] | None = None,
-                 only: Sequence[int] | None = None) -> FrameResults:
+                 only: Sequence[int] | None = None, keep_pairs: bool = True) -> FrameResults:
     """Match ``frames`` (default: all) of a video to every key frame (or the key frames
     ``only``, whose columns come back in that order), in a process pool.
 
@@ -244,7 +244,9 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
     opens its own). ``quads`` (N, 2, 4, 2): head/body quadrangles per frame for pruning
     (None: no pruning). ``progress(n)`` is called after each chunk of n frames and
     ``partial(frames, results)`` with its per-frame results; an exception raised by either
-    cancels the run (the pool's pending chunks are dropped).
+    cancels the run (the pool's pending chunks are dropped). Without ``keep_pairs`` the
+    correspondences go to ``partial`` only (``FrameResults.pairs`` None), so that a long
+    video's are never all in memory.
     """
     frames = list(range(len(boxes))) if frames is None else list(frames)
     quads = None if quads is None or not options.prune else np.asarray(quads)
@@ -255,7 +257,7 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
     out = []
 
     def done(i: int, res) -> None:
-        out.extend(res)
+        out.extend(res if keep_pairs else [r[:4] for r in res])
         if partial:
             partial(chunks[i], res)
         if progress:
@@ -264,7 +266,7 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
     map_chunks(open_frames, _run_chunk, args, workers=workers, init=_prepare,
                init_args=(library, options, only), done=done)
     return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)),
-                        pairs=[r[4] for r in out])
+                        pairs=[r[4] for r in out] if keep_pairs else None)
 
 
 def default_workers() -> int:
