@@ -236,7 +236,7 @@ def refine_track_joints(open_frames: Callable, joints: np.ndarray, chosen: np.nd
             progress(finished[0], len(todo))
 
     map_chunks(open_frames, _refine_chunk, args, workers=workers, init=_chain_init,
-               init_args=(library, tuple(halves), cfg, colour), done=done)
+               init_args=(library, tuple(halves), cfg, colour), done=done, keep=False)
     return out
 
 

@@ -254,19 +254,28 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
     chunks = [frames[s : s + chunk] for s in range(0, len(frames), chunk)]
     only = None if only is None else [int(i) for i in only]
     args = [(c, boxes[c], None if quads is None else quads[c], only) for c in chunks]
-    out = []
+    arrays: list[np.ndarray] = []  # the four results, filled chunk by chunk (no lists to stack)
+    pairs: list = []
 
     def done(i: int, res) -> None:
-        out.extend(res if keep_pairs else [r[:4] for r in res])
+        if not arrays:
+            arrays.extend(np.zeros((len(frames), *np.shape(x)), np.asarray(x).dtype)
+                          for x in res[0][:4])
+        rows = slice(i * chunk, i * chunk + len(res))
+        for part, out in enumerate(arrays):
+            out[rows] = [r[part] for r in res]
+        if keep_pairs:
+            pairs.extend(r[4] for r in res)
         if partial:
             partial(chunks[i], res)
         if progress:
             progress(len(chunks[i]))
 
     map_chunks(open_frames, _run_chunk, args, workers=workers, init=_prepare,
-               init_args=(library, options, only), done=done)
-    return FrameResults(*(np.stack([r[i] for r in out]) for i in range(4)),
-                        pairs=[r[4] for r in out] if keep_pairs else None)
+               init_args=(library, options, only), done=done, keep=False)
+    if not arrays:
+        raise ValueError("no frames to match")
+    return FrameResults(*arrays, pairs=pairs if keep_pairs else None)
 
 
 def default_workers() -> int:

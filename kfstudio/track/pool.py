@@ -63,9 +63,11 @@ def _init(open_frames: Callable, init: Callable | None, init_args: tuple) -> Non
 
 def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
                workers: int = 1, init: Callable | None = None, init_args: tuple = (),
-               done: Callable[[int, object], None] | None = None) -> list:
+               done: Callable[[int, object], None] | None = None,
+               keep: bool = True) -> list:
     """``fn(WORKER, *chunk)`` for every chunk, in order; ``done(i, result)`` as each
-    finishes (an exception it raises cancels the pending chunks).
+    finishes (an exception it raises cancels the pending chunks). Without ``keep`` the
+    results go to ``done`` only and the list is empty (a long video's are never all held).
 
     open_frames: returns a random-access reader of the video's frames (reader[t]).
     init: ``init(WORKER, *init_args)`` once per process and job (e.g. prepare the key
@@ -76,9 +78,11 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
         _release_idle()  # idle workers' memory counts against the budget of an in-process run
         _init(open_frames, init, init_args)
         for i, c in enumerate(chunks):
-            out.append(fn(WORKER, *c))
+            result = fn(WORKER, *c)
+            if keep:
+                out.append(result)
             if done:
-                done(i, out[-1])
+                done(i, result)
         return out
     shared = _BUSY.acquire(blocking=False)  # a second concurrent job starts its own pool
     pool = _shared_pool(workers) if shared else _new_pool(workers)
@@ -89,10 +93,13 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
         token = uuid.uuid4().hex
         with _main_not_rerun():
             futures = [pool.submit(_call, token, job, fn, c) for c in chunks]
-        for i, fut in enumerate(futures):
-            out.append(fut.result())
+        for i in range(len(futures)):
+            result = futures[i].result()
+            futures[i] = None  # its result is not held past here
+            if keep:
+                out.append(result)
             if done:
-                done(i, out[-1])
+                done(i, result)
     except BaseException:
         # cancelled (done raised), interrupted or failed: stop the workers now rather than
         # wait for the chunks they are running (which can take many seconds)

@@ -435,7 +435,7 @@ def _initial_path(obs: np.ndarray, var: np.ndarray) -> np.ndarray:
     return obs[nearest]
 
 
-GREY_BUDGET = 256 * 2**20  # bytes of work-size grey frames the region stage may hold
+GREY_BUDGET = 128 * 2**20  # bytes of work-size grey frames the region stage may hold
 MOTION_BATCH = 64  # frame pairs measured together in threads when the frames stream
 
 
