@@ -1,7 +1,7 @@
 """Clicks to a good track: kfstudio's correction loop against interpolation and anchored
 Lucas-Kanade, with a simulated annotator who knows the truth.
 
-    .venv/bin/python benchmarks/annotation_effort.py [--quick] [--out docs/results]
+    .venv/bin/python benchmarks/annotation_effort.py [--quick] [--only NAME] [--out DIR]
 
 Both sides start from the same 2 key frames (the first and last frame, every joint placed:
 one click each). Each round the annotator goes to the frame the tool suggests and drags
@@ -18,12 +18,19 @@ sequence is >= 0.95 and no frame is below 0.8 (or after --rounds rounds).
 - anchored Lucas-Kanade (forwards and backwards from every key frame, blended): the next
   key frame at its largest error.
 
-Prints one line per sequence, then ``clicks ratio kfstudio/interpolation = R`` (the mean
-over sequences of kfstudio's clicks over the better interpolation baseline's) and the same
-against anchored Lucas-Kanade, and the lowest ratio any tool could reach from the shared
-start (the 2 key frames' clicks over the baseline's total); saves PCK-versus-clicks plots.
-Target (studio issue): R <= 0.33. --quick (short clips, the transfer level, two sequences)
-is a smoke check.
+Sequences: the sample, Pose2Sim cam01 and two renders with camera motion (MAX_FRAMES frames
+each) and, with the shared data, the three real golf swings (reference joints: a pose
+estimator's), each cut to its swing (71, 169 and 231 frames). On each golf swing kfstudio
+also starts from another golfer's library (4 phase key frames, upper and lower; no clicks)
+instead of the 2 key frames: the annotator's key frames join that library.
+
+Prints one line per sequence, then ``post-start clicks ratio kfstudio/interpolation = R``
+(the mean over sequences of kfstudio's clicks after the shared start over the better
+interpolation baseline's) and ``post-start clicks ratio kfstudio/anchored = A``, the same
+ratios of all clicks, and saves PCK-versus-clicks plots. Targets (the point-tracking issue):
+R <= 0.33 on average, and kfstudio's clicks <= the best baseline's on every sequence.
+--quick (short clips, the transfer level, two sequences) is a smoke check; --only NAME runs
+the sequences whose name contains NAME.
 """
 
 from __future__ import annotations
@@ -38,18 +45,23 @@ import numpy as np
 
 from kfstudio.analysis import analyse, track
 from kfstudio.evaluation.cases import POSE2SIM, trimmed
-from kfstudio.io import open_video, read_truth
+from kfstudio.io import Truth, open_video, read_truth, write_truth
+from kfstudio.io.shared import GOLF_PHASES, DataMissing, read_golf_swing
+from kfstudio.io.video import write_video
 from kfstudio.model import Library, Skeleton
 from kfstudio.synth.camera import pan_sequence
 from kfstudio.synth.sequence import make_sequence
 from kfstudio.track.baselines import anchored_lucas_kanade, interpolate_keyframes
 from kfstudio.track.keyframes import make_keyframe
 from kfstudio.track.metrics import box_size, joint_errors
+from kfstudio.track.pipeline import pinned
 from kfstudio.track.suggest import suggest_frame
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data" / "forehand"
 DRAG = 0.05      # a joint further off than this x box size is dragged (one click)
+MAX_FRAMES = 150  # frames of each sequence (about the swing on the golf swings)
+GOLFERS = (1, 2, 3)
 PCK_ALPHA, PCK_ALL, PCK_FRAME = 0.1, 0.95, 0.8
 
 
@@ -95,11 +107,21 @@ def start_keys(truth) -> dict[int, np.ndarray]:
             for f in (0, n - 1)}
 
 
-def oracle_loop(predict, truth, rounds: int, pick) -> Run:
+def say(r: Run) -> str:
+    return f"{r.total} clicks{'' if r.done else ' (not reached)'} PCK {r.pck[-1]:.3f}"
+
+
+def post(r: Run) -> int:
+    """Clicks after the shared start (the 2 key frames all sides pay for)."""
+    return r.total - r.clicks[0]
+
+
+def oracle_loop(predict, truth, rounds: int, pick, start: bool = True) -> Run:
     """The annotator's rounds: ``predict(keys)`` gives the tool's joints from the key frames
-    (frame -> joints), ``pick(pred, keys)`` the frame to check next (None: none left)."""
+    (frame -> joints), ``pick(pred, keys)`` the frame to check next (None: none left).
+    ``start``: begin with the 2 shared key frames (else with none, at no click)."""
     size = box_size(truth.boxes)
-    keys = start_keys(truth)
+    keys = start_keys(truth) if start else {}
     run = Run()
     clicks = sum(int((truth.joints[f, :, 2] > 0).sum()) for f in keys)
     for _ in range(rounds + 1):
@@ -139,10 +161,14 @@ def middle_of_longest_gap(pred, keys):
 
 
 def kfstudio_loop(video: Path, truth, rounds: int, level: str, workers: int, cache: Path,
-                  ) -> Run:
+                  base: Library | None = None) -> Run:
     """kfstudio in the annotator's rounds: every key frame (upper and lower) re-runs analyse
-    and track with the cache; the next frame is ``suggest_frame``'s."""
-    sk = Skeleton.person()
+    and track with the cache; the next frame is ``suggest_frame``'s. With ``base`` (another
+    person's library) the rounds start from it instead of the 2 shared key frames, and the
+    annotator's key frames join it."""
+    sk = Skeleton.person() if base is None else base.skeleton
+    start = () if base is None else base.keyframes
+    settings = {} if base is None or base.settings is None else {"pinned": base.settings}
     boxes = {}
     with open_video(video) as v:
         images = {}
@@ -154,28 +180,86 @@ def kfstudio_loop(video: Path, truth, rounds: int, level: str, workers: int, cac
                     for half in ("upper", "lower")]
 
         def predict(keys):
-            lib = Library(sk, tuple(k for f in sorted(keys) for k in keyframes(f, keys[f])))
+            lib = Library(sk, (*start, *(k for f in sorted(keys) for k in keyframes(f, keys[f]))),
+                          settings.get("pinned"))
+            if "pinned" not in settings:  # as the studio does at a project's first run
+                lib = pinned(lib)
+                settings["pinned"] = lib.settings
             a = analyse(video, lib, workers=workers, cache_dir=cache)
             boxes["now"] = a.boxes
             return track(a, lib, level=level, workers=workers).joints.astype(np.float64)
 
         return oracle_loop(predict, truth, rounds,
-                           lambda pred, keys: suggest_frame(pred, boxes["now"], keys))
+                           lambda pred, keys: suggest_frame(pred, boxes["now"], keys),
+                           start=base is None)
 
 
-def sequences(work: Path, quick: bool) -> list[tuple[str, Path]]:
-    n = 60 if quick else 150
+def golf_window(number: int, work: Path) -> tuple[Path, int]:
+    """Golf swing ``number`` cut to its swing (10 frames before the takeaway to 20 after the
+    follow-through starts), as a sequence folder; and the first frame kept."""
+    swing = read_golf_swing(number)
+    first = max(0, swing.phases["Takeaway"] - 10)
+    last = min(swing.truth.n_frames, swing.phases["Follow-through"] + 21)
+    out = work / f"golf{number}"
+    out.mkdir(parents=True, exist_ok=True)
+    with open_video(swing.video) as v:
+        write_video(out / "video.mp4", (v[t] for t in range(first, last)), v.fps, v.size)
+    t = swing.truth
+    write_truth(out / "truth.json", Truth(
+        t.fps, t.width, t.height, t.joint_names, t.edges, t.joints[first:last],
+        t.boxes[first:last], tuple((f - first, *e) for f, *e in t.events
+                                   if first <= f < last), t.source))
+    return out / "video.mp4", first
+
+
+def sequences(work: Path, quick: bool, only: str | None) -> list[tuple[str, Path, Library | None]]:
+    """(name, video, foreign library or None) for each run; ``only``: names containing it."""
+    n = 60 if quick else MAX_FRAMES
     out = []
-    video, _ = trimmed(SAMPLE, work / "sample", n)
-    out.append(("sample (render)", video))
-    if not quick:
+
+    def wanted(name: str) -> bool:
+        return only is None or only in name
+
+    if wanted("sample"):
+        video, _ = trimmed(SAMPLE, work / "sample", n)
+        out.append(("sample (render)", video, None))
+    if not quick and wanted("pose2sim"):
         video, _ = trimmed(POSE2SIM, work / "pose2sim", n)
-        out.append(("pose2sim cam01 (real)", video))
+        out.append(("pose2sim cam01 (real)", video, None))
     for seed in ((21,) if quick else (21, 22)):
-        make_sequence(work / f"r{seed}", progress=False, seconds=n / 25, seed=seed, pan=0.0)
-        pan_sequence(work / f"r{seed}", work / f"r{seed}_pan", seed=seed)
-        out.append((f"render {seed}, camera motion", work / f"r{seed}_pan" / "video.mp4"))
+        name = f"render {seed}, camera motion"
+        if wanted(name):
+            make_sequence(work / f"r{seed}", progress=False, seconds=n / 25, seed=seed, pan=0.0)
+            pan_sequence(work / f"r{seed}", work / f"r{seed}_pan", seed=seed)
+            out.append((name, work / f"r{seed}_pan" / "video.mp4", None))
+    if quick:
+        return out
+    for number in GOLFERS:
+        name = f"golf swing {number} (real)"
+        if not wanted(name):
+            continue
+        try:
+            video, _ = golf_window(number, work)
+        except DataMissing as e:
+            print(f"{name}: skipped ({e})")
+            continue
+        out.append((name, video, None))
+        other = GOLFERS[number % len(GOLFERS)]  # the next golfer's library: 1->2, 2->3, 3->1
+        out.append((f"{name}, golfer {other}'s library as the start", video,
+                    golf_library(other, work / f"lib{other}")))
     return out
+
+
+def golf_library(number: int, work: Path) -> Library:
+    """Golfer ``number``'s 4 phase key frames (upper and lower) on the reference joints."""
+    from kfstudio.analysis import library_from_truth
+
+    swing = read_golf_swing(number)
+    work.mkdir(parents=True, exist_ok=True)
+    write_truth(work / "truth.json", swing.truth)
+    specs = [(f"{half}_{phase.lower()}", swing.phases[phase], half)
+             for half in ("upper", "lower") for phase in GOLF_PHASES]
+    return pinned(library_from_truth(swing.video, work / "truth.json", None, specs))
 
 
 def main() -> None:
@@ -184,17 +268,28 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default=None, help="folder for the PCK-versus-clicks plot")
+    parser.add_argument("--only", default=None, metavar="NAME",
+                        help="only the sequences whose name contains NAME (e.g. golf)")
     args = parser.parse_args()
     rounds = args.rounds or (4 if args.quick else 40)
     level = "transfer" if args.quick else "full"
-    rows = []
+    rows, foreign = [], []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        for name, video in sequences(work, args.quick):
+        baselines: dict[Path, tuple] = {}
+        for name, video, base in sequences(work, args.quick, args.only):
             truth = read_truth(video.parent / "truth.json")
-            kf = kfstudio_loop(video, truth, rounds, level, args.workers, work / "cache")
+            kf = kfstudio_loop(video, truth, rounds, level, args.workers,
+                               work / f"cache-{len(rows) + len(foreign)}", base)
+            if base is not None:  # the baselines have no library: theirs from the 2 key frames
+                _, interp, uniform, lk = baselines[video]
+                foreign.append((name, kf, interp, uniform, lk))
+                print(f"{name}: kfstudio {say(kf)}; the best baseline from 2 key frames "
+                      f"{min(interp.total, uniform.total, lk.total)} clicks", flush=True)
+                continue
             with open_video(video) as v:
                 frames = list(v)
+
             def interpolated(k, n=truth.n_frames):
                 return interpolate_keyframes(n, k)
 
@@ -204,21 +299,28 @@ def main() -> None:
             interp = oracle_loop(interpolated, truth, rounds, worst_frame(truth))
             uniform = oracle_loop(interpolated, truth, rounds, middle_of_longest_gap)
             lk = oracle_loop(anchored, truth, rounds, worst_frame(truth))
+            baselines[video] = (kf, interp, uniform, lk)
             rows.append((name, kf, interp, uniform, lk))
-
-            def say(r):
-                return f"{r.total} clicks{'' if r.done else ' (not reached)'} PCK {r.pck[-1]:.3f}"
-
             print(f"{name}: kfstudio {say(kf)}; interpolation at the worst frame {say(interp)}; "
-                  f"uniform {say(uniform)}; anchored LK {say(lk)}", flush=True)
-    ratio = np.mean([kf.total / min(i.total, u.total) for _, kf, i, u, _ in rows])
-    ratio_lk = np.mean([kf.total / lk.total for _, kf, _, _, lk in rows])
-    # both sides pay for the same 2 starting key frames: no tool can need fewer clicks
-    floor = np.mean([kf.clicks[0] / min(i.total, u.total) for _, kf, i, u, _ in rows])
-    print(f"clicks ratio kfstudio/interpolation = {ratio:.2f}")
-    print(f"clicks ratio kfstudio/anchored LK = {ratio_lk:.2f}")
-    print(f"lowest ratio the shared starting key frames allow (their clicks over the better "
-          f"interpolation baseline's) = {floor:.2f}")
+                  f"uniform {say(uniform)}; anchored LK {say(lk)}; after the shared start "
+                  f"{post(kf)} / {min(post(interp), post(uniform))} / {post(lk)}", flush=True)
+    if rows:
+        ratio = np.mean([post(kf) / max(min(post(i), post(u)), 1) for _, kf, i, u, _ in rows])
+        ratio_lk = np.mean([post(kf) / max(post(lk), 1) for _, kf, _, _, lk in rows])
+        print(f"post-start clicks ratio kfstudio/interpolation = {ratio:.2f}")
+        print(f"post-start clicks ratio kfstudio/anchored = {ratio_lk:.2f}")
+        ahead = sum(kf.total <= min(i.total, u.total, lk.total) for _, kf, i, u, lk in rows)
+        print(f"kfstudio needs no more clicks than the best baseline on {ahead} of {len(rows)}")
+        whole = np.mean([kf.total / min(i.total, u.total) for _, kf, i, u, _ in rows])
+        whole_lk = np.mean([kf.total / lk.total for _, kf, _, _, lk in rows])
+        print(f"all clicks ratio kfstudio/interpolation = {whole:.2f}, "
+              f"kfstudio/anchored = {whole_lk:.2f}")
+    if foreign:
+        ratio = np.mean([kf.total / min(i.total, u.total, lk.total)
+                         for _, kf, i, u, lk in foreign])
+        print(f"foreign-library start: clicks ratio kfstudio/best baseline from 2 key frames "
+              f"= {ratio:.2f}")
+    rows += foreign
     if args.out:
         import matplotlib
 

@@ -1,7 +1,9 @@
 """Peak memory of detect and track (the main process and its workers together), for a
-30-frame 3840x2160 render and the 480x360 sample cut to 30 frames.
+30-frame 3840x2160 render and the 480x360 sample cut to 30 frames; with ``--long N``, of
+track on the sample played forwards and back to N frames against its first 750 (memory flat
+in the video's length: the ratio should stay near 1).
 
-    .venv/bin/python benchmarks/memory_peak.py [--workers 2]
+    .venv/bin/python benchmarks/memory_peak.py [--workers 2] [--long 20000]
 
 Each command runs in a subprocess whose process tree's resident memory is summed every
 0.1 s (ps); the baseline in the same run is importing kfstudio alone. Target (the speed
@@ -51,6 +53,9 @@ def peak(cmd: list[str]) -> tuple[float, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", default="2")
+    parser.add_argument("--long", type=int, default=0, metavar="N",
+                        help="also track an N-frame video (the sample played forwards and "
+                             "back); 20000 frames take about 25 minutes on 2 cores")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -70,6 +75,34 @@ def main() -> None:
                                          str(tmp / f"out-{cmd}"), "--no-cache",
                                          "--workers", args.workers])
                 print(f"{cmd:6s} {label}: peak {mb:.0f} MB (x{mb / base:.1f} the imports)")
+        if args.long:
+            long_rows(tmp, lib, args.long, args.workers)
+
+
+def long_rows(tmp: Path, lib: str, n: int, workers: str) -> None:
+    """track on 750 frames and on ``n`` frames of the sample played forwards and back."""
+    from kfstudio.io.video import open_video, write_video
+
+    with open_video(SAMPLE / "video.mp4") as video:
+        fps, size, clip = video.fps, video.size, list(video)
+    m = len(clip)
+
+    def frames(count):
+        for t in range(count):
+            k = t % (2 * m - 2)
+            yield clip[k if k < m else 2 * m - 2 - k]
+
+    for count in (750, n):
+        write_video(tmp / f"long{count}.mp4", frames(count), fps, size)
+    rows = {}
+    for count in (750, n):
+        start = time.monotonic()
+        rows[count], _ = peak(KFSTUDIO + ["track", str(tmp / f"long{count}.mp4"), "--library",
+                                          lib, "--out", str(tmp / "out-long"), "--no-cache",
+                                          "--workers", workers])
+        print(f"track  {size[0]}x{size[1]}, {count} frames: peak {rows[count]:.0f} MB "
+              f"({time.monotonic() - start:.0f} s)")
+    print(f"peak ratio {n} frames / 750 frames = {rows[n] / rows[750]:.2f}")
 
 
 if __name__ == "__main__":
