@@ -1,7 +1,8 @@
 """Peak memory of detect and track (the main process and its workers together), for a
 30-frame 3840x2160 render and the 480x360 sample cut to 30 frames; with ``--long N``, of
-track on the sample played forwards and back to N frames against its first 750 (memory flat
-in the video's length: the ratio should stay near 1).
+track on the sample played forwards and back to N frames against its first 750, with and
+without the results cache (memory flat in the video's length: the ratios should stay near
+1).
 
     .venv/bin/python benchmarks/memory_peak.py [--workers 2] [--long 20000]
 
@@ -55,7 +56,8 @@ def main() -> None:
     parser.add_argument("--workers", default="2")
     parser.add_argument("--long", type=int, default=0, metavar="N",
                         help="also track an N-frame video (the sample played forwards and "
-                             "back); 20000 frames take about 25 minutes on 2 cores")
+                             "back), with and without the cache; 20000 frames take about "
+                             "an hour on 2 cores")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -96,13 +98,17 @@ def long_rows(tmp: Path, lib: str, n: int, workers: str) -> None:
         write_video(tmp / f"long{count}.mp4", frames(count), fps, size)
     rows = {}
     for count in (750, n):
-        start = time.monotonic()
-        rows[count], _ = peak(KFSTUDIO + ["track", str(tmp / f"long{count}.mp4"), "--library",
-                                          lib, "--out", str(tmp / "out-long"), "--no-cache",
-                                          "--workers", workers])
-        print(f"track  {size[0]}x{size[1]}, {count} frames: peak {rows[count]:.0f} MB "
-              f"({time.monotonic() - start:.0f} s)")
-    print(f"peak ratio {n} frames / 750 frames = {rows[n] / rows[750]:.2f}")
+        for cache in (["--no-cache"], ["--cache", str(tmp / f"cache{count}")]):
+            start = time.monotonic()
+            rows[count, cache[0]], _ = peak(
+                KFSTUDIO + ["track", str(tmp / f"long{count}.mp4"), "--library", lib, "--out",
+                            str(tmp / "out-long"), "--workers", workers, *cache])
+            print(f"track  {size[0]}x{size[1]}, {count} frames, {cache[0]}: peak "
+                  f"{rows[count, cache[0]]:.0f} MB ({time.monotonic() - start:.0f} s)",
+                  flush=True)
+    for cache in ("--no-cache", "--cache"):
+        print(f"peak ratio {n} frames / 750 frames ({cache}) = "
+              f"{rows[n, cache] / rows[750, cache]:.2f}")
 
 
 if __name__ == "__main__":
