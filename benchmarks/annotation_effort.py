@@ -42,11 +42,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from cross_person import golf_library  # benchmarks/: the golfers' phase libraries
 
 from kfstudio.analysis import analyse, track
 from kfstudio.evaluation.cases import POSE2SIM, trimmed
 from kfstudio.io import Truth, open_video, read_truth, write_truth
-from kfstudio.io.shared import GOLF_PHASES, DataMissing, read_golf_swing
+from kfstudio.io.shared import DataMissing, read_golf_swing
 from kfstudio.io.video import write_video
 from kfstudio.model import Library, Skeleton
 from kfstudio.synth.camera import pan_sequence
@@ -246,20 +247,8 @@ def sequences(work: Path, quick: bool, only: str | None) -> list[tuple[str, Path
         out.append((name, video, None))
         other = GOLFERS[number % len(GOLFERS)]  # the next golfer's library: 1->2, 2->3, 3->1
         out.append((f"{name}, golfer {other}'s library as the start", video,
-                    golf_library(other, work / f"lib{other}")))
+                    pinned(golf_library(other, work))))
     return out
-
-
-def golf_library(number: int, work: Path) -> Library:
-    """Golfer ``number``'s 4 phase key frames (upper and lower) on the reference joints."""
-    from kfstudio.analysis import library_from_truth
-
-    swing = read_golf_swing(number)
-    work.mkdir(parents=True, exist_ok=True)
-    write_truth(work / "truth.json", swing.truth)
-    specs = [(f"{half}_{phase.lower()}", swing.phases[phase], half)
-             for half in ("upper", "lower") for phase in GOLF_PHASES]
-    return pinned(library_from_truth(swing.video, work / "truth.json", None, specs))
 
 
 def main() -> None:

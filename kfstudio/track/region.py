@@ -30,6 +30,7 @@ import numpy as np
 
 from .fusion import robust_smooth
 from .keyframes import BOX_BOTTOM, BOX_SIDE, BOX_TOP
+from .temporal import scaled_grey
 
 REGION_SOURCES = ("none", "keyframe", "user", "detected", "tracked", "template")
 ASPECT = 2 * BOX_SIDE / (BOX_TOP + 1 + BOX_BOTTOM)  # width / height of a region of interest
@@ -374,7 +375,7 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
         if detect and t % config.detect_stride == 0 and image.ndim == 3:
             found[t] = detect_people(image, config.grow)
         if hold:
-            greys.append(_work_grey(image, scale))
+            greys.append(scaled_grey(image, scale))
         n = t + 1
         if progress:
             progress(t + 1, n_frames or 0)
@@ -392,7 +393,7 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
                        np.full(n, 0.2))
     state = _initial_path(obs, var)
     for _ in range(2):  # measure the motion at the current path, smooth, once more
-        source_greys = greys if hold else (_work_grey(im, scale) for im in reread())
+        source_greys = greys if hold else (scaled_grey(im, scale) for im in reread())
         u, q = _motions(source_greys, from_state(state) * scale, config, scale, n)
         state, p, _ = robust_smooth(obs, var, u, q, fixed=fixed)
     sd = np.sqrt(p[:, :2].max(axis=1)) / np.exp(state[:, 3])
@@ -442,12 +443,6 @@ MOTION_BATCH = 64  # frame pairs measured together in threads when the frames st
 def _grey_bytes(size: tuple[int, int]) -> int:
     scale = _work_scale(size)
     return int(round(size[0] * scale)) * int(round(size[1] * scale))
-
-
-def _work_grey(image: np.ndarray, scale: float) -> np.ndarray:
-    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    return (cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            if scale < 1 else grey)
 
 
 def _motions(greys, boxes_work: np.ndarray, config: RegionConfig, scale: float,

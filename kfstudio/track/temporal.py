@@ -61,7 +61,8 @@ class FusionConfig:
     confident_sd: float = 0.03
 
 
-def _grey(image: np.ndarray, scale: float) -> np.ndarray:
+def scaled_grey(image: np.ndarray, scale: float) -> np.ndarray:
+    """A frame (BGR or grey) as grey, downscaled by ``scale`` (< 1) with area averaging."""
     g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     return cv2.resize(g, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) \
         if scale < 1 else g
@@ -96,7 +97,7 @@ def _motions(frames, points, heights, config, step) -> tuple[np.ndarray, np.ndar
     for t, image in enumerate(frames):
         if t == 0:
             scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
-        grey = _grey(image, scale)
+        grey = scaled_grey(image, scale)
         if prev is not None:
             u[t - 1], q[t - 1] = step(prev, grey, points[t - 1], heights[t - 1], scale, config)
         prev = grey
