@@ -49,6 +49,7 @@ from .track.region import (
     follow_regions,
     person_to_region,
 )
+from .track.spread import matched_features, matched_spread
 from .track.temporal import FusionConfig, fuse_joints
 from .track.transfer import transfer_moves
 
@@ -473,13 +474,16 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         joints[:, :, 3] *= np.where(matched, confidence_factor(fit.per_frame)[:, None], 1.0)
         t = replace(t, joints=joints, meta=dict(t.meta))
     if fuse:
-        key = digest("fuse", t.joints, t.provenance, analysis.boxes, repr(fusion))
+        fusion = fusion or FusionConfig()
+        spread = _matched_spread(analysis, library, t, fusion)
+        key = digest("fuse", t.joints, t.provenance, analysis.boxes, repr(fusion), spread)
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:
-            passes = (fusion or FusionConfig()).iterations
-            hit, _ = fuse_joints(_frame_passes(analysis.video, len(t.joints), passes, "fuse",
-                                               progress),
-                                 t.joints, t.provenance, analysis.boxes, fusion)
+            passes = fusion.iterations + (2 if fusion.track_coefficients is not None else 0)
+            frames, frame_range = _frame_passes(analysis.video, len(t.joints), passes, "fuse",
+                                                progress)
+            hit, _ = fuse_joints(frames, t.joints, t.provenance, analysis.boxes, fusion,
+                                 spread=spread, frame_range=frame_range)
             if cache:
                 cache.save_array("fuse", key, hit.astype(np.float32))
         elif progress:
@@ -552,21 +556,42 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
 
 
 def _frame_passes(path, n: int, passes: int, stage: str, progress):
-    """A callable giving a fresh iterator over the video's frames each time (``fuse_joints``
-    reads them ``passes`` times); ``progress(stage, done, n)`` rises once from 0 to n over
-    all the passes."""
+    """Two callables over the video's frames for ``fuse_joints``: a fresh iterator over all
+    of them each time, and one over frames start..stop-1; ``progress(stage, done, n)``
+    rises once from 0 to n over ``passes`` readings of the video in all."""
     read = [0]
     reads = max(passes, 1) * n
+
+    def counted(image):
+        read[0] += 1  # counted when read (a pass may stop taking frames at its end)
+        if progress and (read[0] % 10 == 0 or read[0] == reads):
+            progress(stage, min(n, n * read[0] // reads), n)
+        return image
 
     def frames():
         with open_video(path) as video:
             for image in video:
-                read[0] += 1  # counted when read (a pass may stop taking frames at its end)
-                if progress and (read[0] % 10 == 0 or read[0] == reads):
-                    progress(stage, min(n, n * read[0] // reads), n)
-                yield image
+                yield counted(image)
 
-    return frames
+    def frame_range(start: int, stop: int):
+        with open_video(path) as video:
+            for i in range(start, min(stop, len(video))):
+                yield counted(video[i])
+
+    return frames, frame_range
+
+
+def _matched_spread(analysis: Analysis, library: Library, t: Track,
+                    fusion: FusionConfig) -> np.ndarray | None:
+    """(N, J) each matched joint's spread from the matcher's evidence (``track.spread``),
+    or None where the fusion takes the fixed spread."""
+    if fusion.matched_coefficients is None:
+        return None
+    r = analysis.results
+    heights = analysis.boxes[:, 3] - analysis.boxes[:, 1]
+    features = matched_features(r.distances, r.own_costs, r.n_edges, r.joints, library,
+                                np.asarray(t.chosen), t.halves, t.joints, heights)
+    return matched_spread(features, fusion.matched_coefficients)
 
 
 def stroke_keyframes(library: Library, name: str) -> tuple[list[int], list[int]]:

@@ -250,7 +250,7 @@ def test_region_motions_in_threads_equal_one_after_the_other():
 
 
 def test_held_median_is_the_median_of_the_held_entries():
-    from kfstudio.track.temporal import held_median
+    from kfstudio.track.flow import held_median
 
     rng = np.random.default_rng(11)
     for trial in range(400):

@@ -106,6 +106,19 @@ def smooth_reference(y, r, u, q, prior_var: float = PRIOR_VAR):
     return means, variances
 
 
+def combined(ys, rs) -> tuple[np.ndarray, np.ndarray]:
+    """Several observations of each value as one: the precision-weighted mean and the
+    variance 1 / (sum of precisions) (inf where none observes). For Gaussian observations
+    the smoother's result is the same as with every observation apart."""
+    prec = sum(np.where(np.isfinite(r), 1.0 / np.where(np.isfinite(r), r, 1.0), 0.0)
+               for r in rs)
+    num = sum(np.where(np.isfinite(r), y / np.where(np.isfinite(r), r, 1.0), 0.0)
+              for y, r in zip(ys, rs, strict=True))
+    seen = prec > 0
+    return (np.where(seen, num / np.where(seen, prec, 1.0), 0.0),
+            np.where(seen, 1.0 / np.where(seen, prec, 1.0), np.inf))
+
+
 def robust_smooth(y, r, u, q, *, fixed=None, iterations: int = 6, nu: float = NU,
                   groups: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``smooth`` with Student-t observations, by iterative reweighting.
@@ -115,22 +128,46 @@ def robust_smooth(y, r, u, q, *, fixed=None, iterations: int = 6, nu: float = NU
         from their joint squared residual.
     Returns means, variances and the final weights (N, D) in (0, 1] (1: trusted as given).
     """
-    y, r, u, q = _check(y, r, u, q)
-    n, d = y.shape
+    m, p, weights = robust_smooth_many([y], [r], u, q, fixed=[fixed], iterations=iterations,
+                                       nu=nu, groups=groups)
+    return m, p, weights[0]
+
+
+def robust_smooth_many(ys, rs, u, q, *, fixed=None, iterations: int = 6, nu: float = NU,
+                       groups: int = 1):
+    """``robust_smooth`` with several observation sets (lists of (N, D) means and
+    variances, e.g. a matcher's estimates and motion tracks from anchors), each observation
+    reweighted on its own against the smoothed path, so that where two sets disagree the
+    one the neighbouring frames do not support loses.
+
+    fixed: a list of (N, D) bool or None per set. Returns means, variances and the list of
+    final weights per set.
+    """
+    if not ys or len(ys) != len(rs):
+        raise ValueError(f"need one variance array per observation set, got {len(ys)} and "
+                         f"{len(rs)}")
+    checked = [_check(y, r, u, q) for y, r in zip(ys, rs, strict=True)]
+    ys, rs = [c[0] for c in checked], [c[1] for c in checked]
+    u, q = checked[0][2], checked[0][3]
+    n, d = ys[0].shape
+    if any(y.shape != (n, d) for y in ys):
+        raise ValueError("every observation set must be (N, D) alike")
     if d % groups:
         raise ValueError(f"{d} columns do not split into groups of {groups}")
-    fixed = np.zeros((n, d), bool) if fixed is None else np.asarray(fixed, bool)
-    weights = np.ones((n, d))
-    seen = np.isfinite(r)
-    y0 = np.where(seen, y, 0.0)
+    fixed = fixed or [None] * len(ys)
+    fixed = [np.zeros((n, d), bool) if f is None else np.asarray(f, bool) for f in fixed]
+    seen = [np.isfinite(r) for r in rs]
+    y0 = [np.where(s, y, 0.0) for y, s in zip(ys, seen, strict=True)]
+    weights = [np.ones((n, d)) for _ in ys]
     for _ in range(iterations):
-        m, p = smooth(y0, r / weights, u, q)
-        # residual against the smoothed path, scaled by the observation's own spread plus
-        # the path's uncertainty (the frame's neighbours' say)
-        z2 = np.where(seen, (y0 - m) ** 2 / (r + p), 0.0)
-        z2 = z2.reshape(n, d // groups, groups).sum(axis=2)
-        w = (nu + groups) / (nu + z2)
-        w = np.minimum(np.repeat(w, groups, axis=1), 1.0)
-        weights = np.where(fixed | ~seen, 1.0, np.maximum(w, 1e-6))
-    m, p = smooth(y0, r / weights, u, q)
+        m, p = smooth(*combined(y0, [r / w for r, w in zip(rs, weights, strict=True)]), u, q)
+        for i in range(len(ys)):
+            # residual against the smoothed path, scaled by the observation's own spread
+            # plus the path's uncertainty (the frame's neighbours' say)
+            z2 = np.where(seen[i], (y0[i] - m) ** 2 / (np.where(seen[i], rs[i], 1.0) + p),
+                          0.0)
+            z2 = z2.reshape(n, d // groups, groups).sum(axis=2)
+            w = np.minimum(np.repeat((nu + groups) / (nu + z2), groups, axis=1), 1.0)
+            weights[i] = np.where(fixed[i] | ~seen[i], 1.0, np.maximum(w, 1e-6))
+    m, p = smooth(*combined(y0, [r / w for r, w in zip(rs, weights, strict=True)]), u, q)
     return m, p, weights

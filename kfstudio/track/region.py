@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .flow import scaled_grey
 from .fusion import robust_smooth
 from .keyframes import BOX_BOTTOM, BOX_SIDE, BOX_TOP
-from .temporal import scaled_grey
 
 REGION_SOURCES = ("none", "keyframe", "user", "detected", "tracked", "template")
 ASPECT = 2 * BOX_SIDE / (BOX_TOP + 1 + BOX_BOTTOM)  # width / height of a region of interest

@@ -15,19 +15,19 @@ smoothed variance: exp(-sd / (``confident_sd`` x box height)).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from ..model import PROVENANCE
-from .fusion import robust_smooth
+from .anchored import anchored_tracks, track_spread
+from .flow import WORK_SIDE, held_median, round_trip, scaled_grey
+from .fusion import robust_smooth_many
 
-LK = {"winSize": (21, 21), "maxLevel": 3,
-      "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}
-WORK_SIDE = 960  # frames larger than this (longer side, px) are tracked downscaled
-RING = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], np.float64)
+TRACK_COEFFICIENTS = (-11.95, 3.39, 0.2)  # benchmarks/fusion_fit.py
+MATCHED_COEFFICIENTS = (-2.926, -0.266, -0.788, 1.428, 0.368)  # ditto; not the default
 
 
 @dataclass(frozen=True)
@@ -59,13 +59,16 @@ class FusionConfig:
     ring: float = 0.015
     iterations: int = 2
     confident_sd: float = 0.03
-
-
-def scaled_grey(image: np.ndarray, scale: float) -> np.ndarray:
-    """A frame (BGR or grey) as grey, downscaled by ``scale`` (< 1) with area averaging."""
-    g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    return cv2.resize(g, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) \
-        if scale < 1 else g
+    # the anchored motion tracks observed beside the matched joints (track.anchored), their
+    # spread fitted by benchmarks/fusion_fit.py on the tuning clips (the sample, golf swing
+    # 1, Pose2Sim cam01 panned; None: no tracks), each for at most ``track_frames`` frames
+    # from its anchor (longer ones drifted on the sample: upper PCK@0.2 0.966 -> 0.919
+    # uncapped); and the matched joints' spread from the matcher's evidence (track.spread;
+    # None: obs_sd / sqrt(confidence)), fitted too but not the default: it lost on the
+    # sample and golf swing 2 (docs/accuracy.md, "The fusion's spreads")
+    track_coefficients: tuple[float, float, float] | None = TRACK_COEFFICIENTS
+    track_frames: int = 30
+    matched_coefficients: tuple[float, ...] | None = None
 
 
 def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.ndarray,
@@ -106,27 +109,12 @@ def _motions(frames, points, heights, config, step) -> tuple[np.ndarray, np.ndar
     return u, q
 
 
-def _round_trip(prev, grey, points, height, scale, config):
-    """LK of each joint and its ring forwards and back: displacements (J, R, 2) px, the
-    round-trip error (J, R) px and which points held (J, R)."""
-    n_j = len(points)
-    p0 = (points[:, None, :] + config.ring * height * RING[None]).reshape(-1, 2) * scale
-    p0 = p0.astype(np.float32).reshape(-1, 1, 2)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, grey, p0, None, **LK)
-    p2, st2, _ = cv2.calcOpticalFlowPyrLK(grey, prev, p1, None, **LK)
-    fb = np.hypot(*(p2 - p0).reshape(-1, 2).T) / scale
-    d = (p1 - p0).reshape(n_j, len(RING), 2) / scale
-    ok = ((st1.ravel() > 0) & (st2.ravel() > 0) & np.isfinite(fb)
-          & (fb <= config.fb_max)).reshape(n_j, len(RING))
-    return d, fb.reshape(n_j, len(RING)), ok
-
-
 def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
           scale: float, config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
     """Motion (J, 2) and its variance (J,) of ``points`` (J, 2) from ``prev`` to ``grey``:
     the median over the joint and its ring of the points whose round trip holds (at least
     two), else no motion with the "lost" spread."""
-    d, fb, ok = _round_trip(prev, grey, points, height, scale, config)
+    d, fb, ok = round_trip(prev, grey, points, height, scale, config)
     held = ok.sum(axis=1) >= 2
     u = np.zeros((len(points), 2))
     sd = np.full(len(points), config.lost_sd * height)
@@ -137,23 +125,9 @@ def _step(prev: np.ndarray, grey: np.ndarray, points: np.ndarray, height: float,
     return u, sd**2
 
 
-def held_median(values: np.ndarray, held: np.ndarray) -> np.ndarray:
-    """Median along axis 1 of ``values`` (J, R) or (J, R, 2) over the entries ``held``
-    (J, R) marks (at least one per row): np.median's value (the middle one, or the mean of
-    the middle two), without the masked arrays np.nanmedian takes for small inputs (which
-    were a fifth of the fusion's time)."""
-    mask = held if values.ndim == 2 else held[..., None]
-    ordered = np.sort(np.where(mask, values, np.nan), axis=1)  # the held ones first
-    k = held.sum(axis=1)
-    shape = (len(k), 1) + (1,) * (values.ndim - 2)
-    low = np.take_along_axis(ordered, ((k - 1) // 2).reshape(shape), axis=1)[:, 0]
-    high = np.take_along_axis(ordered, (k // 2).reshape(shape), axis=1)[:, 0]
-    return (low + high) / 2
-
-
 def _step_reference(prev, grey, points, height, scale, config):
     """``_step`` joint by joint."""
-    d, fb, ok = _round_trip(prev, grey, points, height, scale, config)
+    d, fb, ok = round_trip(prev, grey, points, height, scale, config)
     u = np.zeros((len(points), 2))
     q = np.zeros(len(points))
     for j in range(len(points)):
@@ -168,7 +142,9 @@ def _step_reference(prev, grey, points, height, scale, config):
 
 def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
                 provenance: np.ndarray, boxes: np.ndarray,
-                config: FusionConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+                config: FusionConfig | None = None, *, spread: np.ndarray | None = None,
+                frame_range: Callable[[int, int], Iterable[np.ndarray]] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Joints (N, J, 4) fused over time, and their smoothed sd (N, J) in px.
 
     frames: returns a fresh iterator over the video's frames (read ``iterations`` times).
@@ -176,6 +152,15 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     provenance: (N, J) index into PROVENANCE; key-frame and user joints are anchors and are
         returned as they are.
     boxes: (N, 4) the frames' regions of interest (their heights scale the spreads).
+    spread: (N, J) each matched joint's spread x the region's height (``track.spread``);
+        None: ``obs_sd`` / sqrt(confidence).
+    frame_range: frame_range(start, stop) iterates frames start..stop-1 (the anchored
+        tracks' backward pass reads blocks); None: taken from ``frames`` (decodes from the
+        start for each block).
+    With ``config.track_coefficients`` every matched joint is also observed by the motion
+    tracks from its anchors (``track.anchored``), forwards and backwards, each reweighted on
+    its own: where the matcher and the tracks disagree, the one the neighbouring frames do
+    not support loses.
     """
     config = config or FusionConfig()
     joints = np.asarray(joints, np.float64)
@@ -183,24 +168,35 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     if joints.shape != (n, n_j, 4) or provenance.shape != (n, n_j) or len(boxes) != n:
         raise ValueError(f"joints (N, J, 4), provenance (N, J) and boxes (N, 4) must agree, "
                          f"got {joints.shape}, {provenance.shape}, {np.shape(boxes)}")
+    if spread is not None and np.shape(spread) != (n, n_j):
+        raise ValueError(f"spread must be (N, J) = {(n, n_j)}, got {np.shape(spread)}")
     if n < 2:
         return joints.copy(), np.zeros((n, n_j))
     heights = np.maximum(np.asarray(boxes, np.float64)[:, 3] - boxes[:, 1], 1.0)
     anchor = np.isin(provenance, [PROVENANCE.index("keyframe"), PROVENANCE.index("user")])
     matched = provenance == PROVENANCE.index("matched")
-    y = joints[:, :, :2].reshape(n, 2 * n_j)
-    conf = np.clip(joints[:, :, 3], 0.1, 1.0)
-    sd = np.where(anchor, config.anchor_sd, config.obs_sd * heights[:, None] / np.sqrt(conf))
+    if spread is None:
+        spread = config.obs_sd / np.sqrt(np.clip(joints[:, :, 3], 0.1, 1.0))
+    sd = np.where(anchor, config.anchor_sd, spread * heights[:, None])
     r = np.where(anchor | matched, sd**2, np.inf)
-    r = np.repeat(r, 2, axis=1)
-    fixed = np.repeat(anchor, 2, axis=1)
     if not np.isfinite(r).any():
         return joints.copy(), np.full((n, n_j), np.inf)
-    estimate = _filled(joints[:, :, :2], np.isfinite(r[:, ::2]))
+    ys, rs = [joints[:, :, :2]], [r]
+    if config.track_coefficients is not None and anchor.any() and matched.any():
+        ranged = frame_range or (lambda a, b: itertools.islice(frames(), a, b))
+        for track in anchored_tracks(ranged, anchor, joints[:, :, :2], heights, config):
+            s = track_spread(track, config.track_coefficients) * heights[:, None]
+            s[track.gap > config.track_frames] = np.inf
+            ys.append(np.nan_to_num(track.points))
+            rs.append(np.where(matched & np.isfinite(s), s**2, np.inf))
+    ys = [y.reshape(n, 2 * n_j) for y in ys]
+    rs = [np.repeat(r, 2, axis=1) for r in rs]
+    fixed = [np.repeat(anchor, 2, axis=1)] + [None] * (len(ys) - 1)
+    estimate = _filled(joints[:, :, :2], np.isfinite(r))
     for _ in range(max(config.iterations, 1)):
         u, q = joint_motions(frames(), estimate, heights, config)
-        mean, var, _ = robust_smooth(y, r, u.reshape(n - 1, 2 * n_j),
-                                     np.repeat(q, 2, axis=1), fixed=fixed, groups=2)
+        mean, var, _ = robust_smooth_many(ys, rs, u.reshape(n - 1, 2 * n_j),
+                                          np.repeat(q, 2, axis=1), fixed=fixed, groups=2)
         estimate = mean.reshape(n, n_j, 2)
     sd_out = np.sqrt(var.reshape(n, n_j, 2).max(axis=2))
     out = joints.copy()
@@ -209,7 +205,7 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     out[:, :, 3] = np.where(free, np.exp(-sd_out / (config.confident_sd * heights[:, None])),
                             1.0)
     # a joint nothing ever observed stays as it was (unseen)
-    never = ~np.isfinite(r[:, ::2]).any(axis=0)
+    never = ~np.isfinite(r).any(axis=0)
     out[:, never] = joints[:, never]
     return out, np.where(free, sd_out, 0.0)
 

@@ -1,0 +1,152 @@
+"""The temporal fusion's spreads fitted on tuning clips, checked on held-out ones.
+
+With own key frames, on real clips (the sample; Pose2Sim cam01 panned; golf swing 1 of
+../shared/data, all tuned on) the matched joints' errors and the anchored motion tracks'
+errors against the reference are collected with their evidence (``kfstudio.track.spread``,
+``kfstudio.track.anchored``), the two spread models are fitted (Student-t likelihood,
+``spread.fit_log_variance``) and printed, to be written into ``track.temporal``
+(TRACK_COEFFICIENTS, MATCHED_COEFFICIENTS). Then every clip, held-out ones too (golf swings
+2 and 3, Pose2Sim cam02 / cam03 panned, render 21 panned), is tracked with the default
+fusion (the anchored tracks with the fitted spread), the same with the fitted matched
+spread too, the fusion of before (no anchored tracks) and anchored Lucas-Kanade, and
+upper-body PCK@0.2 (PCK@0.1) printed.
+
+    .venv/bin/python benchmarks/fusion_fit.py [--quick]   # ~15 min on 2 cores cold
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from kfstudio.analysis import analyse, track
+from kfstudio.evaluation.cases import Case, camera_motion_cases, sample_case
+from kfstudio.evaluation.tracking import own_anchors
+from kfstudio.io.video import open_video
+from kfstudio.model import PROVENANCE
+from kfstudio.track.anchored import anchored_tracks, track_features
+from kfstudio.track.baselines import anchored_lucas_kanade
+from kfstudio.track.metrics import pck
+from kfstudio.track.spread import fit_log_variance, matched_features
+from kfstudio.track.temporal import FusionConfig
+
+TUNING = ("sample", "golf swing 1", "pose2sim cam01 panned")
+
+
+def golf_cases(work: Path) -> list[Case]:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from cross_person import golf_library
+
+    from kfstudio.io.shared import DataMissing, read_golf_swing
+
+    out = []
+    for n in (1, 2, 3):
+        try:
+            swing = read_golf_swing(n)
+        except DataMissing:
+            return out
+        out.append(Case(f"golf swing {n}", swing.video, swing.truth, golf_library(n, work),
+                        "4 own key frames at the phase starts",
+                        (0, *sorted(swing.phases.values())), tuned_on=n == 1))
+    return out
+
+
+def evidence(case: Case, cache: str, workers: int):
+    """Matched features and errors, anchored-track features and errors (x the height)."""
+    lib = case.library
+    a = analyse(case.video, lib, workers=workers, cache_dir=cache)
+    pre = track(a, lib, fuse=False, workers=workers)
+    heights = np.maximum(a.boxes[:, 3] - a.boxes[:, 1], 1.0)
+    r = a.results
+    f_m = matched_features(r.distances, r.own_costs, r.n_edges, r.joints, lib,
+                           np.asarray(pre.chosen), pre.halves, pre.joints, heights)
+    truth = case.truth.joints
+    seen = truth[:, :, 2] > 0
+    frames = case.scored_frames()
+    keep = np.zeros(len(truth), bool)
+    keep[frames] = True
+    matched = (pre.provenance == PROVENANCE.index("matched")) & seen & keep[:, None]
+
+    def err(points):
+        return np.hypot(*(points[:, :, :2] - truth[:, :, :2]).transpose(2, 0, 1)) \
+            / heights[:, None]
+
+    anchor = np.isin(pre.provenance, [PROVENANCE.index("keyframe"), PROVENANCE.index("user")])
+
+    def frame_range(start, stop):
+        with open_video(case.video) as video:
+            for i in range(start, stop):
+                yield video[i]
+
+    tracks = anchored_tracks(frame_range, anchor, pre.joints[:, :, :2].astype(np.float64),
+                             heights, FusionConfig())
+    m_x, m_e = f_m[matched], err(pre.joints)[matched]
+    t_x, t_e = [], []
+    for tr in tracks:
+        on = matched & np.isfinite(tr.gap) & (tr.gap <= FusionConfig().track_frames)
+        t_x.append(track_features(tr)[on])
+        t_e.append(err(np.nan_to_num(tr.points))[on])
+    return a, (m_x, m_e), (np.concatenate(t_x), np.concatenate(t_e))
+
+
+def scores(case: Case, joints) -> str:
+    f = case.scored_frames()
+    t = case.truth
+    up = case.library.skeleton.upper
+    return (pck(joints[f], t.joints[f], t.boxes[f], 0.2, up),
+            pck(joints[f], t.joints[f], t.boxes[f], 0.1, up))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tuning clips only")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cache", default=None, help="results cache folder (default: a temp one)")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        work, cache = Path(tmp), args.cache or str(Path(tmp) / "cache")
+        cases = [sample_case(work, False), *golf_cases(work)]
+        cases += camera_motion_cases(work, False)
+        if args.quick:
+            cases = [c for c in cases if c.name in TUNING]
+        found = {}
+        for case in cases:
+            found[case.name] = evidence(case, cache, args.workers)
+            print(f"collected {case.name}", flush=True)
+        tuned = [found[n] for n in TUNING if n in found]
+        m = fit_log_variance(np.concatenate([x[1][0] for x in tuned]),
+                             np.concatenate([x[1][1] for x in tuned]))
+        a = fit_log_variance(np.concatenate([x[2][0] for x in tuned]),
+                             np.concatenate([x[2][1] for x in tuned]), rising=(1, 2))
+        print(f"MATCHED_COEFFICIENTS = {tuple(np.round(m, 3).tolist())}")
+        print(f"TRACK_COEFFICIENTS = {tuple(np.round(a, 3).tolist())}")
+        default = FusionConfig(track_coefficients=tuple(a))
+        configs = {"default": default,  # the anchored tracks, the matched spread fixed
+                   "+ matched spread": replace(default, matched_coefficients=tuple(m)),
+                   "before": replace(default, track_coefficients=None)}
+        print(f"\n{'clip':26s} " + " ".join(f"{k:>15s}" for k in (*configs, "anchored LK"))
+              + "   upper PCK@0.2 (PCK@0.1)")
+        wins = 0
+        for case in cases:
+            an = found[case.name][0]
+            row = {label: scores(case, track(an, case.library, fusion=cfg,
+                                             workers=args.workers).joints)
+                   for label, cfg in configs.items()}
+            with open_video(case.video) as video:
+                row["alk"] = scores(case, anchored_lucas_kanade(iter(video), own_anchors(case)))
+            wins += all(row["default"][i] >= row["alk"][i] - 1e-9 for i in (0, 1))
+            tag = "tuned" if case.name in TUNING else "held out"
+            print(f"{case.name:26s} " + " ".join(f"  {v[0]:.3f} ({v[1]:.3f})"
+                                                 for v in row.values()) + f"   {tag}",
+                  flush=True)
+        print(f"default >= anchored LK at both PCKs on {wins} of {len(cases)} clips")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""Joints carried from their anchors by optical flow: the anchored motion tracks that the
+temporal fusion observes beside the matched estimates.
+
+An anchor is a joint a key frame or the user placed. From every anchor the joint is tracked
+forwards until its next anchor and backwards until its previous one, by pyramidal LK at the
+joint and its ring, checked forwards and back (``flow.round_trip``); a step whose points
+do not hold ends the track until the next anchor (lost: a point stuck on the background is
+worse than none). This is what anchored Lucas-Kanade does (``baselines``), and the fusion
+should never do worse than it, so its tracks are observations in their own right, each with
+a spread from what its drift depends on: the frames since its anchor and the path it has
+travelled (``track_spread``; the model is fitted by ``benchmarks/fusion_fit.py``).
+
+The forward pass streams the video; the backward one reads it in blocks of BLOCK frames from
+the end, so memory stays flat in the video's length.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from .flow import WORK_SIDE, held_median, round_trip, scaled_grey
+
+BLOCK = 64  # frames read at a time by the backward pass
+
+
+@dataclass(frozen=True)
+class AnchoredTrack:
+    """One direction's tracks (N frames, J joints); NaN position where no anchor reaches.
+
+    Attributes:
+        points: (N, J, 2) px.
+        gap: (N, J) frames since the track's anchor.
+        path: (N, J) length travelled since the anchor, x the region's height.
+    """
+
+    points: np.ndarray
+    gap: np.ndarray
+    path: np.ndarray
+
+
+def anchored_tracks(frames: Callable[[int, int], Iterable[np.ndarray]], anchors: np.ndarray,
+                    positions: np.ndarray, heights: np.ndarray,
+                    config) -> tuple[AnchoredTrack, AnchoredTrack]:
+    """Forward and backward tracks of every joint from its anchors.
+
+    frames(start, stop): an iterator over the video's frames start..stop-1.
+    anchors: (N, J) bool, the joints placed by a key frame or the user.
+    positions: (N, J, 2) px, their positions (read only where ``anchors``).
+    heights: (N,) the regions' heights (px), which scale the ring and the path.
+    config: the fusion's settings (``temporal.FusionConfig``: the ring, the round trip).
+    """
+    anchors = np.asarray(anchors, bool)
+    n, n_j = anchors.shape
+    if positions.shape[:2] != (n, n_j) or len(heights) != n:
+        raise ValueError(f"anchors (N, J), positions (N, J, 2) and heights (N,) must agree, "
+                         f"got {anchors.shape}, {positions.shape}, {np.shape(heights)}")
+    forward = _one_way(_forward(frames, n), range(n), anchors, positions, heights, config)
+    backward = _one_way(_backward(frames, n), range(n - 1, -1, -1), anchors, positions,
+                        heights, config)
+    return forward, backward
+
+
+def _forward(frames, n: int) -> Iterator[np.ndarray]:
+    yield from frames(0, n)
+
+
+def _backward(frames, n: int) -> Iterator[np.ndarray]:
+    """The frames n-1 .. 0, read BLOCK at a time."""
+    for stop in range(n, 0, -BLOCK):
+        block = list(frames(max(stop - BLOCK, 0), stop))
+        yield from reversed(block)
+
+
+def _one_way(images: Iterator[np.ndarray], order: range, anchors, positions, heights,
+             config) -> AnchoredTrack:
+    n, n_j = anchors.shape
+    points = np.full((n, n_j, 2), np.nan)
+    gap = np.full((n, n_j), np.inf)
+    path = np.full((n, n_j), np.inf)
+    p = np.zeros((n_j, 2))
+    alive = np.zeros(n_j, bool)
+    g, s = np.zeros(n_j), np.zeros(n_j)
+    prev, scale, last = None, 1.0, None
+    for t, image in zip(order, images, strict=False):
+        if prev is None:
+            scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
+        grey = scaled_grey(image, scale)
+        if prev is not None and alive.any():
+            d, _, ok = round_trip(prev, grey, p, heights[last], scale, config)
+            held = alive & (ok.sum(axis=1) >= 2)
+            move = np.zeros((n_j, 2))
+            if held.any():
+                move[held] = held_median(d[held], ok[held])
+            p = p + move
+            s = s + np.hypot(*move.T) / max(heights[last], 1.0)
+            g = g + 1
+            alive = held
+        at = anchors[t]
+        p[at], g[at], s[at] = positions[t, at], 0, 0
+        alive = alive | at
+        points[t, alive], gap[t, alive], path[t, alive] = p[alive], g[alive], s[alive]
+        prev, last = grey, t
+    return AnchoredTrack(points, gap, path)
+
+
+def track_spread(track: AnchoredTrack, coefficients: tuple[float, float, float]) -> np.ndarray:
+    """(N, J) the track's spread about the truth, x the region's height (inf where it has
+    none): sd^2 = exp(c0 + c1 log(1 + 10 path) + c2 log(1 + gap))."""
+    log_var = track_features(track) @ np.asarray(coefficients, np.float64)
+    return np.where(np.isfinite(log_var), np.exp(0.5 * log_var), np.inf)
+
+
+def track_features(track: AnchoredTrack) -> np.ndarray:
+    """(N, J, 3) what ``track_spread`` reads (1, log(1 + 10 path), log(1 + gap)); NaN where
+    the track has no point (for fitting its coefficients)."""
+    seen = np.isfinite(track.gap)
+    f = np.stack([np.ones(track.gap.shape), np.log1p(10 * np.where(seen, track.path, 0)),
+                  np.log1p(np.where(seen, track.gap, 0))], axis=2)
+    return np.where(seen[..., None], f, np.nan)

@@ -1,0 +1,244 @@
+"""The fusion's observation spreads: several observation sets in the smoother, the anchored
+motion tracks, the matched joints' evidence and the fit of a log-variance model."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from kfstudio.model import PROVENANCE, EdgeSet, Keyframe, Library, Skeleton
+from kfstudio.track import anchored
+from kfstudio.track.anchored import AnchoredTrack, anchored_tracks, track_spread
+from kfstudio.track.fusion import combined, robust_smooth, robust_smooth_many, smooth
+from kfstudio.track.spread import fit_log_variance, matched_features, matched_spread
+from kfstudio.track.temporal import FusionConfig, fuse_joints
+
+
+def _dense_many(ys, rs, u, q, prior_var=1e8):
+    """The smoother's mean with every observation its own term of the normal equations."""
+    n, d = ys[0].shape
+    out = np.empty((n, d))
+    for c in range(d):
+        a, b = np.zeros((n, n)), np.zeros(n)
+        a[0, 0] += 1 / prior_var
+        for y, r in zip(ys, rs, strict=True):
+            for t in range(n):
+                if np.isfinite(r[t, c]):
+                    a[t, t] += 1 / r[t, c]
+                    b[t] += y[t, c] / r[t, c]
+        for t in range(n - 1):
+            w = 1 / q[t, c]
+            a[t, t] += w
+            a[t + 1, t + 1] += w
+            a[t, t + 1] -= w
+            a[t + 1, t] -= w
+            b[t + 1] += w * u[t, c]
+            b[t] -= w * u[t, c]
+        out[:, c] = np.linalg.solve(a, b)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_several_observation_sets_smooth_as_separate_terms(seed):
+    rng = np.random.default_rng(seed)
+    n, d = int(rng.integers(3, 30)), 2
+    ys = [rng.normal(0, 10, (n, d)) for _ in range(3)]
+    rs = [rng.uniform(0.2, 4, (n, d)) for _ in range(3)]
+    for r in rs:
+        r[rng.random((n, d)) < 0.4] = np.inf
+    rs[0][0] = 1.0
+    u, q = rng.normal(0, 2, (n - 1, d)), rng.uniform(0.05, 2, (n - 1, d))
+    m, _ = smooth(*combined(ys, rs), u, q)
+    np.testing.assert_allclose(m, _dense_many(ys, rs, u, q), rtol=1e-6, atol=1e-6)
+    # no reweighting: the same as the plain smoother of the combined observations
+    m0, _, w = robust_smooth_many(ys, rs, u, q, iterations=0)
+    np.testing.assert_allclose(m0, m)
+    assert all((wi == 1).all() for wi in w)
+
+
+def test_one_set_is_the_robust_smoother_of_before_and_the_unsupported_set_loses():
+    n = 31
+    truth = np.cumsum(np.r_[0.0, np.full(n - 1, 2.0)])[:, None]
+    u, q = np.full((n - 1, 1), 2.0), np.full((n - 1, 1), 0.05)
+    rng = np.random.default_rng(1)
+    good = truth + rng.normal(0, 0.3, (n, 1))
+    bad = truth.copy()
+    bad[12:18] += 25.0  # a stretch where one observer is wrong
+    r = np.full((n, 1), 0.5)
+    m1, _, w1 = robust_smooth(good, r, u, q)
+    m2, _, w2 = robust_smooth_many([good], [r], u, q)
+    np.testing.assert_array_equal(m1, m2)
+    np.testing.assert_array_equal(w1, w2[0])
+    m, _, (wg, wb) = robust_smooth_many([good, bad], [r, r], u, q)
+    assert np.abs(m - truth).max() < 2.0
+    assert wb[12:18].max() < 0.1 < wg[12:18].min()
+    plain, _ = smooth(*combined([good, bad], [r, r]), u, q)
+    assert np.abs(plain - truth).max() > 8.0  # without reweighting it is pulled halfway
+
+
+def test_robust_smoother_refuses_mismatched_sets():
+    y, r = np.zeros((4, 2)), np.ones((4, 2))
+    u, q = np.zeros((3, 2)), np.ones((3, 2))
+    with pytest.raises(ValueError, match="one variance array"):
+        robust_smooth_many([y, y], [r], u, q)
+    with pytest.raises(ValueError, match="groups"):
+        robust_smooth_many([np.zeros((4, 3))], [np.ones((4, 3))], np.zeros((3, 3)),
+                           np.ones((3, 3)), groups=2)
+
+
+# -- the anchored motion tracks ---------------------------------------------------------------
+def _texture(rng, size):
+    return cv2.GaussianBlur(rng.integers(0, 255, size).astype(np.uint8), (5, 5), 1.5)
+
+
+def _sliding(n=30, step=(2.0, 1.0)):
+    """A textured image translated by ``step`` px a frame, and a point on it per frame."""
+    rng = np.random.default_rng(4)
+    big = _texture(rng, (400, 500))
+    frames, points = [], []
+    for t in range(n):
+        m = np.float32([[1, 0, step[0] * t], [0, 1, step[1] * t]])
+        frames.append(cv2.warpAffine(big, m, (500, 400), borderMode=cv2.BORDER_REFLECT))
+        points.append((200 + step[0] * t, 150 + step[1] * t))
+    return frames, np.array(points)
+
+
+def _ranged(frames, log=None):
+    def frame_range(a, b):
+        if log is not None:
+            log.append((a, b))
+        return iter(frames[a:b])
+    return frame_range
+
+
+def test_anchored_tracks_follow_the_motion_both_ways_and_count_gap_and_path(monkeypatch):
+    monkeypatch.setattr(anchored, "BLOCK", 7)  # several blocks, the last one short
+    frames, truth = _sliding(30)
+    n = len(frames)
+    anchors = np.zeros((n, 2), bool)
+    anchors[5, 0] = anchors[24, 0] = True  # joint 0 anchored twice, joint 1 never
+    positions = np.zeros((n, 2, 2))
+    positions[:, 0] = truth
+    log = []
+    fwd, bwd = anchored_tracks(_ranged(frames, log), anchors, positions, np.full(n, 100.0),
+                               FusionConfig())
+    assert log[0] == (0, n) and log[1] == (23, 30) and log[-1] == (0, 2)
+    assert np.isnan(fwd.points[:5, 0]).all() and np.isnan(bwd.points[25:, 0]).all()
+    assert np.isnan(fwd.points[:, 1]).all() and np.isinf(bwd.gap[:, 1]).all()
+    np.testing.assert_allclose(fwd.points[5:, 0], truth[5:], atol=0.3)
+    np.testing.assert_allclose(bwd.points[:25, 0], truth[:25], atol=0.3)
+    assert fwd.gap[5, 0] == 0 and fwd.gap[23, 0] == 18 and fwd.gap[24, 0] == 0
+    assert bwd.gap[0, 0] == 5 and bwd.gap[20, 0] == 4
+    np.testing.assert_allclose(fwd.path[15, 0], 10 * np.hypot(2, 1) / 100, rtol=0.03)
+
+
+def test_a_track_that_loses_its_point_ends_until_the_next_anchor():
+    frames, truth = _sliding(12)
+    flat = np.full_like(frames[0], 120)
+    frames = frames[:6] + [flat] * 6  # the texture is gone from frame 6 on
+    n = len(frames)
+    anchors = np.zeros((n, 1), bool)
+    anchors[0] = True
+    positions = np.zeros((n, 1, 2))
+    positions[:, 0] = truth
+    fwd, bwd = anchored_tracks(_ranged(frames), anchors, positions, np.full(n, 100.0),
+                               FusionConfig())
+    assert np.isfinite(fwd.points[:6, 0]).all() and np.isnan(fwd.points[6:, 0]).all()
+    assert np.isnan(bwd.points[1:, 0]).all() and np.isfinite(bwd.points[0, 0]).all()
+
+
+def test_track_spread_grows_with_path_and_is_infinite_without_a_track():
+    gap = np.array([[0.0], [5.0], [np.inf]])
+    path = np.array([[0.0], [0.5], [np.inf]])
+    t = AnchoredTrack(np.zeros((3, 1, 2)), gap, path)
+    s = track_spread(t, (-8.0, 1.0, 0.5))
+    assert s[0, 0] == pytest.approx(np.exp(-4.0))
+    assert s[1, 0] == pytest.approx(np.exp(0.5 * (-8 + np.log1p(5) + 0.5 * np.log1p(5))))
+    assert np.isinf(s[2, 0])
+
+
+def test_fusion_follows_the_anchored_track_where_the_matcher_is_off_for_a_stretch():
+    frames, truth = _sliding(30)
+    n = len(frames)
+    joints = np.zeros((n, 1, 4))
+    joints[:, 0, :2] = truth + np.random.default_rng(2).normal(0, 0.5, (n, 2))
+    joints[:, 0, 2] = joints[:, 0, 3] = 1
+    joints[6:24, 0, :2] += [30.0, 0.0]  # the matcher on the wrong arm for 18 frames
+    prov = np.full((n, 1), PROVENANCE.index("matched"), np.uint8)
+    prov[[0, -1]] = PROVENANCE.index("keyframe")
+    joints[[0, -1], 0, :2] = truth[[0, -1]]
+    boxes = np.tile([100.0, 50.0, 300.0, 250.0], (n, 1))
+    spread = np.full((n, 1), 0.05)
+    with_tracks, _ = fuse_joints(lambda: iter(frames), joints, prov, boxes, FusionConfig(
+        track_coefficients=(-9.0, 0.5, 0.5)), spread=spread, frame_range=_ranged(frames))
+    alone, _ = fuse_joints(lambda: iter(frames), joints, prov, boxes, FusionConfig(
+        track_coefficients=None), spread=spread)
+    err = lambda out: np.hypot(*(out[6:24, 0, :2] - truth[6:24]).T).max()  # noqa: E731
+    assert err(with_tracks) < 2.0 < 4.0 < err(alone)
+    # without frame_range the blocks are taken from ``frames``: the same result
+    again, _ = fuse_joints(lambda: iter(frames), joints, prov, boxes, FusionConfig(
+        track_coefficients=(-9.0, 0.5, 0.5)), spread=spread)
+    np.testing.assert_allclose(again, with_tracks)
+    with pytest.raises(ValueError, match="spread"):
+        fuse_joints(lambda: iter(frames), joints, prov, boxes, spread=np.ones((n, 2)))
+
+
+# -- the matched joints' evidence -----------------------------------------------------------
+def _library():
+    sk = Skeleton.person()
+    edges = EdgeSet(np.zeros((10, 2)), np.zeros(10))
+    ks = []
+    for i, half in enumerate(("upper", "upper", "upper", "lower")):
+        ks.append(Keyframe(f"k{i}", half, "v.mp4", i, (0, 0, 100, 100), edges,
+                           np.ones((14, 3)), tuple(np.zeros(0, np.int64) for _ in range(14))))
+    return Library(sk, tuple(ks))
+
+
+def test_matched_features_read_the_evidence_of_each_half():
+    lib = _library()
+    n, k, j = 4, 4, len(lib.skeleton.joints)
+    dist = np.array([[1.0, 2.0, 3.0, 1.0], [5.0, 4.0, 9.0, 2.0], [3.0, 4.0, 3.0, np.inf],
+                     [2.0, 1.0, 0.5, 1.0]])
+    own = np.full((n, k), 0.5)
+    n_edges = np.full((n, 2), 40)
+    transferred = np.zeros((n, k, j, 4))
+    transferred[:, 1, :, 0] = 10.0  # key frame 1 puts every joint 10 px to the right
+    joints = np.zeros((n, j, 4))
+    joints[:, :, 3] = 0.5
+    chosen = np.array([[0, 3], [1, 3], [0, -1], [2, 3]])
+    f = matched_features(dist, own, n_edges, transferred, lib, chosen, ("upper", "lower"),
+                         joints, np.full(n, 100.0))
+    up, low = list(lib.skeleton.upper), list(lib.skeleton.lower)
+    assert f.shape == (n, j, 5) and (f[..., 0] == 1).all()
+    np.testing.assert_allclose(f[..., 1], np.log(0.5))
+    np.testing.assert_allclose(f[0, up, 2], np.log1p(0.5 * 10))  # half of 10 edge points
+    # frame 0: upper chose 0, its nearest other is 1 (10 px apart, x 1/100 of the height)
+    np.testing.assert_allclose(f[0, up, 3], np.log(0.02 + 0.1))
+    np.testing.assert_allclose(f[2, up, 3], np.log(0.02 + 0.0))  # 0 and its nearest, 2, agree
+    np.testing.assert_allclose(f[3, up, 3], np.log(0.02 + 0.1))  # 2 and its nearest, 1
+    np.testing.assert_allclose(f[:, low, 3], np.log(0.02))  # one lower key frame only
+    # the chosen key frame's distance against its own curve (2, 4, 4, 1): frame 1, key
+    # frame 1: (4 - 1) / (median 3 - 1) = 1.5
+    np.testing.assert_allclose(f[1, up, 4], 1.5)
+    np.testing.assert_allclose(f[0, up, 4], 0.0)
+    s = matched_spread(f, (-4.0, 0, 0, 0, 0))
+    np.testing.assert_allclose(s, np.exp(-2.0))
+    with pytest.raises(ValueError, match="coefficients"):
+        matched_spread(f, (1.0, 2.0))
+
+
+def test_fit_log_variance_recovers_the_model_it_was_drawn_from():
+    rng = np.random.default_rng(0)
+    m = 20000
+    x = np.column_stack([np.ones(m), rng.normal(0, 1, m), rng.uniform(0, 2, m)])
+    c = np.array([-5.0, 0.8, -0.6])
+    sd = np.exp(0.5 * x @ c)
+    # a 2-D Student-t (nu = 3) error of spread sd per coordinate
+    g = rng.normal(0, 1, (m, 2)) * sd[:, None] / np.sqrt(rng.chisquare(3, m) / 3)[:, None]
+    got = fit_log_variance(x, np.hypot(*g.T))
+    np.testing.assert_allclose(got, c, atol=0.08)
+    bounded = fit_log_variance(x, np.hypot(*g.T), rising=(2,))
+    assert bounded[2] >= 0
+    with pytest.raises(ValueError, match="features"):
+        fit_log_variance(x[:, :2][:1], np.ones(1))
