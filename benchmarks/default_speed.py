@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ from kfstudio.io import open_video, read_truth
 from kfstudio.io.library import read_library
 from kfstudio.track.baselines import lucas_kanade
 from kfstudio.track.pipeline import PipelineOptions
+from kfstudio.track.temporal import FusionConfig
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
 
@@ -44,6 +46,15 @@ def main() -> None:
         clock.mark = time.perf_counter()
         t = track(a, library, workers=args.workers, progress=clock)
         total = time.perf_counter() - t0
+        # the fusion again with and without the anchored motion tracks (two more LK passes
+        # over the video), its own progress timing it
+        fuse_ms = {}
+        for label, cfg in (("with anchored tracks", FusionConfig()),
+                           ("without", FusionConfig(track_coefficients=None))):
+            again = StageClock()
+            track(replace(a, cache_dir=None), library, workers=args.workers, fusion=cfg,
+                  progress=again)
+            fuse_ms[label] = 1000 * (again.end["fuse"] - again.start["fuse"]) / n
         t0 = time.perf_counter()
         with open_video(video) as v:
             lucas_kanade(iter(v), np.column_stack([t.joints[0, :, :2], np.ones((14, 2))]))
@@ -54,6 +65,9 @@ def main() -> None:
         print(f"  {stage:8s} {ms:7.1f} ms/frame")
     print(f"  {'total':8s} {1000 * total / n:7.1f} ms/frame (choosing key frames, writing "
           "and the gaps between stages included)")
+    a, b = fuse_ms["with anchored tracks"], fuse_ms["without"]
+    print(f"  fusion again: {a:.1f} ms/frame with the anchored tracks, {b:.1f} "
+          f"without; ratio {a / b:.2f}")
     print(f"  Lucas-Kanade from frame 0: {1000 * lk / n:.1f} ms/frame; kfstudio default / LK = "
           f"{total / lk:.0f}x")
 

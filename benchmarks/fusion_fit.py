@@ -85,11 +85,11 @@ def evidence(case: Case, cache: str, workers: int):
                 yield video[i]
 
     tracks = anchored_tracks(frame_range, anchor, pre.joints[:, :, :2].astype(np.float64),
-                             heights, FusionConfig())
+                             heights, FusionConfig(), reach=FusionConfig().track_frames)
     m_x, m_e = f_m[matched], err(pre.joints)[matched]
     t_x, t_e = [], []
     for tr in tracks:
-        on = matched & np.isfinite(tr.gap) & (tr.gap <= FusionConfig().track_frames)
+        on = matched & np.isfinite(tr.gap)
         t_x.append(track_features(tr)[on])
         t_e.append(err(np.nan_to_num(tr.points))[on])
     return a, (m_x, m_e), (np.concatenate(t_x), np.concatenate(t_e))

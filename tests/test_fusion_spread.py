@@ -242,3 +242,23 @@ def test_fit_log_variance_recovers_the_model_it_was_drawn_from():
     assert bounded[2] >= 0
     with pytest.raises(ValueError, match="features"):
         fit_log_variance(x[:, :2][:1], np.ones(1))
+
+
+def test_tracks_within_reach_read_only_the_frames_near_anchors_and_match_the_full_ones():
+    frames, truth = _sliding(40)
+    n = len(frames)
+    anchors = np.zeros((n, 1), bool)
+    anchors[[3, 30]] = True
+    positions = np.zeros((n, 1, 2))
+    positions[:, 0] = truth
+    log = []
+    fwd, bwd = anchored_tracks(_ranged(frames, log), anchors, positions, np.full(n, 100.0),
+                               FusionConfig(), reach=5)
+    assert log == [(3, 9), (30, 36), (0, 4), (25, 31)]  # forwards, then backwards
+    full = anchored_tracks(_ranged(frames), anchors, positions, np.full(n, 100.0),
+                           FusionConfig())
+    for near, whole in zip((fwd, bwd), full, strict=True):
+        inside = np.isfinite(near.gap)
+        assert (near.gap[inside] <= 5).all()
+        np.testing.assert_array_equal(inside, whole.gap <= 5)
+        np.testing.assert_allclose(near.points[inside], whole.points[inside])

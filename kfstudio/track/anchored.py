@@ -10,8 +10,9 @@ should never do worse than it, so its tracks are observations in their own right
 a spread from what its drift depends on: the frames since its anchor and the path it has
 travelled (``track_spread``; the model is fitted by ``benchmarks/fusion_fit.py``).
 
-The forward pass streams the video; the backward one reads it in blocks of BLOCK frames from
-the end, so memory stays flat in the video's length.
+Only the frames within a track's reach of an anchor are read; forwards they stream, backwards
+they are read in blocks of BLOCK frames from the end, so memory stays flat in the video's
+length.
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ class AnchoredTrack:
 
 
 def anchored_tracks(frames: Callable[[int, int], Iterable[np.ndarray]], anchors: np.ndarray,
-                    positions: np.ndarray, heights: np.ndarray,
-                    config) -> tuple[AnchoredTrack, AnchoredTrack]:
+                    positions: np.ndarray, heights: np.ndarray, config,
+                    reach: int | None = None) -> tuple[AnchoredTrack, AnchoredTrack]:
     """Forward and backward tracks of every joint from its anchors.
 
     frames(start, stop): an iterator over the video's frames start..stop-1.
@@ -51,35 +52,53 @@ def anchored_tracks(frames: Callable[[int, int], Iterable[np.ndarray]], anchors:
     positions: (N, J, 2) px, their positions (read only where ``anchors``).
     heights: (N,) the regions' heights (px), which scale the ring and the path.
     config: the fusion's settings (``temporal.FusionConfig``: the ring, the round trip).
+    reach: a track ends this many frames from its anchor, and only the frames within
+        reach of an anchor are read (None: to the next anchor, the whole video).
     """
     anchors = np.asarray(anchors, bool)
     n, n_j = anchors.shape
     if positions.shape[:2] != (n, n_j) or len(heights) != n:
         raise ValueError(f"anchors (N, J), positions (N, J, 2) and heights (N,) must agree, "
                          f"got {anchors.shape}, {positions.shape}, {np.shape(heights)}")
-    forward = _one_way(_forward(frames, n), range(n), anchors, positions, heights, config)
-    backward = _one_way(_backward(frames, n), range(n - 1, -1, -1), anchors, positions,
-                        heights, config)
-    return forward, backward
+    out = []
+    for forward in (True, False):
+        track = AnchoredTrack(np.full((n, n_j, 2), np.nan), np.full((n, n_j), np.inf),
+                              np.full((n, n_j), np.inf))
+        for start, stop in _windows(np.flatnonzero(anchors.any(axis=1)), n, reach, forward):
+            if forward:
+                images, order = frames(start, stop), range(start, stop)
+            else:
+                images, order = _backward(frames, start, stop), range(stop - 1, start - 1, -1)
+            _one_way(images, order, anchors, positions, heights, config, reach, track)
+        out.append(track)
+    return out[0], out[1]
 
 
-def _forward(frames, n: int) -> Iterator[np.ndarray]:
-    yield from frames(0, n)
+def _windows(anchored: np.ndarray, n: int, reach: int | None, forward: bool):
+    """(start, stop) runs of the frames that a track from the ``anchored`` frames reaches."""
+    if reach is None:
+        return [(0, n)] if len(anchored) else []
+    need = np.zeros(n + 1, bool)
+    for a in anchored:
+        if forward:
+            need[a: min(a + reach + 1, n)] = True
+        else:
+            need[max(a - reach, 0): a + 1] = True
+    edges = np.flatnonzero(np.diff(np.r_[False, need[:n], False].astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
-def _backward(frames, n: int) -> Iterator[np.ndarray]:
-    """The frames n-1 .. 0, read BLOCK at a time."""
-    for stop in range(n, 0, -BLOCK):
-        block = list(frames(max(stop - BLOCK, 0), stop))
+def _backward(frames, start: int, stop: int) -> Iterator[np.ndarray]:
+    """The frames stop-1 .. start, read BLOCK at a time."""
+    for high in range(stop, start, -BLOCK):
+        block = list(frames(max(high - BLOCK, start), high))
         yield from reversed(block)
 
 
-def _one_way(images: Iterator[np.ndarray], order: range, anchors, positions, heights,
-             config) -> AnchoredTrack:
-    n, n_j = anchors.shape
-    points = np.full((n, n_j, 2), np.nan)
-    gap = np.full((n, n_j), np.inf)
-    path = np.full((n, n_j), np.inf)
+def _one_way(images: Iterable[np.ndarray], order: range, anchors, positions, heights,
+             config, reach: int | None, out: AnchoredTrack) -> None:
+    """Track the joints along ``order`` (the frames ``images`` gives), into ``out``."""
+    n_j = anchors.shape[1]
     p = np.zeros((n_j, 2))
     alive = np.zeros(n_j, bool)
     g, s = np.zeros(n_j), np.zeros(n_j)
@@ -97,13 +116,13 @@ def _one_way(images: Iterator[np.ndarray], order: range, anchors, positions, hei
             p = p + move
             s = s + np.hypot(*move.T) / max(heights[last], 1.0)
             g = g + 1
-            alive = held
+            alive = held if reach is None else held & (g <= reach)
         at = anchors[t]
         p[at], g[at], s[at] = positions[t, at], 0, 0
         alive = alive | at
-        points[t, alive], gap[t, alive], path[t, alive] = p[alive], g[alive], s[alive]
+        out.points[t, alive], out.gap[t, alive], out.path[t, alive] = \
+            p[alive], g[alive], s[alive]
         prev, last = grey, t
-    return AnchoredTrack(points, gap, path)
 
 
 def track_spread(track: AnchoredTrack, coefficients: tuple[float, float, float]) -> np.ndarray:

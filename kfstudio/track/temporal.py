@@ -184,9 +184,9 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     ys, rs = [joints[:, :, :2]], [r]
     if config.track_coefficients is not None and anchor.any() and matched.any():
         ranged = frame_range or (lambda a, b: itertools.islice(frames(), a, b))
-        for track in anchored_tracks(ranged, anchor, joints[:, :, :2], heights, config):
+        for track in anchored_tracks(ranged, anchor, joints[:, :, :2], heights, config,
+                                     reach=config.track_frames):
             s = track_spread(track, config.track_coefficients) * heights[:, None]
-            s[track.gap > config.track_frames] = np.inf
             ys.append(np.nan_to_num(track.points))
             rs.append(np.where(matched & np.isfinite(s), s**2, np.inf))
     ys = [y.reshape(n, 2 * n_j) for y in ys]
