@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io.cache import PairSpill, ResultCache, digest, keyframe_digest, match_digest
+from .io.cache import PairSpill, ResultCache, digest, keyframe_digest, match_digest, video_key
 from .io.video import open_video
 from .model import PROVENANCE, Keyframe, Library, Track
 from .track.appearance import appearance_distances
@@ -320,18 +320,7 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
     own = np.full((n, k_all), np.inf)
     joints = np.zeros((n, k_all, n_j, 4))
     n_edges = np.zeros((n, 2), np.int64)
-    # pruned matches depend on the quadrangles' reference key frame and parameters beyond
-    # the per-frame quadrangles that the cache compares
-    quad_digest = ""
-    if quads is not None:
-        ref, _ = reference_keyframe(library.keyframes, library.skeleton)
-        quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
-    shared = group_settings(library, options)  # a key frame matches as its half's group does
-    sides = [_prune_sides(k, library, options) for k in library.keyframes]
-    # only pruned key frames depend on the quadrangles
-    pruned = [quads is not None and s is not None for s in sides]
-    keys = [digest(match_digest(k, options, s), quad_digest if p else "", repr(shared[k.half]))
-            for k, s, p in zip(library.keyframes, sides, pruned, strict=True)]
+    keys, pruned = _match_keys(library, options, config, quads is not None)
     joint_keys = [keyframe_digest(k, options) for k in library.keyframes]
     loaded: set[int] = set()  # key frames whose cached correspondences the cache keeps
     stale: dict[int, np.ndarray] = {}
@@ -417,6 +406,37 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
     return FrameResults(dist, own, joints, n_edges), sorted(stale), moved_joints
 
 
+def _match_keys(library: Library, options: PipelineOptions, config: LocaliseConfig,
+                quads: bool) -> tuple[list[str], list[bool]]:
+    """Each key frame's cache key of its matches, and whether it is pruned (``quads``:
+    the run has head/body quadrangles)."""
+    # pruned matches depend on the quadrangles' reference key frame and parameters beyond
+    # the per-frame quadrangles that the cache compares
+    quad_digest = ""
+    if quads:
+        ref, _ = reference_keyframe(library.keyframes, library.skeleton)
+        quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
+    shared = group_settings(library, options)  # a key frame matches as its half's group does
+    sides = [_prune_sides(k, library, options) for k in library.keyframes]
+    # only pruned key frames depend on the quadrangles
+    pruned = [quads and s is not None for s in sides]
+    keys = [digest(match_digest(k, options, s), quad_digest if p else "", repr(shared[k.half]))
+            for k, s, p in zip(library.keyframes, sides, pruned, strict=True)]
+    return keys, pruned
+
+
+def cached_keyframes(video_path, library: Library, options: PipelineOptions | None = None,
+                     cache_dir=None, config: LocaliseConfig | None = None) -> int:
+    """How many of the library's key frames have matches on this video in the cache (a run
+    may still match some of their frames again, where the region moved)."""
+    if cache_dir is None or not library.keyframes:
+        return 0
+    options = options or PipelineOptions()
+    keys, _ = _match_keys(library, options, config or LocaliseConfig(), options.prune)
+    folder = Path(cache_dir) / video_key(video_path)
+    return sum((folder / f"kf-{key}.npz").exists() for key in keys)
+
+
 def _usable(pairs: list, k: Keyframe, same_frames: bool) -> bool:
     """Whether cached correspondences fit the key frame (indices of its points)."""
     n = len(k.edges)
@@ -480,10 +500,13 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:
             passes = fusion.iterations + (2 if fusion.track_coefficients is not None else 0)
-            frames, frame_range = _frame_passes(analysis.video, len(t.joints), passes, "fuse",
-                                                progress)
-            hit, _ = fuse_joints(frames, t.joints, t.provenance, analysis.boxes, fusion,
-                                 spread=spread, frame_range=frame_range)
+            with open_video(analysis.video) as reader:  # one reader for the ranges
+                frames, frame_range = _frame_passes(analysis.video, len(t.joints), passes,
+                                                    "fuse", progress, reader)
+                hit, _ = fuse_joints(frames, t.joints, t.provenance, analysis.boxes, fusion,
+                                     spread=spread, frame_range=frame_range)
+            if progress:  # the anchored tracks read only the frames near anchors
+                progress("fuse", len(t.joints), len(t.joints))
             if cache:
                 cache.save_array("fuse", key, hit.astype(np.float32))
         elif progress:
@@ -555,10 +578,11 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
     return out
 
 
-def _frame_passes(path, n: int, passes: int, stage: str, progress):
+def _frame_passes(path, n: int, passes: int, stage: str, progress, reader):
     """Two callables over the video's frames for ``fuse_joints``: a fresh iterator over all
-    of them each time, and one over frames start..stop-1; ``progress(stage, done, n)``
-    rises once from 0 to n over ``passes`` readings of the video in all."""
+    of them each time, and one over frames start..stop-1 from ``reader`` (an open
+    VideoReader: opening one decodes the video to count its frames); ``progress(stage,
+    done, n)`` rises once from 0 to n over ``passes`` readings of the video in all."""
     read = [0]
     reads = max(passes, 1) * n
 
@@ -574,9 +598,8 @@ def _frame_passes(path, n: int, passes: int, stage: str, progress):
                 yield counted(image)
 
     def frame_range(start: int, stop: int):
-        with open_video(path) as video:
-            for i in range(start, min(stop, len(video))):
-                yield counted(video[i])
+        for i in range(start, min(stop, len(reader))):
+            yield counted(reader[i])
 
     return frames, frame_range
 

@@ -11,7 +11,7 @@ import numpy as np
 from .cli_common import CliError, count, output_file, positive_int
 from .io.export import FORMATS as EXPORT_FORMATS
 from .io.poses import ALL_FORMATS
-from .track.config import LEVEL_HELP, LEVELS
+from .track.config import LEVEL_HELP, LEVELS, PREVIEW_EVERY
 
 MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
 
@@ -348,13 +348,14 @@ def _cmd_track(args) -> int:
     from .io.track import write_track
 
     library = read_library(args.library)
+    options = {"markov": args.markov, "score": args.score, "level": args.localise,
+               "config": _config(args), "fuse": not args.no_fuse, "place": not args.no_place}
+    if args.preview:
+        return _preview(args, library, options)
     library, analysis = _analyse(args, library)
     update, close = _stages(Path(args.video).name)
     try:
-        result = track(analysis, library, markov=args.markov, score=args.score,
-                       level=args.localise, config=_config(args), fuse=not args.no_fuse,
-                       workers=args.workers, progress=update,
-                       place=not args.no_place)
+        result = track(analysis, library, workers=args.workers, progress=update, **options)
     finally:
         close()
     write_track(args.out, result)
@@ -363,6 +364,38 @@ def _cmd_track(args) -> int:
           f"{float(conf.mean()):.2f}; recomputed {len(analysis.recomputed)} key frames"
           + (f", joints of {len(analysis.retransferred)} transferred again"
              if analysis.retransferred else "") + ")")
+    print(("warning: " if result.meta["fit"]["verdict"] != "fits" else "")
+          + result.meta["fit"]["message"])
+    return 0
+
+
+def _preview(args, library, options) -> int:
+    """``track --preview K``: every K-th frame tracked, the rest filled (kfstudio.preview)."""
+    from .io.track import write_track
+    from .io.video import open_video
+    from .preview import preview_track
+    from .track.keyframes import with_mirrors
+
+    if not library.keyframes:
+        raise CliError(f"{args.library}: the library has no key frames")
+    if args.mirror:
+        library = with_mirrors(library)
+    with open_video(args.video) as v:
+        n = len(v)
+    update, close = _stages(Path(args.video).name)
+    try:
+        result = preview_track(args.video, library, args.preview, workers=args.workers,
+                               progress=update, user_boxes=_user_boxes(args, n),
+                               analyse_options={"options": _options(args),
+                                                "config": _config(args),
+                                                "region": _region(args)},
+                               track_options=options)
+    finally:
+        close()
+    write_track(args.out, result)
+    sampled = len(result.meta["preview"]["sampled"])
+    print(f"preview: tracked {sampled} of {result.n_frames} frames (every {args.preview}th), "
+          f"the rest filled in -> {args.out}; run without --preview to match every frame")
     print(("warning: " if result.meta["fit"]["verdict"] != "fits" else "")
           + result.meta["fit"]["message"])
     return 0
@@ -578,6 +611,10 @@ def add_pipeline_commands(sub) -> None:
     trk.add_argument("--markov", action="store_true",
                      help="choose key frames by a Markov chain over them (Viterbi) instead of "
                           "the lowest distance per frame (measured slightly better on the sample)")
+    trk.add_argument("--preview", type=positive_int, nargs="?", const=PREVIEW_EVERY,
+                     default=None, metavar="K",
+                     help="a first pass in seconds: track every K-th frame (default "
+                          f"{PREVIEW_EVERY}) and fill the frames between (no cache)")
     _add_run_options(trk)
     trk.set_defaults(func=_cmd_track)
 

@@ -137,7 +137,8 @@ class Drawing:
         points in the chosen key frame -> their matches, green where they agree with the
         joint's displacement, red where not."""
         empty = (np.zeros((0, 2, 3), np.float32), np.zeros(0, bool))
-        if not self.gui.show_field.value or self.result is None or not len(self.result.halves):
+        if (not self.gui.show_field.value or self.result is None or self.analysis is None
+                or not len(self.result.halves)):  # a first pass has no analysis yet
             return empty
         j = self.session.skeleton.index(self.gui.joint.value)
         sk = self.session.skeleton

@@ -4,11 +4,14 @@ and what it says when the library does not fit."""
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 
-from ..analysis import analyse, detect, track
+from ..analysis import analyse, cached_keyframes, detect, track
 from ..io.cache import evicted, eviction_note, results_cache_dir
+from ..preview import preview_track
+from ..track.config import PREVIEW_EVERY
 from ..track.pipeline import PipelineOptions
 from .panels import LOG
 
@@ -58,6 +61,25 @@ class MatcherJob:
         self.job.start()
         return self.job
 
+    def _first_pass(self, library, options, progress, note) -> None:
+        """Every PREVIEW_EVERY-th frame tracked and the rest filled (``kfstudio.preview``),
+        shown while the full run matches every frame; kept if that run is cancelled."""
+        t0 = time.perf_counter()
+        first = preview_track(self.session.video, library, PREVIEW_EVERY, workers=self.workers,
+                              progress=progress, user_regions=self.session.regions(),
+                              analyse_options={"options": options},
+                              track_options={"level": self.level})
+        with self.lock:
+            self.result = first
+            self.curves = np.where(np.isfinite(first.distances), first.distances, np.nan)
+        self.redraw_timeline(force=True)
+        self.redraw()
+        if note:
+            note.title = "Matching: first pass shown"
+            note.body = (f"every {PREVIEW_EVERY}th frame tracked in "
+                         f"{time.perf_counter() - t0:.0f} s, the rest filled in; now matching "
+                         "every frame")
+
     def _match_job(self, client) -> None:
         gui = self.gui
         note = client.add_notification("Matching", "preparing key frames", loading=True,
@@ -84,7 +106,8 @@ class MatcherJob:
                 redone[stage] = total
                 gui.progress.value = 100.0 * done / max(total, 1)
                 if note:
-                    stage_name = {"region": "following the person", "body": "head and body",
+                    stage_name = {"preview": "first pass: every 8th frame",
+                                  "region": "following the person", "body": "head and body",
                                   "appearance": "comparing with the key frames",
                                   "match": "matching", "chain": "locating joints",
                                   "fuse": "fusing over time"}.get(stage, stage)
@@ -100,6 +123,11 @@ class MatcherJob:
                     LOG.exception("drawing the partial curves failed")
 
             options = PipelineOptions(prune=self.level != "transfer")
+            # nothing shown yet and most key frames to match anew: a first pass in seconds
+            if self.result is None and 2 * cached_keyframes(
+                    self.session.video, library, options, results_cache_dir()) < len(
+                    library.keyframes):
+                self._first_pass(library, options, progress, note)
             removed_before = evicted()
             analysis = analyse(self.session.video, library, options, workers=self.workers,
                                cache_dir=results_cache_dir(), progress=progress,

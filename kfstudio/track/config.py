@@ -11,6 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 LEVELS = ("transfer", "prune", "chain", "full")
+PREVIEW_EVERY = 8  # the first pass tracks every 8th frame (kfstudio.preview)
 # what each level adds on top of the one before it
 LEVEL_HELP = {
     "transfer": "joints moved by the robust local translation of their support points only",

@@ -1,0 +1,72 @@
+"""The first pass against the full run: seconds and upper-body PCK@0.2 (PCK@0.1).
+
+On the shipped sample (and the golf swings of ../shared/data with their own 4 key frames,
+when present) ``kfstudio.preview.preview_track`` (every K-th frame tracked, the rest
+filled) and the full default run with a cold cache, in the same process, and the ratio of
+their times.
+
+    .venv/bin/python benchmarks/preview_speed.py [--every 8] [--golf]   # ~3 min, 2 cores
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from kfstudio.analysis import analyse, track
+from kfstudio.io import read_truth
+from kfstudio.io.library import read_library
+from kfstudio.preview import preview_track
+from kfstudio.track.metrics import pck
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
+
+
+def clips(golf: bool, work: Path):
+    yield "sample", SAMPLE / "video.mp4", read_library(SAMPLE / "library.kfl"), \
+        read_truth(SAMPLE / "truth.json")
+    if not golf:
+        return
+    sys.path.insert(0, str(Path(__file__).parent))
+    from cross_person import golf_library
+
+    from kfstudio.io.shared import DataMissing, read_golf_swing
+
+    for n in (1, 2, 3):
+        try:
+            swing = read_golf_swing(n)
+        except DataMissing:
+            return
+        yield f"golf swing {n}", swing.video, golf_library(n, work), swing.truth
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--every", type=int, default=8)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--golf", action="store_true", help="also the golf swings (shared data)")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, video, lib, truth in clips(args.golf, Path(tmp)):
+            def score(t, alpha, truth=truth, lib=lib):
+                return pck(t.joints, truth.joints, truth.boxes, alpha, lib.skeleton.upper)
+
+            t0 = time.perf_counter()
+            first = preview_track(video, lib, args.every, workers=args.workers)
+            t_first = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            a = analyse(video, lib, workers=args.workers, cache_dir=Path(tmp) / name)
+            full = track(a, lib, workers=args.workers)
+            t_full = time.perf_counter() - t0
+            print(f"{name}: {truth.n_frames} frames; preview (every {args.every}th) "
+                  f"{t_first:.1f} s, PCK@0.2 {score(first, 0.2):.3f} "
+                  f"({score(first, 0.1):.3f}); full {t_full:.1f} s, {score(full, 0.2):.3f} "
+                  f"({score(full, 0.1):.3f}); preview / full time = {t_first / t_full:.2f}",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()

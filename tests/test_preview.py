@@ -1,0 +1,128 @@
+"""The first pass: every k-th frame tracked, the frames between filled in."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kfstudio.cli import main
+from kfstudio.evaluation.cases import trimmed
+from kfstudio.io.library import read_library
+from kfstudio.io.track import read_track
+from kfstudio.model import PROVENANCE, Skeleton, Track
+from kfstudio.preview import PREVIEW_CONFIDENCE, filled, preview_frames
+from kfstudio.track.metrics import pck
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
+
+
+def test_the_sampled_frames_are_every_kth_the_last_and_the_kept_ones():
+    np.testing.assert_array_equal(preview_frames(20, 8), [0, 8, 16, 19])
+    np.testing.assert_array_equal(preview_frames(20, 8, [5, 8, 30, -1]), [0, 5, 8, 16, 19])
+    np.testing.assert_array_equal(preview_frames(1, 8), [0])
+    with pytest.raises(ValueError, match="step"):
+        preview_frames(10, 0)
+    with pytest.raises(ValueError, match="one frame"):
+        preview_frames(0, 4)
+
+
+def _short(frames):
+    """A track of the sampled frames: joint 0 moving 2 px a frame, joint 1 unseen on the
+    middle sampled frame, key frame 1's distance no match on the last one."""
+    sk = Skeleton.person()
+    m, n_j = len(frames), len(sk.joints)
+    joints = np.zeros((m, n_j, 4), np.float32)
+    joints[:, :, 0] = 10 + 2 * np.asarray(frames)[:, None]
+    joints[:, :, 1] = 50
+    joints[:, :, 2:] = 1
+    joints[1, 1, :] = 0  # unseen there: no position to interpolate towards
+    prov = np.full((m, n_j), PROVENANCE.index("matched"), np.uint8)
+    prov[0] = PROVENANCE.index("keyframe")
+    prov[1, 1] = PROVENANCE.index("none")
+    dist = np.column_stack([np.arange(m, dtype=np.float32), np.r_[np.ones(m - 1), np.inf]])
+    chosen = np.column_stack([np.arange(m), np.zeros(m)]).astype(np.int32)
+    meta = {"boxes": [[f, 0, f + 10, 20] for f in frames], "region_source": list(range(m)),
+            "region_confidence": [0.5] * m, "empty_frames": [1],
+            "fit": {"verdict": "fits", "per_frame": [1.0] * m}, "quads": [[None]] * m}
+    return Track(sk, 25.0, "short", ("a", "b"), ("upper", "lower"), chosen,
+                 dist.astype(np.float32), joints, prov, meta)
+
+
+def test_filling_interpolates_between_sampled_frames_and_marks_them_less_sure():
+    frames = np.array([0, 8, 16, 19])
+    out = filled(_short(frames), frames, 20, 30.0, "v.mp4")
+    assert out.n_frames == 20 and out.fps == 30.0 and out.video == "v.mp4"
+    np.testing.assert_allclose(out.joints[:, 0, 0], 10 + 2 * np.arange(20), atol=1e-4)
+    # joint 1 is unseen at frame 8: frames 1..15 interpolate between 0 and 16 where seen,
+    # and the frames nearest to 8 take its unseen state
+    assert out.joints[8, 1, 2] == 0 and out.provenance[8, 1] == PROVENANCE.index("none")
+    assert out.joints[2, 1, 2] == 1
+    np.testing.assert_allclose(out.joints[2, 1, 0], 14.0, atol=1e-4)
+    assert out.joints[4, 0, 3] == pytest.approx(PREVIEW_CONFIDENCE)
+    assert out.joints[8, 0, 3] == 1.0  # a sampled frame keeps its own
+    assert (out.provenance[0] == PROVENANCE.index("keyframe")).all()
+    assert (out.provenance[1:4, 0] == PROVENANCE.index("matched")).all()
+    np.testing.assert_allclose(out.distances[4, 0], 0.5)
+    assert np.isinf(out.distances[18:, 1]).all() and np.isfinite(out.distances[17, 1])
+    assert out.chosen[3, 0] == 0 and out.chosen[5, 0] == 1
+    assert len(out.meta["boxes"]) == 20 and out.meta["boxes"][4][0] == pytest.approx(4.0)
+    assert len(out.meta["region_source"]) == 20 and out.meta["empty_frames"] == [8]
+    assert "quads" not in out.meta and out.meta["preview"]["sampled"] == frames.tolist()
+    with pytest.raises(ValueError, match="sampled"):
+        filled(_short(frames), frames[:3], 20, 30.0, "v.mp4")
+
+
+def test_track_preview_from_the_cli_keeps_own_key_frames_and_tracks_the_rest(tmp_path,
+                                                                           capsys):
+    video, truth = trimmed(SAMPLE, tmp_path / "clip", 64)
+    out = tmp_path / "p.kft"
+    assert main(["track", str(video), "--library", str(SAMPLE / "library.kfl"), "--out",
+                 str(out), "--preview", "8"]) == 0
+    said = capsys.readouterr().out
+    assert "preview: tracked" in said and "of 64 frames" in said
+    t = read_track(out)
+    lib = read_library(SAMPLE / "library.kfl")
+    assert t.n_frames == 64
+    sampled = t.meta["preview"]["sampled"]
+    assert {38, 47, 53, 58} <= set(sampled) and set(range(0, 64, 8)) <= set(sampled)
+    for k in lib.keyframes:  # the video's own key frames are where the user put them
+        ids = list(lib.skeleton.upper if k.half == "upper" else lib.skeleton.lower)
+        np.testing.assert_allclose(t.joints[k.frame, ids, :2], k.joints[ids, :2], atol=0.01)
+        assert (t.provenance[k.frame, ids] == PROVENANCE.index("keyframe")).all()
+    frames = np.arange(1, 64)
+    assert pck(t.joints[frames], truth.joints[frames], truth.boxes[frames], 0.2,
+               lib.skeleton.upper) > 0.85
+
+
+def test_the_studio_shows_a_first_pass_before_matching_every_frame(tmp_path, monkeypatch):
+    from kfstudio.analysis import cached_keyframes
+    from kfstudio.io.cache import results_cache_dir
+    from kfstudio.studio import matcher_job
+    from kfstudio.studio.serve import start
+
+    firsts = []
+
+    def recorded(*args, **kwargs):
+        firsts.append(matcher_job_preview(*args, **kwargs))
+        return firsts[-1]
+
+    matcher_job_preview = matcher_job.preview_track
+    monkeypatch.setattr(matcher_job, "preview_track", recorded)
+    video, _ = trimmed(SAMPLE, tmp_path / "clip", 40)
+    server, st = start([str(video)], library=str(SAMPLE / "library.kfl"),
+                       project=tmp_path / "p", port=0, workers=1, level="transfer")
+    try:
+        lib = st.session.pin_settings(st.library)
+        assert cached_keyframes(video, lib, cache_dir=results_cache_dir()) == 0
+        st.run_matcher().join()
+        assert len(firsts) == 1 and firsts[0].n_frames == 40
+        assert "preview" in firsts[0].meta and "preview" not in st.result.meta
+        assert st.analysis is not None and st.result.joints.shape[0] == 40
+        st.result = None  # as after a skeleton change: the cache holds the matches now
+        st.run_matcher().join()
+        assert len(firsts) == 1 and st.result is not None
+    finally:
+        st.close()
+        server.stop()
