@@ -79,13 +79,10 @@ def evidence(case: Case, cache: str, workers: int):
 
     anchor = np.isin(pre.provenance, [PROVENANCE.index("keyframe"), PROVENANCE.index("user")])
 
-    def frame_range(start, stop):
-        with open_video(case.video) as video:
-            for i in range(start, stop):
-                yield video[i]
-
-    tracks = anchored_tracks(frame_range, anchor, pre.joints[:, :, :2].astype(np.float64),
-                             heights, FusionConfig(), reach=FusionConfig().track_frames)
+    with open_video(case.video) as video:
+        tracks = anchored_tracks(lambda a, b: (video[i] for i in range(a, b)), anchor,
+                                 pre.joints[:, :, :2].astype(np.float64), heights,
+                                 FusionConfig(), reach=FusionConfig().track_frames)
     m_x, m_e = f_m[matched], err(pre.joints)[matched]
     t_x, t_e = [], []
     for tr in tracks:
