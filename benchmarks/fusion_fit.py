@@ -92,12 +92,22 @@ def evidence(case: Case, cache: str, workers: int):
     return a, (m_x, m_e), (np.concatenate(t_x), np.concatenate(t_e))
 
 
-def scores(case: Case, joints) -> str:
+def scores(case: Case, joints) -> tuple[float, float]:
     f = case.scored_frames()
     t = case.truth
     up = case.library.skeleton.upper
     return (pck(joints[f], t.joints[f], t.boxes[f], 0.2, up),
             pck(joints[f], t.joints[f], t.boxes[f], 0.1, up))
+
+
+def confidence_rank(case: Case, t) -> float:
+    """Spearman's rank correlation of the matched joints' confidence with their error."""
+    from scipy.stats import spearmanr
+
+    f = case.scored_frames()
+    err = np.hypot(*(t.joints[f, :, :2] - case.truth.joints[f, :, :2]).transpose(2, 0, 1))
+    on = (t.provenance[f] == PROVENANCE.index("matched")) & (case.truth.joints[f, :, 2] > 0)
+    return float(spearmanr(t.joints[f, :, 3][on], err[on]).statistic)
 
 
 def main() -> None:
@@ -129,12 +139,13 @@ def main() -> None:
                    "before": replace(default, track_coefficients=None)}
         print(f"\n{'clip':26s} " + " ".join(f"{k:>15s}" for k in (*configs, "anchored LK"))
               + "   upper PCK@0.2 (PCK@0.1)")
-        wins = 0
+        wins, rank = 0, {}
         for case in cases:
             an = found[case.name][0]
-            row = {label: scores(case, track(an, case.library, fusion=cfg,
-                                             workers=args.workers).joints)
-                   for label, cfg in configs.items()}
+            tracks = {label: track(an, case.library, fusion=cfg, workers=args.workers)
+                      for label, cfg in configs.items()}
+            row = {label: scores(case, t.joints) for label, t in tracks.items()}
+            rank[case.name] = {label: confidence_rank(case, t) for label, t in tracks.items()}
             with open_video(case.video) as video:
                 row["alk"] = scores(case, anchored_lucas_kanade(iter(video), own_anchors(case)))
             wins += all(row["default"][i] >= row["alk"][i] - 1e-9 for i in (0, 1))
@@ -143,6 +154,10 @@ def main() -> None:
                                                  for v in row.values()) + f"   {tag}",
                   flush=True)
         print(f"default >= anchored LK at both PCKs on {wins} of {len(cases)} clips")
+        print("\nrank correlation of joint confidence with error (matched joints; more "
+              "negative: the confidence says more)")
+        for name, r in rank.items():
+            print(f"{name:26s} " + " ".join(f"{k} {v:+.2f}" for k, v in r.items()))
 
 
 if __name__ == "__main__":

@@ -28,10 +28,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .analysis import analyse, own_keyframes, track
+from .analysis import Analysis, analyse, own_keyframes, track
 from .io.video import open_video
 from .model import PROVENANCE, Library, Track
 from .track.config import PREVIEW_EVERY
+from .track.pipeline import FrameResults
+from .track.region import Regions
 
 PREVIEW_CONFIDENCE = 0.5
 # the sampled frames are written as BMP (1.5 ms to write and to read a 640x360 frame) up to
@@ -49,13 +51,21 @@ def preview_frames(n: int, every: int, keep=()) -> np.ndarray:
     return np.unique(np.r_[np.arange(0, n, every), n - 1, keep]).astype(np.int64)
 
 
-def preview_track(video_path, library: Library, every: int = PREVIEW_EVERY, *,
-                  workers: int = 1, progress: Callable[[str, int, int], None] | None = None,
-                  user_boxes: dict[int, tuple] | None = None,
-                  user_regions: dict[int, tuple] | None = None,
-                  analyse_options: dict | None = None,
-                  track_options: dict | None = None) -> Track:
-    """The preview track (every frame of the video) from its sampled frames.
+def preview_track(video_path, library: Library, every: int = PREVIEW_EVERY,
+                  **kwargs) -> Track:
+    """The preview track of every frame (``preview``'s, without its analysis)."""
+    return preview(video_path, library, every, **kwargs)[1]
+
+
+def preview(video_path, library: Library, every: int = PREVIEW_EVERY, *,
+            workers: int = 1, progress: Callable[[str, int, int], None] | None = None,
+            user_boxes: dict[int, tuple] | None = None,
+            user_regions: dict[int, tuple] | None = None,
+            analyse_options: dict | None = None,
+            track_options: dict | None = None) -> tuple[Analysis, Track]:
+    """The preview's analysis and track, both on every frame of the video, from its sampled
+    frames; the analysis's distances, costs and looks interpolated like the track's, so
+    that ``analysis.detect`` with ``library`` reads them at the video's own frame rate.
 
     ``user_boxes`` and ``user_regions`` (frame -> box, as ``analysis.analyse`` takes them)
     are sampled too. ``analyse_options`` and ``track_options`` go to ``analysis.analyse``
@@ -92,7 +102,42 @@ def preview_track(video_path, library: Library, every: int = PREVIEW_EVERY, *,
                         user_regions=sampled_boxes(user_regions), **(analyse_options or {}))
             short = track(a, sampled, workers=workers, progress=progress,
                           **(track_options or {}))
-    return filled(short, frames, n, fps, str(video_path))
+    return (filled_analysis(a, frames, n, fps, str(video_path)),
+            filled(short, frames, n, fps, str(video_path)))
+
+
+def filled_analysis(short: Analysis, frames: np.ndarray, n: int, fps: float,
+                    video: str) -> Analysis:
+    """``short`` (an analysis of the frames ``frames`` of a video of ``n``) on every frame:
+    distances, own costs, looks and regions interpolated, the rest from the nearer sampled
+    frame (no head/body quadrangles, no cache)."""
+    frames = np.asarray(frames, np.int64)
+    t = np.arange(n)
+    near = _nearest(frames, t)
+    r = short.results
+    results = FrameResults(_curves(r.distances, frames, t, near),
+                           _curves(r.own_costs, frames, t, near), r.joints[near],
+                           r.n_edges[near])
+    boxes = np.column_stack([np.interp(t, frames, short.boxes[:, c]) for c in range(4)])
+    regions = Regions(boxes, short.regions.source[near],
+                      np.interp(t, frames, short.regions.confidence))
+    look = None if short.appearance is None else _curves(short.appearance, frames, t, near)
+    return Analysis(video, float(fps), short.size, boxes, None, results, short.recomputed,
+                    regions, None, short.retransferred, look, short.matcher)
+
+
+def _curves(values: np.ndarray, frames: np.ndarray, t: np.ndarray,
+            near: np.ndarray) -> np.ndarray:
+    """(N, K) each column interpolated between its finite sampled values; inf where the
+    nearer sampled frame has none."""
+    values = np.asarray(values, np.float64)
+    out = np.full((len(t), values.shape[1]), np.inf)
+    for k in range(values.shape[1]):
+        ok = np.isfinite(values[:, k])
+        if ok.any():
+            out[:, k] = np.interp(t, frames[ok], values[ok, k])
+        out[~ok[near], k] = np.inf
+    return out
 
 
 def filled(short: Track, frames: np.ndarray, n: int, fps: float, video: str) -> Track:
@@ -114,12 +159,7 @@ def filled(short: Track, frames: np.ndarray, n: int, fps: float, video: str) -> 
     prov = short.provenance[near].copy()
     seen = prov[between] != PROVENANCE.index("none")
     prov[between] = np.where(seen, PROVENANCE.index("matched"), PROVENANCE.index("none"))
-    dist = np.empty((n, short.distances.shape[1]), np.float32)
-    for k in range(dist.shape[1]):
-        d = short.distances[:, k].astype(np.float64)
-        ok = np.isfinite(d)
-        dist[:, k] = np.interp(t, frames[ok], d[ok]) if ok.any() else np.inf
-        dist[~ok[near], k] = np.inf  # no match at the nearer sampled frame: none here
+    dist = _curves(short.distances, frames, t, near).astype(np.float32)
     meta = dict(short.meta)
     if "boxes" in meta:
         b = np.asarray(meta["boxes"], np.float64)

@@ -103,13 +103,14 @@ def test_the_studio_shows_a_first_pass_before_matching_every_frame(tmp_path, mon
     from kfstudio.studio.serve import start
 
     firsts = []
+    real = matcher_job.preview
 
     def recorded(*args, **kwargs):
-        firsts.append(matcher_job_preview(*args, **kwargs))
-        return firsts[-1]
+        out = real(*args, **kwargs)
+        firsts.append(out[1])
+        return out
 
-    matcher_job_preview = matcher_job.preview_track
-    monkeypatch.setattr(matcher_job, "preview_track", recorded)
+    monkeypatch.setattr(matcher_job, "preview", recorded)
     video, _ = trimmed(SAMPLE, tmp_path / "clip", 40)
     server, st = start([str(video)], library=str(SAMPLE / "library.kfl"),
                        project=tmp_path / "p", port=0, workers=1, level="transfer")
@@ -126,3 +127,32 @@ def test_the_studio_shows_a_first_pass_before_matching_every_frame(tmp_path, mon
     finally:
         st.close()
         server.stop()
+
+
+def test_the_filled_analysis_reads_at_the_videos_frame_rate_and_detect_runs_on_it():
+    from kfstudio.analysis import Analysis, detect
+    from kfstudio.preview import filled_analysis
+    from kfstudio.track.pipeline import FrameResults
+    from kfstudio.track.region import Regions
+
+    lib = read_library(SAMPLE / "library.kfl")
+    frames = np.arange(0, 97, 8)
+    m, k = len(frames), len(lib.keyframes)
+    rng = np.random.default_rng(0)
+    dist = rng.uniform(1, 2, (m, k))
+    dist[3, 1] = np.inf  # no match on one sampled frame
+    own = rng.uniform(0.5, 1, (m, k))
+    boxes = np.column_stack([frames, np.zeros(m), frames + 50.0, np.full(m, 100.0)])
+    short = Analysis("short", 25.0 / 8, (320, 240), boxes, None,
+                     FrameResults(dist, own, np.zeros((m, k, 14, 4)), np.full((m, 2), 30)),
+                     (), Regions(boxes, np.zeros(m, np.uint8), np.linspace(0, 1, m)),
+                     appearance=rng.uniform(0, 0.5, (m, k)))
+    full = filled_analysis(short, frames, 97, 25.0, "v.mp4")
+    assert full.results.distances.shape == (97, k) and full.fps == 25.0
+    np.testing.assert_allclose(full.results.distances[frames[[0, 1, 2]], 0], dist[:3, 0])
+    np.testing.assert_allclose(full.results.own_costs[4, 2], (own[0, 2] + own[1, 2]) / 2)
+    assert np.isinf(full.results.distances[22:27, 1]).all()  # nearest sampled frame is 24
+    np.testing.assert_allclose(full.boxes[4], [4, 0, 54, 100])
+    assert full.appearance.shape == (97, k) and full.quads is None
+    out = detect(full, lib)
+    assert all(0 <= d["frame"] < 97 for d in out["detections"])

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..analysis import analyse, cached_keyframes, detect, track
 from ..io.cache import evicted, eviction_note, results_cache_dir
-from ..preview import preview_track
+from ..preview import preview
 from ..track.config import PREVIEW_EVERY
 from ..track.pipeline import PipelineOptions
 from .panels import LOG
@@ -63,14 +63,23 @@ class MatcherJob:
 
     def _first_pass(self, library, options, progress, note) -> None:
         """Every PREVIEW_EVERY-th frame tracked and the rest filled (``kfstudio.preview``),
-        shown while the full run matches every frame; kept if that run is cancelled."""
+        with its detections, shown while the full run matches every frame; kept if that run
+        is cancelled."""
         t0 = time.perf_counter()
-        first = preview_track(self.session.video, library, PREVIEW_EVERY, workers=self.workers,
-                              progress=progress, user_regions=self.session.regions(),
-                              analyse_options={"options": options},
-                              track_options={"level": self.level})
+        analysis, first = preview(self.session.video, library, PREVIEW_EVERY,
+                                  workers=self.workers, progress=progress,
+                                  user_regions=self.session.regions(),
+                                  analyse_options={"options": options},
+                                  track_options={"level": self.level})
+        try:
+            found = detect(analysis, library)
+        except ValueError:
+            found = {"detections": []}
         with self.lock:
-            self.result = first
+            self.analysis, self.result = analysis, first
+            self.detections = [d["frame"] for d in found["detections"]]
+            self.detection_info = {d["frame"]: d for d in found["detections"]}
+            self.stroke = found
             self.curves = np.where(np.isfinite(first.distances), first.distances, np.nan)
         self.redraw_timeline(force=True)
         self.redraw()
