@@ -6,8 +6,11 @@ pyramidal Lucas-Kanade at the joint and four points around it, tracked forwards 
 (points whose round trip misses by more than ``fb_max`` px are dropped; if none hold, the
 step is "lost" and barely constrains), and whose observations are the matched estimates
 (spread ``obs_sd`` x box height, wider at low confidence, Student-t so that one misplaced
-estimate is pulled back by its neighbours) and the key frames' and the user's joints
-(anchors). The motion is measured at the current estimate, then again at the smoothed one.
+estimate is pulled back by its neighbours), the key frames' and the user's joints
+(anchors), and the joints carried from those anchors by the same flow for up to
+``track_frames`` frames (``track.anchored``: anchored Lucas-Kanade among the inputs, each
+observation reweighted on its own). The motion is measured at the current estimate, then
+again at the smoothed one.
 The loop stays closed: every frame is still matched to the key frames, the flow only ties
 neighbouring frames together, so nothing drifts. Each joint's confidence comes from its
 smoothed variance: exp(-sd / (``confident_sd`` x box height)).
