@@ -52,6 +52,21 @@ def test_timeline_lanes_marks_and_scales():
     assert scale[0].astype(int).sum() > scale[-1].astype(int).sum() + 300
 
 
+def test_a_first_pass_dims_the_frames_it_filled_in():
+    from dataclasses import replace
+
+    data = _data()
+    filled = np.ones(data.n_frames, bool)
+    filled[::8] = False
+    img, lay = timeline.render(replace(data, filled=filled))
+    plain, _ = timeline.render(data)
+    mid = lay.lane_top(5) + timeline.LANE_H // 2
+    x_filled, x_tracked = _column(lay, 292), _column(lay, 296)
+    assert img[mid, x_filled].astype(int).sum() < 0.5 * plain[mid, x_filled].astype(int).sum()
+    assert tuple(img[mid, x_tracked]) == tuple(plain[mid, x_tracked])
+    assert (img[lay.lane_top(0):lay.lane_top(5)] == plain[lay.lane_top(0):lay.lane_top(5)]).all()
+
+
 def test_timeline_without_results_draws_grey_lanes_and_no_confidence():
     data = timeline.TimelineData(40, np.full((40, 2), np.nan), ["a", "b"])
     img, lay = timeline.render(data)

@@ -213,9 +213,13 @@ class Drawing:
         names = list(self.curve_names) or [k["name"] for k in specs]
         curves = self.curves if self.curves.shape[1] == len(names) else np.full(
             (len(self.reader), len(names)), np.nan)
-        conf = None
+        conf = filled = None
         if self.result is not None and self.result.n_frames == len(self.reader):
             conf = self.result.joints[:, :, 3].mean(axis=1)
+            sampled = self.result.meta.get("preview", {}).get("sampled")
+            if sampled is not None:  # a first pass: the frames it did not track
+                filled = np.ones(len(self.reader), bool)
+                filled[np.asarray(sampled, np.int64)] = False
         dets = [(f, self.detection_info.get(f, {}).get("keyframe", "detection"),
                  self.detection_info.get(f, {}).get("score")) for f in self.detections]
         return timeline.TimelineData(
@@ -225,7 +229,7 @@ class Drawing:
             keyframe_frames=sorted({k["frame"] for k in specs if k["frame"] >= 0
                                     and self.session.keyframe_at(k["frame"]) is not None}),
             corrections=sorted(self.session.corrections()), detections=dets,
-            confidence=conf, window=self.window, **self._stroke_curves(names))
+            confidence=conf, window=self.window, filled=filled, **self._stroke_curves(names))
 
     def _stroke_curves(self, names: list[str]) -> dict:
         """The plot's stroke: detection's score and depth, and its key frames' curves."""

@@ -69,6 +69,9 @@ class TimelineData:
     depth: float | None = None
     # key frames whose curves the plot draws (indices into names; None: every one)
     plotted: list[int] | None = None
+    # (N,) frames a first pass filled in and the full run has not matched yet (dimmed in
+    # the confidence lane), or None
+    filled: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -284,9 +287,13 @@ def render(data: TimelineData) -> tuple[np.ndarray, Layout]:
     _marks(img, top, lay, data.keyframe_frames, MARK_KEYFRAME, LANE_H // 2)
     lane += 1
     top = lay.lane_top(lane)
-    _text(img, "confidence", 20, top + LANE_H - 4, DIM)
+    first = data.filled is not None and bool(np.any(data.filled))
+    _text(img, "first pass" if first else "confidence", 20, top + LANE_H - 4, DIM)
     if data.confidence is not None:
-        _strip(img, top, lay, confidence_colours(data.confidence))
+        colours = confidence_colours(data.confidence)
+        if first:  # filled in between the frames the first pass tracked: dimmed
+            colours[data.filled] = (colours[data.filled] * 0.35).astype(colours.dtype)
+        _strip(img, top, lay, colours)
     else:
         img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
         _text(img, "no track yet", lay.x0 + 6, top + LANE_H - 4, DIM, 0.36)
