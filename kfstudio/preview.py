@@ -86,11 +86,11 @@ def preview(video_path, library: Library, every: int = PREVIEW_EVERY, *,
             w, h = video.size
             raw = len(frames) * w * h * 3 <= RAW_BUDGET
             for i, f in enumerate(frames):
-                if raw:
-                    cv2.imwrite(str(folder / f"{i:07d}.bmp"), video[int(f)])
-                else:
-                    cv2.imwrite(str(folder / f"{i:07d}.png"), video[int(f)],
-                                [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                name = folder / f"{i:07d}.{'bmp' if raw else 'png'}"
+                if not cv2.imwrite(str(name), video[int(f)],
+                                   [] if raw else [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+                    raise OSError(f"{name}: the first pass cannot write its frames there "
+                                  "(is the temporary folder full?)")
                 if progress and (i % 10 == 9 or i == len(frames) - 1):
                     progress("preview", i + 1, len(frames))
             mine = {id(k) for ks in own.values() for k in ks}
