@@ -81,3 +81,16 @@ def test_an_in_process_job_releases_the_idle_workers():
     assert pool._SHARED.get("pool") is not None
     assert [v for v, _ in _run(1, 4, workers=1)] == [t + 4 for t in range(24)]
     assert pool._SHARED.get("pool") is None  # their memory is not kept beside this job's
+
+
+def test_a_warmed_pool_has_its_processes_started_and_serves_the_next_job():
+    pool.shutdown_pool()
+    pool.warm_pool(1)  # one worker runs in this process: nothing to start
+    assert pool._SHARED.get("pool") is None
+    pool.warm_pool(2)
+    warm = pool._SHARED["pool"]
+    started = {p.pid for p in warm._processes.values()}
+    assert len(started) == 2
+    out = _run(2, 1, workers=2)
+    assert pool._SHARED["pool"] is warm and {p for _, p in out} <= started
+    pool.shutdown_pool()

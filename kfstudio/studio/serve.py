@@ -29,6 +29,7 @@ def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: 
     ``port`` is busy, and the port taken is ``server.get_port()``. Only requests from the
     studio's own origin and host names, with the run's token (unless ``token`` is False),
     get through: ``studio.url`` is the address to open (see access.py)."""
+    from ..track.pool import memory_workers, warm_pool
     from .access import Access, open_server
     from .app import Studio
 
@@ -47,6 +48,8 @@ def start(videos, *, library=None, project=None, host: str = "127.0.0.1", port: 
                     level=level, track=track)
     studio.url = access.url(server.get_port())
     server.on_client_connect(lambda client: _welcome(studio, client))
+    # the matcher's worker processes start while the user marks key frames
+    warm_pool(memory_workers(workers, studio.reader.size))
     return server, studio
 
 

@@ -117,6 +117,22 @@ def map_chunks(open_frames: Callable, fn: Callable, chunks: Sequence[tuple], *,
     return out
 
 
+def warm_pool(workers: int) -> None:
+    """Start the shared pool's ``workers`` processes now and return at once: each costs
+    1.5-3 s to spawn and import, which the studio's first "Run matcher" waited for (the
+    sample's first pass, two runs each in fresh processes: 12.5 / 12.2 s cold, 9.8 / 9.2 s
+    with the pool warmed 6 s before)."""
+    if workers <= 1:
+        return
+    pool = _shared_pool(workers)
+    for _ in range(workers):
+        pool.submit(_warm)
+
+
+def _warm() -> None:
+    from . import pipeline  # noqa: F401  numpy, OpenCV and the matcher's kernels, loaded
+
+
 def _new_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
 
