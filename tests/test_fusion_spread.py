@@ -10,33 +10,15 @@ import pytest
 from kfstudio.model import PROVENANCE, EdgeSet, Keyframe, Library, Skeleton
 from kfstudio.track import anchored
 from kfstudio.track.anchored import AnchoredTrack, anchored_tracks, track_spread
-from kfstudio.track.fusion import combined, robust_smooth, robust_smooth_many, smooth
+from kfstudio.track.fusion import (
+    combined,
+    robust_smooth,
+    robust_smooth_many,
+    smooth,
+    smooth_reference_many,
+)
 from kfstudio.track.spread import fit_log_variance, matched_features, matched_spread
 from kfstudio.track.temporal import FusionConfig, fuse_joints
-
-
-def _dense_many(ys, rs, u, q, prior_var=1e8):
-    """The smoother's mean with every observation its own term of the normal equations."""
-    n, d = ys[0].shape
-    out = np.empty((n, d))
-    for c in range(d):
-        a, b = np.zeros((n, n)), np.zeros(n)
-        a[0, 0] += 1 / prior_var
-        for y, r in zip(ys, rs, strict=True):
-            for t in range(n):
-                if np.isfinite(r[t, c]):
-                    a[t, t] += 1 / r[t, c]
-                    b[t] += y[t, c] / r[t, c]
-        for t in range(n - 1):
-            w = 1 / q[t, c]
-            a[t, t] += w
-            a[t + 1, t + 1] += w
-            a[t, t + 1] -= w
-            a[t + 1, t] -= w
-            b[t + 1] += w * u[t, c]
-            b[t] -= w * u[t, c]
-        out[:, c] = np.linalg.solve(a, b)
-    return out
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -50,7 +32,8 @@ def test_several_observation_sets_smooth_as_separate_terms(seed):
     rs[0][0] = 1.0
     u, q = rng.normal(0, 2, (n - 1, d)), rng.uniform(0.05, 2, (n - 1, d))
     m, _ = smooth(*combined(ys, rs), u, q)
-    np.testing.assert_allclose(m, _dense_many(ys, rs, u, q), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(m, smooth_reference_many(ys, rs, u, q)[0], rtol=1e-6,
+                               atol=1e-6)
     # no reweighting: the same as the plain smoother of the combined observations
     m0, _, w = robust_smooth_many(ys, rs, u, q, iterations=0)
     np.testing.assert_allclose(m0, m)

@@ -81,17 +81,26 @@ def smooth(y, r, u, q, prior_var: float = PRIOR_VAR) -> tuple[np.ndarray, np.nda
 def smooth_reference(y, r, u, q, prior_var: float = PRIOR_VAR):
     """The same as ``smooth`` by solving the dense normal equations (slow, obviously right):
     for tests only."""
-    y, r, u, q = _check(y, r, u, q)
-    n, d = y.shape
+    return smooth_reference_many([y], [r], u, q, prior_var)
+
+
+def smooth_reference_many(ys, rs, u, q, prior_var: float = PRIOR_VAR):
+    """``smooth_reference`` with several observation sets, each observation its own term of
+    the normal equations (the check of ``combined``): for tests only."""
+    checked = [_check(y, r, u, q) for y, r in zip(ys, rs, strict=True)]
+    ys, rs = [c[0] for c in checked], [c[1] for c in checked]
+    u, q = checked[0][2], checked[0][3]
+    n, d = ys[0].shape
     means, variances = np.empty((n, d)), np.empty((n, d))
     for c in range(d):
         a = np.zeros((n, n))
         b = np.zeros(n)
         a[0, 0] += 1.0 / prior_var  # prior mean 0
-        for t in range(n):
-            if np.isfinite(r[t, c]):
-                a[t, t] += 1.0 / r[t, c]
-                b[t] += y[t, c] / r[t, c]
+        for y, r in zip(ys, rs, strict=True):
+            for t in range(n):
+                if np.isfinite(r[t, c]):
+                    a[t, t] += 1.0 / r[t, c]
+                    b[t] += y[t, c] / r[t, c]
         for t in range(n - 1):
             w = 1.0 / q[t, c]
             a[t, t] += w
