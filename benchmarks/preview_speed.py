@@ -28,19 +28,12 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
 def clips(golf: bool, work: Path):
     yield "sample", SAMPLE / "video.mp4", read_library(SAMPLE / "library.kfl"), \
         read_truth(SAMPLE / "truth.json")
-    if not golf:
-        return
-    sys.path.insert(0, str(Path(__file__).parent))
-    from cross_person import golf_library
+    if golf:
+        sys.path.insert(0, str(Path(__file__).parent))
+        from fusion_fit import golf_cases
 
-    from kfstudio.io.shared import DataMissing, read_golf_swing
-
-    for n in (1, 2, 3):
-        try:
-            swing = read_golf_swing(n)
-        except DataMissing:
-            return
-        yield f"golf swing {n}", swing.video, golf_library(n, work), swing.truth
+        for case in golf_cases(work):
+            yield case.name, case.video, case.library, case.truth
 
 
 def main() -> None:

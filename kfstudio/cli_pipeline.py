@@ -30,16 +30,22 @@ def _config(args):
     return read_params(args.params) if getattr(args, "params", None) else LocaliseConfig()
 
 
-def _analyse(args, library):
-    from .analysis import analyse
-    from .io.video import open_video
+def _runnable(args, library):
+    """The library as the run uses it: with key frames (else a CliError), mirrored with
+    ``--mirror``."""
     from .track.keyframes import with_mirrors
 
     if not library.keyframes:
         raise CliError(f"{getattr(args, 'library', 'the library')}: the library has no key "
                        "frames (make them in the studio, or with kfstudio library make)")
-    if args.mirror:
-        library = with_mirrors(library)
+    return with_mirrors(library) if args.mirror else library
+
+
+def _analyse(args, library):
+    from .analysis import analyse
+    from .io.video import open_video
+
+    library = _runnable(args, library)
     from .track.pool import memory_workers
 
     with open_video(args.video) as v:
@@ -374,12 +380,8 @@ def _preview(args, library, options) -> int:
     from .io.track import write_track
     from .io.video import open_video
     from .preview import preview_track
-    from .track.keyframes import with_mirrors
 
-    if not library.keyframes:
-        raise CliError(f"{args.library}: the library has no key frames")
-    if args.mirror:
-        library = with_mirrors(library)
+    library = _runnable(args, library)
     with open_video(args.video) as v:
         n = len(v)
     update, close = _stages(Path(args.video).name)

@@ -118,12 +118,17 @@ def filled_analysis(short: Analysis, frames: np.ndarray, n: int, fps: float,
     results = FrameResults(_curves(r.distances, frames, t, near),
                            _curves(r.own_costs, frames, t, near), r.joints[near],
                            r.n_edges[near])
-    boxes = np.column_stack([np.interp(t, frames, short.boxes[:, c]) for c in range(4)])
+    boxes = _lines(short.boxes, frames, t)
     regions = Regions(boxes, short.regions.source[near],
                       np.interp(t, frames, short.regions.confidence))
     look = None if short.appearance is None else _curves(short.appearance, frames, t, near)
     return Analysis(video, float(fps), short.size, boxes, None, results, short.recomputed,
                     regions, None, short.retransferred, look, short.matcher)
+
+
+def _lines(values: np.ndarray, frames: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N, C) each column of ``values`` (len(frames), C) linearly interpolated at ``t``."""
+    return np.column_stack([np.interp(t, frames, values[:, c]) for c in range(values.shape[1])])
 
 
 def _curves(values: np.ndarray, frames: np.ndarray, t: np.ndarray,
@@ -163,8 +168,7 @@ def filled(short: Track, frames: np.ndarray, n: int, fps: float, video: str) -> 
     meta = dict(short.meta)
     if "boxes" in meta:
         b = np.asarray(meta["boxes"], np.float64)
-        meta["boxes"] = np.round(np.column_stack([np.interp(t, frames, b[:, c])
-                                                  for c in range(4)]), 2).tolist()
+        meta["boxes"] = np.round(_lines(b, frames, t), 2).tolist()
     for key in ("region_source", "region_confidence"):
         if key in meta:
             meta[key] = [meta[key][i] for i in near]

@@ -138,7 +138,7 @@ class Drawing:
         joint's displacement, red where not."""
         empty = (np.zeros((0, 2, 3), np.float32), np.zeros(0, bool))
         if (not self.gui.show_field.value or self.result is None or self.analysis is None
-                or not len(self.result.halves)):  # a first pass has no analysis yet
+                or not len(self.result.halves)):  # an imported track has no analysis
             return empty
         j = self.session.skeleton.index(self.gui.joint.value)
         sk = self.session.skeleton

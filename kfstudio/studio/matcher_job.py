@@ -61,6 +61,24 @@ class MatcherJob:
         self.job.start()
         return self.job
 
+    def _show(self, analysis, result, library) -> list[int]:
+        """Show a run's (or a first pass's) track, curves and detections; their frames."""
+        try:
+            found = detect(analysis, library)
+        except ValueError:
+            found = {"detections": []}
+        det = found["detections"]
+        with self.lock:
+            self.analysis, self.result = analysis, result
+            self.detections = [d["frame"] for d in det]
+            self.detection_info = {d["frame"]: d for d in det}
+            self.stroke = found
+            self.curves = np.where(np.isfinite(analysis.results.distances),
+                                   analysis.results.distances, np.nan)
+        self.redraw_timeline(force=True)
+        self.redraw()
+        return self.detections
+
     def _first_pass(self, library, options, progress, note) -> None:
         """Every PREVIEW_EVERY-th frame tracked and the rest filled (``kfstudio.preview``),
         with its detections, shown while the full run matches every frame; kept if that run
@@ -71,18 +89,7 @@ class MatcherJob:
                                   user_regions=self.session.regions(),
                                   analyse_options={"options": options},
                                   track_options={"level": self.level})
-        try:
-            found = detect(analysis, library)
-        except ValueError:
-            found = {"detections": []}
-        with self.lock:
-            self.analysis, self.result = analysis, first
-            self.detections = [d["frame"] for d in found["detections"]]
-            self.detection_info = {d["frame"]: d for d in found["detections"]}
-            self.stroke = found
-            self.curves = np.where(np.isfinite(first.distances), first.distances, np.nan)
-        self.redraw_timeline(force=True)
-        self.redraw()
+        self._show(analysis, first, library)
         if note:
             note.title = "Matching: first pass shown"
             note.body = (f"every {PREVIEW_EVERY}th frame tracked in "
@@ -145,20 +152,7 @@ class MatcherJob:
                 note.body = "locating joints"
             result = track(analysis, library, level=self.level, workers=self.workers,
                            progress=progress)
-            try:
-                found = detect(analysis, library)
-            except ValueError:
-                found = {"detections": []}
-            det = found["detections"]
-            detections = [d["frame"] for d in det]
-            with self.lock:
-                self.analysis, self.result, self.detections = analysis, result, detections
-                self.detection_info = {d["frame"]: d for d in det}
-                self.stroke = found
-                self.curves = np.where(np.isfinite(analysis.results.distances),
-                                       analysis.results.distances, np.nan)
-            self.redraw_timeline(force=True)
-            self.redraw()
+            detections = self._show(analysis, result, library)
             if note:
                 note.title = "Matching done"
                 note.body = run_summary(analysis, library, redone, len(detections))
