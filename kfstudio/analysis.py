@@ -500,9 +500,9 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:
             passes = fusion.iterations + (2 if fusion.track_coefficients is not None else 0)
-            with open_video(analysis.video) as reader:  # one reader for the ranges
-                frames, frame_range = _frame_passes(analysis.video, len(t.joints), passes,
-                                                    "fuse", progress, reader)
+            with open_video(analysis.video) as reader:  # one reader for every pass
+                frames, frame_range = _frame_passes(len(t.joints), passes, "fuse", progress,
+                                                    reader)
                 hit, _ = fuse_joints(frames, t.joints, t.provenance, analysis.boxes, fusion,
                                      spread=spread, frame_range=frame_range)
             if progress:  # the anchored tracks read only the frames near anchors
@@ -578,30 +578,23 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
     return out
 
 
-def _frame_passes(path, n: int, passes: int, stage: str, progress, reader):
-    """Two callables over the video's frames for ``fuse_joints``: a fresh iterator over all
-    of them each time, and one over frames start..stop-1 from ``reader`` (an open
-    VideoReader: opening one decodes the video to count its frames); ``progress(stage,
-    done, n)`` rises once from 0 to n over ``passes`` readings of the video in all."""
+def _frame_passes(n: int, passes: int, stage: str, progress, reader):
+    """Two callables over the frames of ``reader`` (an open VideoReader: opening one
+    decodes the video to count its frames, so every pass reads this one) for
+    ``fuse_joints``: a fresh iterator over all of them each time, and one over frames
+    start..stop-1; ``progress(stage, done, n)`` rises once from 0 to n over ``passes``
+    readings of the video in all."""
     read = [0]
     reads = max(passes, 1) * n
 
-    def counted(image):
-        read[0] += 1  # counted when read (a pass may stop taking frames at its end)
-        if progress and (read[0] % 10 == 0 or read[0] == reads):
-            progress(stage, min(n, n * read[0] // reads), n)
-        return image
-
-    def frames():
-        with open_video(path) as video:
-            for image in video:
-                yield counted(image)
-
     def frame_range(start: int, stop: int):
         for i in range(start, min(stop, len(reader))):
-            yield counted(reader[i])
+            read[0] += 1  # counted when read (a pass may stop taking frames at its end)
+            if progress and (read[0] % 10 == 0 or read[0] == reads):
+                progress(stage, min(n, n * read[0] // reads), n)
+            yield reader[i]
 
-    return frames, frame_range
+    return (lambda: frame_range(0, len(reader))), frame_range
 
 
 def _matched_spread(analysis: Analysis, library: Library, t: Track,
