@@ -48,6 +48,23 @@ def test_written_video_reads_back_frame_for_frame(tmp_path):
     assert means == pytest.approx(expected, abs=3)
 
 
+@pytest.mark.parametrize("costs", [(None, None), (1.0, 1e-6), (1e-6, 1.0)],
+                         ids=["unmeasured", "always-seek", "always-forward"])
+def test_random_access_gives_the_frame_asked_for_seeking_or_decoding_forward(tmp_path, costs):
+    """A read reaches its frame by a seek or by decoding forward, whichever the measured
+    costs say is cheaper (forced each way here): the frame is the same either way."""
+    frames = [np.full((48, 64, 3), 10 + 2 * i, np.uint8) for i in range(120)]
+    write_video(tmp_path / "v.mp4", frames, 25.0, (64, 48))
+    with open_video(tmp_path / "v.mp4", cache=1) as video:
+        in_order = [video[i].copy() for i in range(len(video))]  # decoded once, forwards
+    means = [float(f.mean()) for f in in_order]
+    assert np.all(np.diff(means) > 0.5)  # every frame told apart from its neighbours
+    with open_video(tmp_path / "v.mp4", cache=1) as video:
+        for i in [0, 1, 5, 40, 39, 119, 3, 60, 61, 62, 100, 20, 21, 110]:
+            video._grab_s, video._seek_s = costs
+            assert np.array_equal(video[i], in_order[i]), i
+
+
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path):
     target = tmp_path / "x.txt"
     target.write_text("old")

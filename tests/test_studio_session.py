@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -397,6 +398,35 @@ def test_the_timeline_plots_the_detected_strokes_key_frames_of_its_half(tmp_path
         assert got["depth"] == 0.2 and len(got["stroke_score"]) == 30
         st.stroke = {"keyframe": first["name"], "stroke_score": [1.0] * 5}  # another video's
         assert st._stroke_curves(names) == {}
+    finally:
+        st.close()
+        server.stop()
+
+
+def test_a_large_frame_is_sent_at_display_size_then_sharpened_where_it_stays(tmp_path):
+    """A 1600x900 frame goes to the browser at DISPLAY_SIDE first (cheap while scrubbing),
+    the full frame once it has stayed SHARPEN_S; moving on cancels the sharpening."""
+    pytest.importorskip("viser")
+    from kfstudio.io import write_video
+    from kfstudio.studio import drawing
+    from kfstudio.studio.serve import start
+
+    big = tmp_path / "big.mp4"
+    frames = [np.full((900, 1600, 3), 20 * i, np.uint8) for i in range(6)]
+    write_video(big, frames, 25.0, (1600, 900))
+    server, st = start([str(big)], project=tmp_path / "p", port=0, workers=1)
+    try:
+        st.go(3)
+        shown = st.image_node.image
+        assert shown.shape == (720, 1280, 3)
+        assert abs(float(shown.mean()) - float(st.reader[3].mean())) < 2  # frame 3, resized
+        time.sleep(drawing.SHARPEN_S + 0.4)
+        assert st.image_node.image.shape == (900, 1600, 3)
+        st.go(4)
+        st.go(5)  # before frame 4 could sharpen
+        time.sleep(drawing.SHARPEN_S + 0.4)
+        assert st.image_node.image.shape == (900, 1600, 3)
+        assert abs(float(st.image_node.image.mean()) - float(st.reader[5].mean())) < 2
     finally:
         st.close()
         server.stop()

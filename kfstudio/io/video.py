@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Iterable
+import time
 from pathlib import Path
 
 import cv2
@@ -16,6 +17,7 @@ import numpy as np
 
 from .atomic import atomic_path
 
+FORWARD = 16  # frames decoded forward rather than seeking, until the costs are measured
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -69,6 +71,10 @@ class VideoReader:
         self._cached_bytes = 0
         self._cap = None
         self._next = 0
+        # what one decoded frame and one seek cost here, measured as they happen (seconds,
+        # running means): a read ahead decodes forward while that is cheaper than a seek
+        self._grab_s: float | None = None
+        self._seek_s: float | None = None
         if self.path.is_dir():
             self._files = sorted(p for p in self.path.iterdir()
                                  if p.suffix.lower() in IMAGE_SUFFIXES)
@@ -177,14 +183,29 @@ class VideoReader:
             self._cap = cv2.VideoCapture(str(self.path))
             self._next = 0
 
+    def _forward(self, index: int) -> bool:
+        """Whether to reach ``index`` by decoding forward rather than seeking: while the
+        frames between cost less than a seek (FORWARD frames at most until both are
+        measured; a 1080p seek cost 35 ms, as much as 15 decoded frames)."""
+        ahead = index - self._next
+        if ahead < 0:
+            return False
+        if self._grab_s is None or self._seek_s is None:
+            return ahead <= FORWARD
+        return ahead * self._grab_s <= self._seek_s
+
     def _read_video(self, index: int) -> np.ndarray:
         if self._cap is None:
             raise VideoError(f"{self.path}: the reader is closed")
-        if index < self._next or index > self._next + 64:
+        if not self._forward(index):
+            t0 = time.perf_counter()
             self._seek(index)
+            self._seek_s = _mean(self._seek_s, time.perf_counter() - t0)
         while self._next < index:
+            t0 = time.perf_counter()
             if not self._cap.grab():
                 raise VideoError(f"{self.path}: decoding stopped at frame {self._next}")
+            self._grab_s = _mean(self._grab_s, time.perf_counter() - t0)
             self._next += 1
         ok, frame = self._cap.read()
         if not ok:
@@ -201,6 +222,10 @@ class VideoReader:
         if self.grey:
             frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         return frame
+
+
+def _mean(mean: float | None, value: float) -> float:
+    return value if mean is None else 0.8 * mean + 0.2 * value
 
 
 def _check_pixels(path, w: int, h: int) -> None:

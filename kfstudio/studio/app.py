@@ -321,6 +321,8 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
         """Save first, then stop: the snapshot is written before anything that could wait
         (a matcher run is cancelled and given a moment; its worker processes are stopped)."""
         self.cancel.set()
+        with self.lock:
+            self._shown_id = -1  # no frame is sharpened after this (drawing._show_image)
         # the drags already received are applied first (briefly): what a client was told it
         # did is in the project
         try:

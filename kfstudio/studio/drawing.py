@@ -7,6 +7,7 @@ from __future__ import annotations
 import threading
 import time
 
+import cv2
 import numpy as np
 
 from ..shape.edges import edges_from_image
@@ -22,6 +23,12 @@ from .view import (
 )
 
 TIMELINE_REDRAW_S = 0.5  # at most this often while the matcher fills the lanes
+# A frame is sent at most this long (its long side, px) while the user moves through the
+# video: the canvas shows about that much of it (1600 px screen less the panel), and a 1080p
+# frame cost 13 ms to flip and 5-15 ms to encode at full size. Once the frame has stayed for
+# SHARPEN_S it is sent again at full size, for zooming in on a joint.
+DISPLAY_SIDE = 1280
+SHARPEN_S = 0.3
 
 
 class Drawing:
@@ -52,6 +59,35 @@ class Drawing:
                 self._drawing = False
             raise
 
+    def display_image(self, image: np.ndarray) -> np.ndarray:
+        """The frame (BGR) as it is first sent to the browser: at most DISPLAY_SIDE long."""
+        h, w = image.shape[:2]
+        scale = DISPLAY_SIDE / max(h, w)
+        if scale >= 1:
+            return image
+        return cv2.resize(image, (round(w * scale), round(h * scale)),
+                          interpolation=cv2.INTER_AREA)
+
+    def _show_image(self, t: int, image: np.ndarray) -> None:
+        """The frame's image node: the display-size image now, the full one once the frame
+        has stayed SHARPEN_S (a newer redraw or another frame cancels it)."""
+        shown = self.display_image(image)
+        # viser flips RGB to BGR again to encode: a contiguous RGB copy is what it flips fast
+        self.image_node.image = cv2.cvtColor(shown, cv2.COLOR_BGR2RGB)
+        self._shown_id = shown_id = getattr(self, "_shown_id", 0) + 1
+        if shown is image:
+            return
+
+        def sharpen() -> None:
+            with self.lock:
+                if self._shown_id == shown_id and self.frame == t:
+                    self.image_node.image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+                    self.server.flush()
+
+        timer = threading.Timer(SHARPEN_S, sharpen)
+        timer.daemon = True
+        timer.start()
+
     def _redraw_once(self) -> float:
         t0 = time.perf_counter()
         with self.lock:
@@ -60,7 +96,7 @@ class Drawing:
             joints, prov = self.frame_joints(t)
             spec = self.current_keyframe()
             with self.server.atomic():
-                self.image_node.image = image[:, :, ::-1]
+                self._show_image(t, image)
                 conf = self.frame_confidence(t)
                 for j, node in enumerate(self.joint_nodes):
                     seen = joints[j, 2] > 0
@@ -90,6 +126,8 @@ class Drawing:
                     2, axis=1) if len(seg) else np.zeros((0, 2, 3), np.uint8)
                 self.n_marker.points = self.n_marker_shadow.points = v.marker(t)
             self.gui.readout.content = self._readout(t, prov)
+        # sent now, not at the end of viser's 1/60 s message window
+        self.server.flush()
         self._follow_keyframe()
         return time.perf_counter() - t0
 
