@@ -11,7 +11,7 @@ import numpy as np
 from .cli_common import CliError, count, output_file, positive_int
 from .io.export import FORMATS as EXPORT_FORMATS
 from .io.poses import ALL_FORMATS
-from .track.config import LEVEL_HELP, LEVELS, PREVIEW_EVERY
+from .track.config import LEVEL_HELP, LEVELS, PREVIEW_EVERY, PREVIEW_FRAMES
 
 MATCH_HELP = "matcher: order (order structure, the paper's), shape-context or chamfer"
 
@@ -356,7 +356,7 @@ def _cmd_track(args) -> int:
     library = read_library(args.library)
     options = {"markov": args.markov, "score": args.score, "level": args.localise,
                "config": _config(args), "fuse": not args.no_fuse, "place": not args.no_place}
-    if args.preview:
+    if args.preview is not None:
         return _preview(args, library, options)
     library, analysis = _analyse(args, library)
     update, close = _stages(Path(args.video).name)
@@ -386,7 +386,7 @@ def _preview(args, library, options) -> int:
         n = len(v)
     update, close = _stages(Path(args.video).name)
     try:
-        result = preview_track(args.video, library, args.preview, workers=args.workers,
+        result = preview_track(args.video, library, args.preview or None, workers=args.workers,
                                progress=update, user_boxes=_user_boxes(args, n),
                                analyse_options={"options": _options(args),
                                                 "config": _config(args),
@@ -395,8 +395,8 @@ def _preview(args, library, options) -> int:
     finally:
         close()
     write_track(args.out, result)
-    sampled = len(result.meta["preview"]["sampled"])
-    print(f"preview: tracked {sampled} of {result.n_frames} frames (every {args.preview}th), "
+    sampled, every = len(result.meta["preview"]["sampled"]), result.meta["preview"]["every"]
+    print(f"preview: tracked {sampled} of {result.n_frames} frames (every {every}th), "
           f"the rest filled in -> {args.out}; run without --preview to match every frame")
     print(("warning: " if result.meta["fit"]["verdict"] != "fits" else "")
           + result.meta["fit"]["message"])
@@ -613,10 +613,11 @@ def add_pipeline_commands(sub) -> None:
     trk.add_argument("--markov", action="store_true",
                      help="choose key frames by a Markov chain over them (Viterbi) instead of "
                           "the lowest distance per frame (measured slightly better on the sample)")
-    trk.add_argument("--preview", type=positive_int, nargs="?", const=PREVIEW_EVERY,
+    trk.add_argument("--preview", type=positive_int, nargs="?", const=0,
                      default=None, metavar="K",
-                     help="a first pass in seconds: track every K-th frame (default "
-                          f"{PREVIEW_EVERY}) and fill the frames between (no cache)")
+                     help="a first pass in seconds: track every K-th frame (default: about "
+                          f"{PREVIEW_FRAMES} frames of the video, at least every "
+                          f"{PREVIEW_EVERY}th) and fill the frames between (no cache)")
     _add_run_options(trk)
     trk.set_defaults(func=_cmd_track)
 

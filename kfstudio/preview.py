@@ -1,16 +1,17 @@
 """A first pass over the whole video in seconds: every k-th frame analysed and tracked, the
 frames between filled in.
 
-The sampled frames (every ``every``-th, the last one, and every frame that holds one of the
-video's own key frames or a box the user gave) are written losslessly to a temporary image
-folder named like the video (in the system's temporary folder, removed after), so the whole
-pipeline (region, head and body, matching, chain prior, fusion) runs on them as on a short
-video, its own key frames included, at about 1/``every`` of the cost. The track is then put
-back on every frame: joints, regions and distances linearly interpolated between the
-sampled frames, the chosen key frame and the region's source taken from the nearer one,
-and a frame between two sampled ones counts as matched at PREVIEW_CONFIDENCE x the
-interpolated confidence, so the studio shows it as less
-sure. It is a preview: the full run refines every frame.
+The sampled frames (every ``every``-th, by default ``track.config.preview_every``: about
+PREVIEW_FRAMES of them, at least every PREVIEW_EVERY-th; the last one, and every frame that
+holds one of the video's own key frames or a box the user gave) are written losslessly to a
+temporary image folder named like the video (in the system's temporary folder, removed
+after), so the whole pipeline (region, head and body, matching, chain prior, fusion) runs on
+them as on a short video, its own key frames included, at about 1/``every`` of the cost.
+The track is then put back on every frame: joints, regions and distances linearly
+interpolated between the sampled frames, the chosen key frame and the region's source taken
+from the nearer one, and a frame between two sampled ones counts as matched at
+PREVIEW_CONFIDENCE x the interpolated confidence, so the studio shows it as less sure. It
+is a preview: the full run refines every frame.
 
 (The issue asked for the frames between to be filled by the temporal fusion. On the full
 video that fusion reads every frame twice or more, which alone is several seconds on the
@@ -31,7 +32,7 @@ import numpy as np
 from .analysis import Analysis, analyse, own_keyframes, track
 from .io.video import open_video
 from .model import PROVENANCE, Library, Track
-from .track.config import PREVIEW_EVERY
+from .track.config import preview_every
 from .track.pipeline import FrameResults
 from .track.region import Regions
 
@@ -51,13 +52,13 @@ def preview_frames(n: int, every: int, keep=()) -> np.ndarray:
     return np.unique(np.r_[np.arange(0, n, every), n - 1, keep]).astype(np.int64)
 
 
-def preview_track(video_path, library: Library, every: int = PREVIEW_EVERY,
+def preview_track(video_path, library: Library, every: int | None = None,
                   **kwargs) -> Track:
     """The preview track of every frame (``preview``'s, without its analysis)."""
     return preview(video_path, library, every, **kwargs)[1]
 
 
-def preview(video_path, library: Library, every: int = PREVIEW_EVERY, *,
+def preview(video_path, library: Library, every: int | None = None, *,
             workers: int = 1, progress: Callable[[str, int, int], None] | None = None,
             user_boxes: dict[int, tuple] | None = None,
             user_regions: dict[int, tuple] | None = None,
@@ -70,10 +71,12 @@ def preview(video_path, library: Library, every: int = PREVIEW_EVERY, *,
     ``user_boxes`` and ``user_regions`` (frame -> box, as ``analysis.analyse`` takes them)
     are sampled too. ``analyse_options`` and ``track_options`` go to ``analysis.analyse``
     and ``analysis.track`` as they are (no results cache: the sampled frames are a video
-    of their own)."""
+    of their own). ``every`` (None: ``track.config.preview_every``) is in
+    ``track.meta["preview"]["every"]``."""
     own = own_keyframes(library, video_path)
     with open_video(video_path) as video:
         n, fps = len(video), video.fps
+        every = preview_every(n) if every is None else every
         frames = preview_frames(n, every, [*own, *(user_boxes or {}), *(user_regions or {})])
         index = {int(f): i for i, f in enumerate(frames)}
 
@@ -102,8 +105,9 @@ def preview(video_path, library: Library, every: int = PREVIEW_EVERY, *,
                         user_regions=sampled_boxes(user_regions), **(analyse_options or {}))
             short = track(a, sampled, workers=workers, progress=progress,
                           **(track_options or {}))
-    return (filled_analysis(a, frames, n, fps, str(video_path)),
-            filled(short, frames, n, fps, str(video_path)))
+    done = filled(short, frames, n, fps, str(video_path))
+    done.meta["preview"]["every"] = int(every)
+    return filled_analysis(a, frames, n, fps, str(video_path)), done
 
 
 def filled_analysis(short: Analysis, frames: np.ndarray, n: int, fps: float,

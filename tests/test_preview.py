@@ -74,6 +74,15 @@ def test_filling_interpolates_between_sampled_frames_and_marks_them_less_sure():
         filled(_short(frames), frames[:3], 20, 30.0, "v.mp4")
 
 
+def test_the_first_pass_step_keeps_about_the_same_number_of_frames_for_any_length():
+    from kfstudio.track.config import PREVIEW_EVERY, PREVIEW_FRAMES, preview_every
+
+    assert preview_every(1) == preview_every(64) == PREVIEW_EVERY
+    assert preview_every(750) == 16  # the sample
+    for n in (750, 20_000, 108_000):  # 108,000: an hour at 30 fps
+        assert n / preview_every(n) <= PREVIEW_FRAMES
+
+
 def test_track_preview_from_the_cli_keeps_own_key_frames_and_tracks_the_rest(tmp_path,
                                                                            capsys):
     video, truth = trimmed(SAMPLE, tmp_path / "clip", 64)

@@ -7,9 +7,9 @@ nearest earlier position OpenCV reports and decodes forward, with a small cache.
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
 from collections.abc import Iterable
-import time
 from pathlib import Path
 
 import cv2

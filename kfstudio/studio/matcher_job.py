@@ -11,7 +11,6 @@ import numpy as np
 from ..analysis import analyse, cached_keyframes, detect, track
 from ..io.cache import evicted, eviction_note, results_cache_dir
 from ..preview import preview
-from ..track.config import PREVIEW_EVERY
 from ..track.pipeline import PipelineOptions
 from .panels import LOG
 
@@ -80,11 +79,11 @@ class MatcherJob:
         return self.detections
 
     def _first_pass(self, library, options, progress, note) -> None:
-        """Every PREVIEW_EVERY-th frame tracked and the rest filled (``kfstudio.preview``),
+        """Every k-th frame tracked and the rest filled (``kfstudio.preview``),
         with its detections, shown while the full run matches every frame; kept if that run
         is cancelled."""
         t0 = time.perf_counter()
-        analysis, first = preview(self.session.video, library, PREVIEW_EVERY,
+        analysis, first = preview(self.session.video, library,
                                   workers=self.workers, progress=progress,
                                   user_regions=self.session.regions(),
                                   analyse_options={"options": options},
@@ -92,7 +91,7 @@ class MatcherJob:
         self._show(analysis, first, library)
         if note:
             note.title = "Matching: first pass shown"
-            note.body = (f"every {PREVIEW_EVERY}th frame tracked in "
+            note.body = (f"every {first.meta['preview']['every']}th frame tracked in "
                          f"{time.perf_counter() - t0:.0f} s, the rest filled in; now matching "
                          "every frame")
 
@@ -122,7 +121,7 @@ class MatcherJob:
                 redone[stage] = total
                 gui.progress.value = 100.0 * done / max(total, 1)
                 if note:
-                    stage_name = {"preview": "first pass: every 8th frame",
+                    stage_name = {"preview": "first pass: reading every k-th frame",
                                   "region": "following the person", "body": "head and body",
                                   "appearance": "comparing with the key frames",
                                   "match": "matching", "chain": "locating joints",

@@ -11,7 +11,18 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 LEVELS = ("transfer", "prune", "chain", "full")
-PREVIEW_EVERY = 8  # the first pass tracks every 8th frame (kfstudio.preview)
+# the first pass (kfstudio.preview) tracks every k-th frame, k at least PREVIEW_EVERY and
+# large enough that about PREVIEW_FRAMES frames are tracked: its time stays a few seconds
+# whatever the video's length (the sample's 750 frames: every 16th, 4.3 s on 2 cores with
+# upper-body PCK@0.2 0.914, against 7.6 s and 0.920 for every 8th; docs/accuracy.md)
+PREVIEW_EVERY = 8
+PREVIEW_FRAMES = 48
+
+
+def preview_every(n_frames: int) -> int:
+    """The first pass's step for a video of ``n_frames``."""
+    return max(PREVIEW_EVERY, math.ceil(n_frames / PREVIEW_FRAMES))
+
 # what each level adds on top of the one before it
 LEVEL_HELP = {
     "transfer": "joints moved by the robust local translation of their support points only",
