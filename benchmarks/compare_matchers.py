@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
-from kfstudio.analysis import analyse, detect, track
+from kfstudio.analysis import analyse, track
 from kfstudio.cli import main as cli
+from kfstudio.detection import detect
 from kfstudio.io import open_video, read_truth
 from kfstudio.io.library import read_library
 from kfstudio.io.shared import DataMissing, read_weizmann_masks, weizmann_frames_dir

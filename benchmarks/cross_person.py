@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kfstudio.analysis import analyse, detect, library_from_truth, track
+from kfstudio.analysis import analyse, library_from_truth, track
+from kfstudio.detection import detect
 from kfstudio.io import write_truth
 from kfstudio.io.shared import GOLF_PHASES, read_golf_swing
 from kfstudio.model import Library

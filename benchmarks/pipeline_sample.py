@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kfstudio.analysis import analyse, detect, track
+from kfstudio.analysis import analyse, track
+from kfstudio.detection import detect
 from kfstudio.io import open_video, read_truth
 from kfstudio.io.library import read_library
 from kfstudio.track.metrics import pck

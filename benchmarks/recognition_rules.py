@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kfstudio.analysis import analyse, stroke_keyframes
+from kfstudio.analysis import analyse
+from kfstudio.detection import stroke_keyframes
 from kfstudio.evaluation import cases as C
 from kfstudio.evaluation.recognition import key_stroke_starts, scored
 from kfstudio.io.library import read_library

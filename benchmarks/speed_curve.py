@@ -18,7 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from kfstudio.analysis import analyse, detect, track
+from kfstudio.analysis import analyse, track
+from kfstudio.detection import detect
 from kfstudio.evaluation.cases import Case, camera_motion_cases, sample_case
 from kfstudio.evaluation.recognition import key_stroke_starts, scored
 from kfstudio.preview import preview

@@ -290,7 +290,7 @@ def _cmd_import(args) -> int:
 
 
 def _cmd_detect(args) -> int:
-    from .analysis import detect, merge_events
+    from .detection import detect, merge_events
     from .io.atomic import write_text_atomic
     from .io.library import read_library
     from .track.fit import FIT_PAIRS
@@ -440,7 +440,7 @@ def _cmd_export(args) -> int:
 
 
 def _cmd_matrix(args) -> int:
-    from .analysis import distance_matrix
+    from .detection import distance_matrix
     from .io.atomic import atomic_path
     from .io.library import read_library
 

@@ -66,7 +66,7 @@ def preview(video_path, library: Library, every: int | None = None, *,
             track_options: dict | None = None) -> tuple[Analysis, Track]:
     """The preview's analysis and track, both on every frame of the video, from its sampled
     frames; the analysis's distances, costs and looks interpolated like the track's, so
-    that ``analysis.detect`` with ``library`` reads them at the video's own frame rate.
+    that ``detection.detect`` with ``library`` reads them at the video's own frame rate.
 
     ``user_boxes`` and ``user_regions`` (frame -> box, as ``analysis.analyse`` takes them)
     are sampled too. ``analyse_options`` and ``track_options`` go to ``analysis.analyse``

@@ -107,7 +107,8 @@ def test_a_golf_swing_fits_own_and_another_golfers_key_frames(shared_data, tmp_p
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from cross_person import golf_library
 
-    from kfstudio.analysis import analyse, detect, track
+    from kfstudio.analysis import analyse, track
+    from kfstudio.detection import detect
     from kfstudio.io.shared import read_golf_swing
 
     target = read_golf_swing(1)

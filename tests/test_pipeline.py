@@ -4,8 +4,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from kfstudio.analysis import analyse, detect, track
+from kfstudio.analysis import analyse, track
 from kfstudio.cli import main
+from kfstudio.detection import detect
 from kfstudio.io import read_truth
 from kfstudio.io.library import read_library
 from kfstudio.io.track import read_track
@@ -279,7 +280,7 @@ def test_bad_inputs_exit_with_a_message(tmp_path, capsys):
 
 
 def test_distance_matrices(clip, analysed, tmp_path):
-    from kfstudio.analysis import distance_matrix
+    from kfstudio.detection import distance_matrix
 
     library, result = analysed
     own = distance_matrix(clip / "video.mp4", result, library, range(20, 30))

@@ -169,7 +169,8 @@ def test_detect_keeps_a_start_only_where_the_frame_looks_like_its_key_frame():
     region looks like another phase (by more than LOOK_MARGIN): only the first stands."""
     from dataclasses import replace
 
-    from kfstudio.analysis import LOOK_MARGIN, Analysis, detect
+    from kfstudio.analysis import Analysis
+    from kfstudio.detection import LOOK_MARGIN, detect
     from kfstudio.track.region import Regions
 
     box = (0.0, 0.0, 64.0, 100.0)

@@ -139,7 +139,8 @@ def test_the_studio_shows_a_first_pass_before_matching_every_frame(tmp_path, mon
 
 
 def test_the_filled_analysis_reads_at_the_videos_frame_rate_and_detect_runs_on_it():
-    from kfstudio.analysis import Analysis, detect
+    from kfstudio.analysis import Analysis
+    from kfstudio.detection import detect
     from kfstudio.preview import filled_analysis
     from kfstudio.track.pipeline import FrameResults
     from kfstudio.track.region import Regions

@@ -142,7 +142,8 @@ def test_best_scale_is_the_strokes(scale):
 def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
     from pathlib import Path
 
-    from kfstudio.analysis import Analysis, detect, stroke_keyframes
+    from kfstudio.analysis import Analysis
+    from kfstudio.detection import detect, stroke_keyframes
     from kfstudio.io.library import read_library
     from kfstudio.track.keyframes import with_mirrors
     from kfstudio.track.pipeline import FrameResults
@@ -188,7 +189,7 @@ def test_detect_takes_the_mirrored_stroke_when_it_fits_better():
 
 
 def test_events_of_several_libraries_become_one_labelled_list():
-    from kfstudio.analysis import merge_events
+    from kfstudio.detection import merge_events
 
     fore = {"keyframe": "forehand_start", "span": 20, "detections": [
         {"frame": 100, "speed": 1.0, "score": -5.0},

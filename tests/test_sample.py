@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from kfstudio.analysis import analyse, detect, track
+from kfstudio.analysis import analyse, track
+from kfstudio.detection import detect
 from kfstudio.io import read_truth
 from kfstudio.io.library import read_library
 from kfstudio.track.metrics import pck

@@ -13,7 +13,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..analysis import Analysis, detect, merge_events, own_keyframes, stroke_keyframes
+from ..analysis import Analysis, own_keyframes
+from ..detection import detect, merge_events, stroke_keyframes
 from ..model import Library
 from ..track.keyframes import half_joints
 from ..track.recognise import detect_strokes, score_detections

@@ -8,7 +8,8 @@ import time
 
 import numpy as np
 
-from ..analysis import analyse, cached_keyframes, detect, track
+from ..analysis import analyse, cached_keyframes, track
+from ..detection import detect
 from ..io.cache import evicted, eviction_note, results_cache_dir
 from ..preview import preview
 from ..track.pipeline import PipelineOptions
