@@ -68,7 +68,7 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
     sk = lib.skeleton
     score = pck(t.joints[frames], swing.truth.joints[frames], swing.truth.boxes[frames], 0.2,
                 sk.upper)
-    fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.appearance)
+    fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
     out = detect(a, lib, "upper_top")
     events = out["detections"]
     found = [int(e["frame"]) for e in events]
@@ -154,7 +154,7 @@ def pose2sim_cameras(workers: int) -> None:
                 frames = np.setdiff1d(frames, [k.frame for k in lib.keyframes])
             score = pck(t.joints[frames], truth.joints[frames], truth.boxes[frames], 0.2,
                         lib.skeleton.upper)
-            fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.appearance)
+            fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
             print(f"Pose2Sim library from camera 1 -> camera {cam}: upper PCK@0.2 "
                   f"{score:.3f}  fit {fit.share:.2f} ({fit.verdict})", flush=True)
 

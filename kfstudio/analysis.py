@@ -36,6 +36,7 @@ from .track.region import (
     follow_regions,
     person_to_region,
 )
+from .track.region_fit import adjusted, fit_correction
 from .track.spread import matched_features, matched_spread
 from .track.temporal import FusionConfig, fuse_joints
 from .track.transfer import transfer_moves
@@ -61,6 +62,15 @@ class Analysis:
     # the matcher the results come from: only order structure's own cost counts agreeing
     # pairs (track.fit), so the fit's gates and the placement apply to it alone
     matcher: str = "order"
+    # (N, K) the look at the regions as found, before they were fitted to the key frames'
+    # look (track.region_fit); None: not fitted, ``appearance`` is that look
+    fit_appearance: np.ndarray | None = None
+
+    @property
+    def fit_look(self) -> np.ndarray | None:
+        """The look the library's fit measures (``track.fit``): at the regions as found,
+        never at regions searched to look like the key frames (that would fit anything)."""
+        return self.appearance if self.fit_appearance is None else self.fit_appearance
 
     def empty_frames(self) -> np.ndarray:
         """Frames whose region held no edge points in any tracked half (no distance)."""
@@ -230,14 +240,9 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
                 if cache:
                     cache.save_array("quads", quad_key, quads)
         regions = replace(regions, boxes=np.round(regions.boxes, ROUND))
-        look_key = digest("appearance", regions.boxes,
-                          [None if k.crop is None else digest(k.crop) for k in library.keyframes])
-        look = cache.load_array("appearance", look_key) if cache else None
-        if look is None or look.shape != (len(video), len(library.keyframes)):
-            look = appearance_distances(_counted(video, "appearance", progress),
-                                        regions.boxes, library)
-            if cache:
-                cache.save_array("appearance", look_key, look)
+        look = _look(video, regions.boxes, library, cache, progress)
+        fit_look = (None if regions.before_fit is None else
+                    _look(video, np.round(regions.before_fit, ROUND), library, cache, progress))
     results, recomputed, again = _match(video_path, library, options, regions.boxes, quads,
                                         cache, workers, config, progress, partial)
     names = library.names()
@@ -245,7 +250,19 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
                     tuple(names[i] for i in recomputed), regions,
                     None if cache_dir is None else str(cache_dir),
                     tuple(names[i] for i in again if i not in recomputed), look,
-                    options.matcher)
+                    options.matcher, fit_look)
+
+
+def _look(video, boxes: np.ndarray, library: Library, cache, progress) -> np.ndarray:
+    """(N, K) appearance distances of the regions ``boxes`` to the key frames (cached)."""
+    key = digest("appearance", boxes,
+                 [None if k.crop is None else digest(k.crop) for k in library.keyframes])
+    look = cache.load_array("appearance", key) if cache else None
+    if look is None or look.shape != (len(video), len(library.keyframes)):
+        look = appearance_distances(_counted(video, "appearance", progress), boxes, library)
+        if cache:
+            cache.save_array("appearance", key, look)
+    return look
 
 
 def _counted(video, stage: str, progress):
@@ -274,24 +291,47 @@ def _regions(video, library, cache, boxes, user, config, progress) -> Regions:
         if not np.all(np.isfinite(anchor[0])):
             raise ValueError(f"the box given for frame {f} is not finite: {anchor[0]}")
         anchors[f] = anchor  # the user's box wins over a key frame's
+    # the refit is not the tracker's: its switch keys the refit alone (``_refit``)
     key = digest("regions", sorted((f, a[0].round(2).tolist(), a[1])
-                                   for f, a in anchors.items()), repr(config))
-    if cache:
-        hit = cache.load_array("regions", key)
-        if hit is not None:
-            return Regions(hit[:, :4], hit[:, 4].astype(np.uint8), hit[:, 5])
+                                   for f, a in anchors.items()), repr(replace(config, refit=True)))
 
     def fallback() -> np.ndarray:  # nothing observed the person: the key-frame templates
         templates = templates_from_keyframes(library.keyframes, library.skeleton)
         return localise(iter(video), templates)[0]
 
+    if cache:
+        hit = cache.load_array("regions", key)
+        if hit is not None:
+            return _refit(video, Regions(hit[:, :4], hit[:, 4].astype(np.uint8), hit[:, 5]),
+                          library, cache, key, config, anchors, progress)
     tick = (lambda done, total: progress("region", done, total)) if progress else None
     regions = follow_regions(iter(video), size, anchors, config=config, fallback=fallback,
                              progress=tick, n_frames=n, reread=lambda: iter(video))
     if cache and (regions.source != REGION_SOURCES.index("template")).all():
         cache.save_array("regions", key, np.column_stack(
             [regions.boxes, regions.source, regions.confidence]))
-    return regions
+    return _refit(video, regions, library, cache, key, config, anchors, progress)
+
+
+def _refit(video, regions: Regions, library: Library, cache, key: str, config: RegionConfig,
+           anchors: dict, progress) -> Regions:
+    """Unanchored regions brought to the key frames' look (``track.region_fit``; cached by
+    the regions and the key frames' crops): anchored ones are in their convention already."""
+    if (anchors or not config.refit
+            or (regions.source == REGION_SOURCES.index("template")).any()):
+        return regions
+    fit_key = digest("refit", key, [None if k.crop is None else digest(k.crop)
+                                    for k in library.keyframes])
+    hit = cache.load_array("refit", fit_key) if cache else None
+    if hit is not None:
+        fitted = tuple(float(v) for v in hit)
+    else:
+        tick = (lambda done, total: progress("region fit", done, total)) if progress else None
+        fitted = fit_correction(lambda t: video[t], regions.boxes, library, progress=tick)
+        if cache:
+            cache.save_array("refit", fit_key, np.array(fitted))
+    boxes = clip_boxes(adjusted(regions.boxes, fitted), video.size)
+    return replace(regions, boxes=boxes, fitted=fitted, before_fit=regions.boxes)
 
 
 def _match(video_path, library, options, boxes, quads, cache, workers, config, progress,
@@ -474,7 +514,7 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     # how the library fits this video (track.fit); with ``fit_weight`` a matched joint counts
     # less, and says so in its confidence, where the frame's key frames do not agree
     fit = library_fit(analysis.results.own_costs, analysis.results.n_edges, library,
-                      analysis.appearance if place else None)
+                      analysis.fit_look if place else None)
     if fit_weight:
         matched = t.provenance == PROVENANCE.index("matched")
         joints = t.joints.copy()
@@ -513,6 +553,8 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
                    "fit": {"share": round(fit.share, 4), "verdict": fit.verdict,
                            "message": fit.message(),
                            "per_frame": np.round(fit.per_frame, 3).tolist()}})
+    if regions.fitted is not None:  # the regions' scale and shift (track.region_fit)
+        t.meta["region_fit"] = [round(v, 4) for v in regions.fitted]
     if analysis.quads is not None:
         q = np.round(analysis.quads, 2)
         t.meta["quads"] = [[r.tolist() if np.isfinite(r).all() else None for r in f]

@@ -100,7 +100,8 @@ def _user_boxes(args, n_frames: int):
 def _region(args):
     from .track.region import RegionConfig
 
-    return RegionConfig(detect=getattr(args, "detect_people", "always"))
+    return RegionConfig(detect=getattr(args, "detect_people", "always"),
+                        refit=not getattr(args, "no_region_fit", False))
 
 
 def _stages(name: str):
@@ -132,6 +133,10 @@ def region_summary(analysis) -> str:
             f"; {len(empty)} of {len(names)} frames without edge points in the region")
     if len(empty):
         line += " (first: " + ", ".join(map(str, empty[:8].tolist())) + ")"
+    fitted = analysis.regions.fitted
+    if fitted is not None and tuple(fitted) != (1.0, 0.0, 0.0):
+        line += (f"; regions fitted to the key frames' look: x{fitted[0]:.2f}, moved "
+                 f"{fitted[2]:+.2f}, {fitted[1]:+.2f} of their height (right, down)")
     return line
 
 
@@ -166,6 +171,10 @@ def _add_run_options(p) -> None:
                         "or box anchors it; default always)")
     p.add_argument("--no-fuse", action="store_true",
                    help="do not fuse the joints over time with their optical flow")
+    p.add_argument("--no-region-fit", action="store_true",
+                   help="on a video without its own key frames, keep the person finder's "
+                        "regions instead of scaling and shifting them to look most like the "
+                        "library's key frames (docs/cross-person.md)")
     p.add_argument("--no-place", action="store_true",
                    help="where no key frame agrees with a frame, keep the matcher's choice and "
                         "transfer instead of the key frame the region looks like, placed on "

@@ -126,8 +126,10 @@ def filled_analysis(short: Analysis, frames: np.ndarray, n: int, fps: float,
     regions = Regions(boxes, short.regions.source[near],
                       np.interp(t, frames, short.regions.confidence))
     look = None if short.appearance is None else _curves(short.appearance, frames, t, near)
+    fit_look = (None if short.fit_appearance is None else
+                _curves(short.fit_appearance, frames, t, near))
     return Analysis(video, float(fps), short.size, boxes, None, results, short.recomputed,
-                    regions, None, short.retransferred, look, short.matcher)
+                    regions, None, short.retransferred, look, short.matcher, fit_look)
 
 
 def _lines(values: np.ndarray, frames: np.ndarray, t: np.ndarray) -> np.ndarray:

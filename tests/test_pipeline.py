@@ -43,7 +43,10 @@ def analysed(clip):
 def test_tracking_follows_the_truth(clip, analysed):
     library, result = analysed
     truth = read_truth(clip / "truth.json")
+    # its own key frames anchor the regions: they are not fitted to the key frames' look
+    assert result.regions.fitted is None and result.fit_appearance is None
     t = track(result, library)
+    assert "region_fit" not in t.meta
     assert t.joints.shape == (truth.n_frames, 14, 4)
     upper = pck(t.joints, truth.joints, truth.boxes, 0.2, library.skeleton.upper)
     lower = pck(t.joints, truth.joints, truth.boxes, 0.2, library.skeleton.lower)

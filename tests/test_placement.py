@@ -130,15 +130,24 @@ def test_look_fit_and_the_fit_with_appearance():
     # by look alone: at most in part, and said so
     assert fit.share == pytest.approx(0.4) and fit.verdict == "fits in part"
     assert fit.agreeing == 0 and "by look only" in fit.message()
+    # by look on fewer frames than a fit needs (one in five): does not fit
+    few = np.vstack([look[:1], np.full((4, 2), 0.9)])
+    thin = library_fit(own, edges, lib, few)
+    assert thin.share == pytest.approx(0.2) and thin.verdict == "does not fit"
+    # agreeing pairs on that share still say "in part"
+    agree = own.copy()
+    agree[0] = 1.0 - 2 * FIT_PAIRS / 100  # frame 0: 2 x FIT_PAIRS agreeing of 100 pairs
+    assert library_fit(agree, edges, lib, few).verdict == "fits in part"
 
 
 @pytest.mark.slow
 @pytest.mark.shared_data
 def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
-    """Golfer 3's 4 phase key frames on golfer 1 (a woman, smaller in the frame, bent over
-    the ball: the detector's window sits on her legs and is grown to her): upper-body
-    PCK@0.2 0.96 measured (0.09 before the placement), a fit (a third of the frames agree);
-    the tennis sample's library on the same swing (another action) does not fit."""
+    """Golfer 2's 4 phase key frames on golfer 1 (a woman, smaller in the frame, bent over
+    the ball: the detector's window sits on her legs and is grown to her; the regions are
+    then fitted to the key frames' look, x1.1): upper-body PCK@0.2 0.96 measured (0.79
+    without the fit, 0.09 before the placement), a fit by look only, said so; the tennis
+    sample's library on the same swing (another action) does not fit."""
     import sys
     from pathlib import Path
 
@@ -152,13 +161,15 @@ def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
     from kfstudio.track.metrics import pck
 
     target = read_golf_swing(1)
-    lib = golf_library(3, tmp_path)
+    lib = golf_library(2, tmp_path)
     a = analyse(target.video, lib, workers=2, cache_dir=str(tmp_path / "cache"))
     t = track(a, lib, workers=2)
     truth = target.truth
-    assert pck(t.joints, truth.joints, truth.boxes, 0.2, lib.skeleton.upper) > 0.85
-    # its key frames agree with a third of her frames (the grown region holds her edges)
-    assert t.meta["fit"]["verdict"] == "fits"
+    assert pck(t.joints, truth.joints, truth.boxes, 0.2, lib.skeleton.upper) > 0.9
+    assert a.regions.fitted is not None and a.regions.fitted[0] > 1.05
+    assert t.meta["region_fit"] == pytest.approx(list(a.regions.fitted), abs=1e-4)
+    assert t.meta["fit"]["verdict"] == "fits in part" and "by look only" in \
+        t.meta["fit"]["message"]
     tennis = read_library(SAMPLE / "library.kfl")
     a = analyse(target.video, tennis, workers=2, cache_dir=str(tmp_path / "cache"))
     assert track(a, tennis, workers=2).meta["fit"]["verdict"] == "does not fit"
@@ -213,6 +224,11 @@ def test_no_place_reaches_track_and_batch(monkeypatch, tmp_path):
     args = build_parser().parse_args(["track", "v.mp4", "--library", "l.kfl", "--no-place",
                                       "--out", "t.kft"])
     assert args.no_place
+    from kfstudio.cli_pipeline import _region
+
+    assert _region(args).refit  # the regions' fit is on unless switched off
+    assert not _region(build_parser().parse_args(
+        ["batch", "f", "--library", "l.kfl", "--out", "o", "--no-region-fit"])).refit
     assert not build_parser().parse_args(["batch", "f", "--library", "l.kfl",
                                           "--out", "o"]).no_place
     seen = []

@@ -123,7 +123,9 @@ class MatcherJob:
                 gui.progress.value = 100.0 * done / max(total, 1)
                 if note:
                     stage_name = {"preview": "first pass: reading every k-th frame",
-                                  "region": "following the person", "body": "head and body",
+                                  "region": "following the person",
+                                  "region fit": "fitting the region to the key frames",
+                                  "body": "head and body",
                                   "appearance": "comparing with the key frames",
                                   "match": "matching", "chain": "locating joints",
                                   "fuse": "fusing over time"}.get(stage, stage)

@@ -149,6 +149,10 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     share = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
     # by look alone at most "in part": on the two golf swings without reference joints
     # (swing6, the unlabelled one) other golfers' libraries fit by look (48 %, 100 % of
-    # frames) while the placed skeleton sat above the golfer and on his hips (by eye)
-    verdict = VERDICTS[0 if agreeing >= FITS_SHARE else 1 if share >= NO_FIT_SHARE else 2]
+    # frames) while the placed skeleton sat above the golfer and on his hips (by eye). And
+    # "in part" by look needs as many frames as a fit does (FITS_SHARE): Pose2Sim's camera 3
+    # seen with camera 1's key frames looks like them on 21 % of its frames and is tracked
+    # at PCK@0.2 0.28 (a fit in part before; by agreeing pairs NO_FIT_SHARE still holds)
+    in_part = agreeing >= NO_FIT_SHARE or share >= FITS_SHARE
+    verdict = VERDICTS[0 if agreeing >= FITS_SHARE else 1 if in_part else 2]
     return Fit(per_frame, per_half, share, verdict, agreeing)

@@ -64,6 +64,8 @@ class RegionConfig:
         fb_max: a feature whose forward-backward error exceeds this (px) is dropped.
         confident_sd: the smoothed sd (x height) at which confidence is 1/e.
         grow: grow a detector window that holds only part of a person (``grow_windows``).
+        refit: where nothing anchors the regions, scale and shift them all by what brings
+            them nearest the key frames' look (``track.region_fit``).
     """
 
     detect: str = "always"
@@ -78,6 +80,7 @@ class RegionConfig:
     fb_max: float = 1.5
     confident_sd: float = 0.05
     grow: bool = True
+    refit: bool = True
 
     def __post_init__(self) -> None:
         if self.detect not in ("always", "never", "auto"):
@@ -89,11 +92,15 @@ class RegionConfig:
 @dataclass(frozen=True, eq=False)
 class Regions:
     """Per frame: box (N, 4) x0, y0, x1, y1 in image pixels, clipped to the image; source
-    (N,) index into REGION_SOURCES; confidence (N,) in [0, 1]."""
+    (N,) index into REGION_SOURCES; confidence (N,) in [0, 1]. ``fitted``: the (scale, dy,
+    dx) every box was brought to the key frames' look by (``track.region_fit``), and
+    ``before_fit`` the boxes as found; both None when not fitted."""
 
     boxes: np.ndarray
     source: np.ndarray
     confidence: np.ndarray
+    fitted: tuple[float, float, float] | None = None
+    before_fit: np.ndarray | None = None
 
     def source_names(self) -> list[str]:
         return [REGION_SOURCES[int(s)] for s in self.source]
