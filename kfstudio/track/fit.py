@@ -137,7 +137,9 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     tennis sample (another action: nothing carries); Pose2Sim's camera 1 key frames on
     cameras 2 / 3 / 4 0.32 / 0.33 / 0.36 (PCK@0.2 0.78 / 0.28 / 0.00). LOOK_FIT was set on
     these clips: 0.33 called camera 3 a fit, 0.31 golfer 2's library on golfer 1 (0.86)
-    only a fit in part; at 0.32 camera 3 fits in part, the rest as PCK says."""
+    only a fit in part; at 0.32 camera 3 looks like a key frame on 21 % of its frames, too
+    few for a fit in part (FITS_SHARE). ``appearance`` must be the look at the regions as
+    found (``Analysis.fit_look``), not at regions fitted to the key frames' look."""
     per_half = agreeing_pairs(own_costs, n_edges, library)
     if not per_half:
         raise ValueError("the library has no key frames")
