@@ -36,7 +36,7 @@ from .track.region import (
     follow_regions,
     person_to_region,
 )
-from .track.region_fit import adjusted, fit_correction
+from .track.region_fit import IDENTITY, adjusted, fit_correction
 from .track.spread import matched_features, matched_spread
 from .track.temporal import FusionConfig, fuse_joints
 from .track.transfer import transfer_moves
@@ -330,6 +330,8 @@ def _refit(video, regions: Regions, library: Library, cache, key: str, config: R
         fitted = fit_correction(lambda t: video[t], regions.boxes, library, progress=tick)
         if cache:
             cache.save_array("refit", fit_key, np.array(fitted))
+    if fitted == IDENTITY:  # the frames did not agree on one: the regions as found
+        return replace(regions, fitted=fitted)
     boxes = clip_boxes(adjusted(regions.boxes, fitted), video.size)
     return replace(regions, boxes=boxes, fitted=fitted, before_fit=regions.boxes)
 
