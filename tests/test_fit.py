@@ -98,8 +98,8 @@ def test_verdicts_and_messages():
 @pytest.mark.slow
 @pytest.mark.shared_data
 def test_a_golf_swing_fits_own_and_another_golfers_key_frames(shared_data, tmp_path):
-    """Own key frames fit by the matcher's agreeing pairs; another golfer's in part, by the
-    look of the regions alone (track.appearance), while its key frames agree nowhere:
+    """Own key frames fit by the matcher's agreeing pairs; another golfer's by the look of
+    the regions alone (track.appearance), while its key frames agree nowhere:
     ``detect`` still reports nothing from them (the matcher's minima are noise there)."""
     import sys
     from pathlib import Path
@@ -122,4 +122,4 @@ def test_a_golf_swing_fits_own_and_another_golfers_key_frames(shared_data, tmp_p
         if lib_no == 2:  # no key frame agrees: no detection, every minimum left out as noise
             assert found["detections"] == [] and found["rejected"]
             assert np.median(a.appearance.min(axis=1)) > 0.2  # another person's look
-    assert verdicts == {1: "fits", 2: "fits in part"}  # by look alone: in part
+    assert verdicts == {1: "fits", 2: "fits"}  # 2: by look, on 64 % of the frames

@@ -127,9 +127,15 @@ def test_look_fit_and_the_fit_with_appearance():
     assert library_fit(own, edges, lib).verdict == "does not fit"
     fit = library_fit(own, edges, lib, look)
     np.testing.assert_allclose(fit.per_frame, [1, 1, 0, 0, 0.5])
-    # by look alone: at most in part, and said so
+    # by look alone on 40 % of the frames: in part, and said so
     assert fit.share == pytest.approx(0.4) and fit.verdict == "fits in part"
     assert fit.agreeing == 0 and "by look only" in fit.message()
+    # ... on 60 %: fits, by look, and said so
+    most = look.copy()
+    most[2:4] = look[0]
+    by_look = library_fit(own, edges, lib, most)
+    assert by_look.share == pytest.approx(0.8) and by_look.verdict == "fits"
+    assert "by look" in by_look.message() and "check a few frames" in by_look.message()
     # by look on fewer frames than a fit needs (one in five): does not fit
     few = np.vstack([look[:1], np.full((4, 2), 0.9)])
     thin = library_fit(own, edges, lib, few)
@@ -146,8 +152,8 @@ def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
     """Golfer 2's 4 phase key frames on golfer 1 (a woman, smaller in the frame, bent over
     the ball: the detector's window sits on her legs and is grown to her; the regions are
     then fitted to the key frames' look, x1.1): upper-body PCK@0.2 0.96 measured (0.79
-    without the fit, 0.09 before the placement), a fit by look only, said so; the tennis
-    sample's library on the same swing (another action) does not fit."""
+    without the fit, 0.09 before the placement), a fit by look (64 % of the frames), said
+    so; the tennis sample's library on the same swing (another action) does not fit."""
     import sys
     from pathlib import Path
 
@@ -168,8 +174,7 @@ def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
     assert pck(t.joints, truth.joints, truth.boxes, 0.2, lib.skeleton.upper) > 0.9
     assert a.regions.fitted is not None and a.regions.fitted[0] > 1.05
     assert t.meta["region_fit"] == pytest.approx(list(a.regions.fitted), abs=1e-4)
-    assert t.meta["fit"]["verdict"] == "fits in part" and "by look only" in \
-        t.meta["fit"]["message"]
+    assert t.meta["fit"]["verdict"] == "fits" and "by look" in t.meta["fit"]["message"]
     tennis = read_library(SAMPLE / "library.kfl")
     a = analyse(target.video, tennis, workers=2, cache_dir=str(tmp_path / "cache"))
     assert track(a, tennis, workers=2).meta["fit"]["verdict"] == "does not fit"

@@ -31,6 +31,9 @@ LOOK_ZERO = 0.40  # ... and above which its look says nothing (linear in between
 FIT_PAIRS = 8.0  # agreeing pairs of a frame's best key frame for the frame to fit
 FITS_SHARE = 0.25  # a video fits where at least this share of its frames fit ...
 NO_FIT_SHARE = 0.10  # ... and does not fit below this; in between it fits in part
+# by look alone a video fits where this share of its frames look like a key frame; from
+# FITS_SHARE to it, in part (set on the golf pairs and held-out swings, library_fit)
+FITS_LOOK_SHARE = 0.6
 VERDICTS = ("fits", "fits in part", "does not fit")
 _COLUMN = {"upper": (0,), "lower": (1,), "whole": (0, 1)}
 
@@ -47,7 +50,8 @@ class Fit:
         share: share of frames that fit.
         verdict: one of VERDICTS.
         agreeing: share of frames that fit by agreeing pairs alone (``share`` counts the
-            look too); a video fits only by these, by look alone at most in part.
+            look too); a video fits by these on FITS_SHARE of its frames, by look alone on
+            FITS_LOOK_SHARE.
     """
 
     per_frame: np.ndarray
@@ -63,6 +67,10 @@ class Fit:
     def message(self) -> str:
         """One line for the user: the share, and what to do when it does not fit."""
         pct = f"{100 * self.share:.0f}%"
+        if self.verdict == "fits" and self.agreeing < FITS_SHARE:
+            return (f"the library fits this video by look ({pct} of frames look like its key "
+                    f"frames, {100 * self.agreeing:.0f}% agree with them): the skeleton is the "
+                    "nearest key frame placed on the person; check a few frames")
         if self.verdict == "fits":
             return (f"the library fits this video ({pct} of frames agree with its key frames "
                     "or look like them)")
@@ -149,12 +157,16 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     if appearance is not None:
         per_frame = np.maximum(per_frame, look_fit(appearance))
     share = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
-    # by look alone at most "in part": on the two golf swings without reference joints
-    # (swing6, the unlabelled one) other golfers' libraries fit by look (48 %, 100 % of
-    # frames) while the placed skeleton sat above the golfer and on his hips (by eye). And
-    # "in part" by look needs as many frames as a fit does (FITS_SHARE): Pose2Sim's camera 3
-    # seen with camera 1's key frames looks like them on 21 % of its frames and is tracked
-    # at PCK@0.2 0.28 (a fit in part before; by agreeing pairs NO_FIT_SHARE still holds)
+    # by look alone a fit needs FITS_LOOK_SHARE of the frames: the foreign golf pairs
+    # (PCK@0.2 0.72-0.96, with the regions fitted to the look, track.region_fit) look like
+    # the key frames on 64-100 % of their frames; golfer 3's library on swing6 (held out, no
+    # reference joints) on 48 %, with the skeleton on the sky above the golfer (by eye), so a
+    # fit by look was capped at "in part" until the region's fit put golfer 2's library on
+    # the other held-out swing at the golfer's size (it had been on his hips). "In part" by
+    # look needs as many frames as a fit by agreement (FITS_SHARE): Pose2Sim's camera 3 seen
+    # with camera 1's key frames looks like them on 21 % of its frames and is tracked at
+    # PCK@0.2 0.23 (by agreeing pairs NO_FIT_SHARE still holds)
+    fits = agreeing >= FITS_SHARE or share >= FITS_LOOK_SHARE
     in_part = agreeing >= NO_FIT_SHARE or share >= FITS_SHARE
-    verdict = VERDICTS[0 if agreeing >= FITS_SHARE else 1 if in_part else 2]
+    verdict = VERDICTS[0 if fits else 1 if in_part else 2]
     return Fit(per_frame, per_half, share, verdict, agreeing)
