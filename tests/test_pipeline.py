@@ -438,8 +438,12 @@ def test_the_studio_summary_says_where_no_head_body_region_was_found():
     quads = np.zeros((5, 2, 4, 2))
     quads[1:3, 1] = np.nan
     analysis = SimpleNamespace(recomputed=(), retransferred=(), quads=quads,
-                               empty_frames=lambda: np.zeros(0, np.int64))
+                               empty_frames=lambda: np.zeros(0, np.int64),
+                               regions=SimpleNamespace(fitted=None))
     library = SimpleNamespace(keyframes=(1, 2))
     assert "head/body regions not found on 2 frames" in run_summary(analysis, library, {}, 0)
     analysis.quads = np.zeros((5, 2, 4, 2))
     assert "head/body" not in run_summary(analysis, library, {}, 0)
+    assert "scaled" not in run_summary(analysis, library, {}, 0)
+    analysis.regions.fitted = (1.21, -0.075, 0.0)  # track.region_fit moved the regions
+    assert "regions scaled x1.21" in run_summary(analysis, library, {}, 0)

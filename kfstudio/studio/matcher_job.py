@@ -35,6 +35,9 @@ def run_summary(analysis, library, redone: dict[str, int], n_detections: int) ->
     empty = len(analysis.empty_frames())
     if empty:
         parts.append(f"{empty} frames without edge points in the region")
+    fitted = analysis.regions.fitted
+    if fitted is not None and tuple(fitted) != (1.0, 0.0, 0.0):  # track.region_fit
+        parts.append(f"regions scaled x{fitted[0]:.2f} to look like the key frames")
     if analysis.quads is not None:
         lost = int((~np.isfinite(analysis.quads).all(axis=(2, 3))).any(axis=1).sum())
         if lost:  # the reference key frame's colours did not fit there (other clothes)
