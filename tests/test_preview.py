@@ -126,9 +126,20 @@ def test_the_studio_shows_a_first_pass_before_matching_every_frame(tmp_path, mon
     try:
         lib = st.session.pin_settings(st.library)
         assert cached_keyframes(video, lib, cache_dir=results_cache_dir()) == 0
+        refined = []  # the refinement's progress as the full run's chunks come in
+        curves = st.redraw_curves
+
+        def counted():
+            if st.refined is not None:
+                refined.append(int(st.refined.sum()))
+            curves()
+
+        st.redraw_curves = counted
         st.run_matcher().join()
         assert len(firsts) == 1 and firsts[0].n_frames == 40
         assert "preview" in firsts[0].meta and "preview" not in st.result.meta
+        assert refined and refined == sorted(refined) and refined[-1] == 40
+        assert st.refined is None  # the full run is shown: nothing left to refine
         assert st.analysis is not None and st.result.joints.shape[0] == 40
         st.result = None  # as after a skeleton change: the cache holds the matches now
         st.run_matcher().join()

@@ -67,6 +67,24 @@ def test_a_first_pass_dims_the_frames_it_filled_in():
     assert (img[lay.lane_top(0):lay.lane_top(5)] == plain[lay.lane_top(0):lay.lane_top(5)]).all()
 
 
+def test_the_full_runs_progress_over_a_first_pass_is_a_bar_on_the_confidence_lane():
+    from dataclasses import replace
+
+    data = _data()
+    filled = np.ones(data.n_frames, bool)
+    filled[::8] = False
+    refined = np.zeros(data.n_frames, bool)
+    refined[:150] = True  # the first chunks of the full run are in
+    first, lay = timeline.render(replace(data, filled=filled))
+    img, _ = timeline.render(replace(data, filled=filled, refined=refined))
+    top = lay.lane_top(5)
+    assert tuple(img[top + 1, _column(lay, 40)]) == timeline.MARK_REFINED
+    assert tuple(img[top + 1, _column(lay, 250)]) != timeline.MARK_REFINED
+    below = top + timeline.REFINED_H  # the bar is the lane's top rows only
+    assert (img[below:top + timeline.LANE_H] == first[below:top + timeline.LANE_H]).all()
+    assert (img[:top] == first[:top]).all()
+
+
 def test_timeline_without_results_draws_grey_lanes_and_no_confidence():
     data = timeline.TimelineData(40, np.full((40, 2), np.nan), ["a", "b"])
     img, lay = timeline.render(data)

@@ -64,6 +64,8 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
         self._draw_gate = threading.Lock()  # guards the flags of redraw() and _draw_later()
         self._drawing = self._dirty = False
         self._draw_queued: set[str] = set()
+        # frames the full run has matched since a first pass was shown (matcher_job), or None
+        self.refined: np.ndarray | None = None
         # redraws asked for on the event loop (drag previews) run here, one at a time
         self._drawer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kfstudio-draw")
         # every drag's work, in the order its events came (see _drag_handler)
@@ -112,6 +114,7 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
             self.window: tuple[int, int] | None = None  # the timeline's frames (None: all)
             self.curves = np.full((len(self.reader), 0), np.nan)
             self.curve_names: list[str] = []
+            self.refined = None
             self._edges_cache: dict = {}
             self._timeline_key = None
             self._timeline_at = 0.0

@@ -267,7 +267,9 @@ class Drawing:
             keyframe_frames=sorted({k["frame"] for k in specs if k["frame"] >= 0
                                     and self.session.keyframe_at(k["frame"]) is not None}),
             corrections=sorted(self.session.corrections()), detections=dets,
-            confidence=conf, window=self.window, filled=filled, **self._stroke_curves(names))
+            confidence=conf, window=self.window, filled=filled,
+            refined=None if filled is None else self.refined,
+            **self._stroke_curves(names))
 
     def _stroke_curves(self, names: list[str]) -> dict:
         """The plot's stroke: detection's score and depth, and its key frames' curves."""
@@ -299,7 +301,8 @@ class Drawing:
             data = self.timeline_data()
             key = (data.names, data.keyframe_frames, data.corrections, len(data.detections),
                    int(np.isfinite(data.curves).sum()), data.confidence is not None,
-                   data.window, data.stroke_score is not None)
+                   data.window, data.stroke_score is not None,
+                   None if data.refined is None else int(np.sum(data.refined)))
             if not force and key == self._timeline_key:
                 return
             self._timeline_key = key

@@ -73,6 +73,8 @@ class MatcherJob:
         det = found["detections"]
         with self.lock:
             self.analysis, self.result = analysis, result
+            if "preview" not in result.meta:  # the full run: nothing left to refine
+                self.refined = None
             self.detections = [d["frame"] for d in det]
             self.detection_info = {d["frame"]: d for d in det}
             self.stroke = found
@@ -92,6 +94,8 @@ class MatcherJob:
                                   user_regions=self.session.regions(),
                                   analyse_options={"options": options},
                                   track_options={"level": self.level})
+        with self.lock:  # the full run's chunks mark their frames (the timeline's bar)
+            self.refined = np.zeros(len(self.reader), bool)
         self._show(analysis, first, library)
         if note:
             note.title = "Matching: first pass shown"
@@ -138,6 +142,8 @@ class MatcherJob:
                 with self.lock:
                     for c_local, c in enumerate(columns):
                         self.curves[frames, c] = dist[:, c_local]
+                    if self.refined is not None:  # over a first pass: its progress
+                        self.refined[frames] = True
                 try:
                     self.redraw_curves()
                 except Exception:  # a drawing fault must not cost the run its results

@@ -45,6 +45,8 @@ KEY_COLOURS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245
 MARK_KEYFRAME = (60, 230, 60)
 MARK_CORRECTION = (70, 170, 255)
 MARK_DETECTION = (255, 80, 80)
+MARK_REFINED = (235, 235, 235)  # frames the full run has matched after a first pass
+REFINED_H = 3  # px: the bar along the confidence lane's top
 
 
 @dataclass
@@ -72,6 +74,9 @@ class TimelineData:
     # (N,) frames a first pass filled in and the full run has not matched yet (dimmed in
     # the confidence lane), or None
     filled: np.ndarray | None = None
+    # (N,) frames the full run has matched since a first pass was shown (a bar along the top
+    # of the confidence lane: the refinement's progress), or None
+    refined: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -222,12 +227,13 @@ def _fit(s: str, width: int, scale: float = 0.42) -> str:
     return s + "~"
 
 
-def _strip(img, top: int, lay: Layout, colours: np.ndarray) -> None:
-    """Fill a lane with one colour per frame (nearest frame per pixel column)."""
+def _strip(img, top: int, lay: Layout, colours: np.ndarray, height: int = LANE_H) -> None:
+    """Fill a lane (its top ``height`` rows) with one colour per frame (nearest frame per
+    pixel column)."""
     cols = np.arange(lay.x0, lay.x1)
     t = np.minimum(lay.start + ((cols - lay.x0 + 0.5) * lay.shown
                                 / (lay.x1 - lay.x0)).astype(int), lay.n_frames - 1)
-    img[top : top + LANE_H, lay.x0 : lay.x1] = colours[t][None]
+    img[top : top + height, lay.x0 : lay.x1] = colours[t][None]
 
 
 def _ticks(lay: Layout) -> np.ndarray:
@@ -294,6 +300,10 @@ def render(data: TimelineData) -> tuple[np.ndarray, Layout]:
         if first:  # filled in between the frames the first pass tracked: dimmed
             colours[data.filled] = (colours[data.filled] * 0.35).astype(colours.dtype)
         _strip(img, top, lay, colours)
+        if data.refined is not None:  # the full run's progress over the first pass
+            bar = np.where(np.asarray(data.refined, bool)[:, None], np.array(MARK_REFINED),
+                           np.array((38, 38, 44))).astype(np.uint8)
+            _strip(img, top, lay, bar, REFINED_H)
     else:
         img[top : top + LANE_H, lay.x0 : lay.x1] = (38, 38, 44)
         _text(img, "no track yet", lay.x0 + 6, top + LANE_H - 4, DIM, 0.36)
