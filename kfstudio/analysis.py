@@ -255,14 +255,18 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
 
 def _look(video, boxes: np.ndarray, library: Library, cache, progress) -> np.ndarray:
     """(N, K) appearance distances of the regions ``boxes`` to the key frames (cached)."""
-    key = digest("appearance", boxes,
-                 [None if k.crop is None else digest(k.crop) for k in library.keyframes])
+    key = digest("appearance", boxes, _crops_digest(library))
     look = cache.load_array("appearance", key) if cache else None
     if look is None or look.shape != (len(video), len(library.keyframes)):
         look = appearance_distances(_counted(video, "appearance", progress), boxes, library)
         if cache:
             cache.save_array("appearance", key, look)
     return look
+
+
+def _crops_digest(library: Library) -> list:
+    """What the look depends on in a library: its key frames' crops."""
+    return [None if k.crop is None else digest(k.crop) for k in library.keyframes]
 
 
 def _counted(video, stage: str, progress):
@@ -320,8 +324,7 @@ def _refit(video, regions: Regions, library: Library, cache, key: str, config: R
     if (anchors or not config.refit
             or (regions.source == REGION_SOURCES.index("template")).any()):
         return regions
-    fit_key = digest("refit", key, [None if k.crop is None else digest(k.crop)
-                                    for k in library.keyframes])
+    fit_key = digest("refit", key, _crops_digest(library))
     hit = cache.load_array("refit", fit_key) if cache else None
     if hit is not None:
         fitted = tuple(float(v) for v in hit)
@@ -331,7 +334,7 @@ def _refit(video, regions: Regions, library: Library, cache, key: str, config: R
         if cache:
             cache.save_array("refit", fit_key, np.array(fitted))
     if fitted == IDENTITY:  # the frames did not agree on one: the regions as found
-        return replace(regions, fitted=fitted)
+        return regions
     boxes = clip_boxes(adjusted(regions.boxes, fitted), video.size)
     return replace(regions, boxes=boxes, fitted=fitted, before_fit=regions.boxes)
 

@@ -134,7 +134,7 @@ def region_summary(analysis) -> str:
     if len(empty):
         line += " (first: " + ", ".join(map(str, empty[:8].tolist())) + ")"
     fitted = analysis.regions.fitted
-    if fitted is not None and tuple(fitted) != (1.0, 0.0, 0.0):
+    if fitted is not None:
         line += (f"; regions fitted to the key frames' look: x{fitted[0]:.2f}, moved "
                  f"{fitted[2]:+.2f}, {fitted[1]:+.2f} of their height (right, down)")
     return line

@@ -66,6 +66,7 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
         self._draw_queued: set[str] = set()
         # frames the full run has matched since a first pass was shown (matcher_job), or None
         self.refined: np.ndarray | None = None
+        self._shown_id = 0  # the frame image last sent (drawing._show_image sharpens it)
         # redraws asked for on the event loop (drag previews) run here, one at a time
         self._drawer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kfstudio-draw")
         # every drag's work, in the order its events came (see _drag_handler)

@@ -74,7 +74,7 @@ class Drawing:
         shown = self.display_image(image)
         # viser flips RGB to BGR again to encode: a contiguous RGB copy is what it flips fast
         self.image_node.image = cv2.cvtColor(shown, cv2.COLOR_BGR2RGB)
-        self._shown_id = shown_id = getattr(self, "_shown_id", 0) + 1
+        self._shown_id = shown_id = self._shown_id + 1
         if shown is image:
             return
 

@@ -36,7 +36,7 @@ def run_summary(analysis, library, redone: dict[str, int], n_detections: int) ->
     if empty:
         parts.append(f"{empty} frames without edge points in the region")
     fitted = analysis.regions.fitted
-    if fitted is not None and tuple(fitted) != (1.0, 0.0, 0.0):  # track.region_fit
+    if fitted is not None:  # moved to look like the key frames (track.region_fit)
         parts.append(f"regions scaled x{fitted[0]:.2f} to look like the key frames")
     if analysis.quads is not None:
         lost = int((~np.isfinite(analysis.quads).all(axis=(2, 3))).any(axis=1).sum())

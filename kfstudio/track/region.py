@@ -94,7 +94,7 @@ class Regions:
     """Per frame: box (N, 4) x0, y0, x1, y1 in image pixels, clipped to the image; source
     (N,) index into REGION_SOURCES; confidence (N,) in [0, 1]. ``fitted``: the (scale, dy,
     dx) every box was brought to the key frames' look by (``track.region_fit``), and
-    ``before_fit`` the boxes as found; both None when not fitted."""
+    ``before_fit`` the boxes as found; both None when not moved."""
 
     boxes: np.ndarray
     source: np.ndarray
