@@ -16,6 +16,7 @@ from .track.appearance import appearance_distances
 from .track.bodytrack import prunable_sides, reference_keyframe, track_quadrangles
 from .track.chain import refine_track_joints
 from .track.config import LocaliseConfig, check_level
+from .track.corrections import FusionInput
 from .track.fit import confidence_factor, library_fit
 from .track.keyframes import half_joints
 from .track.limbs import keep_near_parents
@@ -543,7 +544,10 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
                 cache.save_array("fuse", key, hit.astype(np.float32))
         elif progress:
             progress("fuse", 0, 0)  # nothing to recompute
-        t = replace(t, joints=hit.astype(np.float32), meta=dict(t.meta))
+        # kept so that a correction fuses only the frames near it again (track.corrections)
+        given = FusionInput(t.joints, t.provenance, analysis.boxes, fusion, spread, library,
+                            analysis.size)
+        t = replace(t, joints=hit.astype(np.float32), meta=dict(t.meta), fusion_input=given)
     # a point stays near its parent and inside the image (track.limbs)
     free = t.provenance == PROVENANCE.index("matched")
     kept, moved = keep_near_parents(t.joints, library, analysis.size, free)

@@ -240,6 +240,9 @@ class Track:
         distances: (N, K) float32 matching distance of every key frame (inf: no match).
         joints: (N, J, 4) float32: x, y, visible, confidence.
         provenance: (N, J) uint8 index into PROVENANCE.
+        fusion_input: what the temporal fusion was given (``track.corrections.FusionInput``),
+            kept in memory so that a correction fuses only the frames near it again; never
+            saved, and None for a track read from a file or not fused.
     """
 
     skeleton: Skeleton
@@ -252,6 +255,7 @@ class Track:
     joints: np.ndarray
     provenance: np.ndarray
     meta: dict = field(default_factory=dict)
+    fusion_input: object | None = field(default=None, repr=False)
 
     @property
     def n_frames(self) -> int:

@@ -3,7 +3,8 @@
 One Studio per server, made of the parts a change touches, each its own module:
 ``drawing`` (the frame, its overlays, the readout, the timeline), ``navigation`` (frames,
 key frames, detections, what to check next), ``editing`` (clicks, drags, rectangles, key
-frames), ``matcher_job`` (the background run) and ``downloads`` (the Files tab). This module
+frames), ``matcher_job`` (the background run), ``corrected`` (corrections fused into the
+track near them) and ``downloads`` (the Files tab). This module
 opens videos and their sessions, builds the scene and follows edits; ``panels`` wires the
 widgets, ``access`` decides who may connect, ``serve`` starts and stops it."""
 
@@ -22,6 +23,7 @@ from ..io.track import read_track
 from ..io.video import open_video
 from ..model import PROVENANCE, Skeleton
 from . import overlays
+from .corrected import CorrectionFusion
 from .downloads import Downloads
 from .drawing import Drawing
 from .editing import Editing
@@ -41,7 +43,7 @@ def _on_event_loop() -> bool:
     return True
 
 
-class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
+class Studio(Drawing, Navigation, Editing, MatcherJob, CorrectionFusion, Downloads):
     """One server, one video's Session at a time (``videos`` can be switched)."""
 
     def __init__(self, server: viser.ViserServer, videos, *, library=None, project=None,
@@ -72,6 +74,7 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
         # every drag's work, in the order its events came (see _drag_handler)
         self._dragger = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kfstudio-drag")
         self._drag_seq: dict = {}
+        self._init_corrections()
         server.scene.configure_environment_map(None)
         self.gui = build_gui(self)
         self.open_video(self.videos[0])
@@ -106,9 +109,8 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
             self.view = View(w, h, len(self.reader))
             self.frame = 0
             self.analysis = None
-            self.result = None
-            if self.imported is not None and self.imported.n_frames == len(reader):
-                self.result = self.imported
+            self.set_track(self.imported if self.imported is not None
+                           and self.imported.n_frames == len(reader) else None)
             self.detections: list[int] = []
             self.detection_info: dict[int, dict] = {}
             self.stroke: dict = {}  # detect's output: the stroke's score curve and depth
@@ -225,7 +227,8 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
             with self.lock:
                 self.skeleton = sk
                 self._build_joint_nodes()
-                self.result = self.analysis = None
+                self.analysis = None
+                self.set_track(None)
                 self.curves = np.full((len(self.reader), 0), np.nan)
                 self.curve_names = []
             self.gui.joint.options = list(sk.joints)
@@ -233,6 +236,7 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
                 self.gui.other_joint.options = list(sk.joints)
             self.notify("Skeleton changed", f"{len(sk.joints)} points; run the matcher again "
                         "to track them")
+        self.follow_corrections()  # the frames near a changed correction follow it
         if _on_event_loop() or threading.current_thread().name.startswith("kfstudio-drag"):
             # never draw on the server's event loop, nor hold up the drags: drawn in the
             # drawing thread, the latest state once for a burst
@@ -337,6 +341,7 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, Downloads):
             pass
         self.session.close()
         self._drawer.shutdown(wait=False, cancel_futures=True)
+        self._close_corrections()
         if self.job is not None:
             self.job.join(timeout=1.0)
         self.reader.close()

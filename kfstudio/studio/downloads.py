@@ -24,7 +24,7 @@ class Downloads:
     def track_with_corrections(self):
         if self.result is None:
             raise ValueError("run the matcher first: there is no track to export")
-        t = self.result
+        t = self.corrected_now()  # the frames near each correction fused with it
         joints, prov = t.joints.copy(), t.provenance.copy()
         for f, c in self.session.corrections().items():
             for j, v in c.items():

@@ -72,7 +72,8 @@ class MatcherJob:
             found = {"detections": []}
         det = found["detections"]
         with self.lock:
-            self.analysis, self.result = analysis, result
+            self.analysis = analysis
+            self.set_track(result)  # the corrections made so far are fused in next
             if "preview" not in result.meta:  # the full run: nothing left to refine
                 self.refined = None
             self.detections = [d["frame"] for d in det]

@@ -434,10 +434,13 @@ class Session:
         return {k["name"] for k in self.live_state()["keyframes"]
                 if k.get("imported") and k.get("source") != here}
 
-    def corrections(self) -> dict[int, dict[int, list[float]]]:
+    def corrections(self, live: bool = True) -> dict[int, dict[int, list[float]]]:
+        """{frame: {joint: [x, y, visible]}} the corrected joints; ``live``: with the drags
+        in progress (what the view shows), else the committed ones alone."""
         with self.lock:
-            return {int(f): {int(j): v for j, v in c.items()}
-                    for f, c in self.live_state()["corrections"].items()}
+            state = self.live_state() if live else self.state
+            return {int(f): {int(j): list(v) for j, v in c.items()}
+                    for f, c in state["corrections"].items()}
 
     def regions(self) -> dict[int, list[float]]:
         """Regions of interest the user drew on frames that are not key frames."""
