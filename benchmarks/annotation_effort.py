@@ -53,6 +53,7 @@ from kfstudio.model import Library, Skeleton
 from kfstudio.synth.camera import pan_sequence
 from kfstudio.synth.sequence import make_sequence
 from kfstudio.track.baselines import anchored_lucas_kanade, interpolate_keyframes
+from kfstudio.track.corrections import corrected_track
 from kfstudio.track.keyframes import make_keyframe
 from kfstudio.track.metrics import box_size, joint_errors
 from kfstudio.track.pipeline import pinned
@@ -161,38 +162,90 @@ def middle_of_longest_gap(pred, keys):
     return (a + b) // 2
 
 
+def runner(video: Path, v, level: str, workers: int, cache: Path, base: Library | None):
+    """run(keys) -> (kfstudio's track, the analysis's regions) from the key frames ``keys``
+    (frame -> joints; upper and lower key frames are made of each) added to ``base``'s
+    (another person's library, or none), with the cache; the halves' settings pinned at
+    the first run, as the studio does."""
+    sk = Skeleton.person() if base is None else base.skeleton
+    start = () if base is None else base.keyframes
+    settings = {} if base is None or base.settings is None else {"pinned": base.settings}
+    images = {}
+
+    def keyframes(f, joints):
+        images.setdefault(f, v[f])
+        return [make_keyframe(images[f], joints, name=f"{half}_{f}", half=half,
+                              skeleton=sk, source=video.name, frame=f)
+                for half in ("upper", "lower")]
+
+    def run(keys):
+        lib = Library(sk, (*start, *(k for f in sorted(keys) for k in keyframes(f, keys[f]))),
+                      settings.get("pinned"))
+        if "pinned" not in settings:  # as the studio does at a project's first run
+            lib = pinned(lib)
+            settings["pinned"] = lib.settings
+        a = analyse(video, lib, workers=workers, cache_dir=cache)
+        return track(a, lib, level=level, workers=workers), a.boxes
+    return run
+
+
 def kfstudio_loop(video: Path, truth, rounds: int, level: str, workers: int, cache: Path,
                   base: Library | None = None) -> Run:
     """kfstudio in the annotator's rounds: every key frame (upper and lower) re-runs analyse
     and track with the cache; the next frame is ``suggest_frame``'s. With ``base`` (another
     person's library) the rounds start from it instead of the 2 shared key frames, and the
     annotator's key frames join it."""
-    sk = Skeleton.person() if base is None else base.skeleton
-    start = () if base is None else base.keyframes
-    settings = {} if base is None or base.settings is None else {"pinned": base.settings}
     boxes = {}
     with open_video(video) as v:
-        images = {}
-
-        def keyframes(f, joints):
-            images.setdefault(f, v[f])
-            return [make_keyframe(images[f], joints, name=f"{half}_{f}", half=half,
-                                  skeleton=sk, source=video.name, frame=f)
-                    for half in ("upper", "lower")]
+        run = runner(video, v, level, workers, cache, base)
 
         def predict(keys):
-            lib = Library(sk, (*start, *(k for f in sorted(keys) for k in keyframes(f, keys[f]))),
-                          settings.get("pinned"))
-            if "pinned" not in settings:  # as the studio does at a project's first run
-                lib = pinned(lib)
-                settings["pinned"] = lib.settings
-            a = analyse(video, lib, workers=workers, cache_dir=cache)
-            boxes["now"] = a.boxes
-            return track(a, lib, level=level, workers=workers).joints.astype(np.float64)
+            t, boxes["now"] = run(keys)
+            return t.joints.astype(np.float64)
 
         return oracle_loop(predict, truth, rounds,
                            lambda pred, keys: suggest_frame(pred, boxes["now"], keys),
                            start=base is None)
+
+
+def corrections_loop(video: Path, truth, rounds: int, level: str, workers: int, cache: Path,
+                     base: Library | None = None) -> Run:
+    """kfstudio's annotator who corrects and never promotes: one run from the start (the 2
+    shared key frames, or ``base``), then each round at ``suggest_frame``'s frame every joint
+    off is dragged (one click each, nothing more) and the frames near it follow
+    (``track.corrections``, as in the studio); no matching again."""
+    size = box_size(truth.boxes)
+    keys = start_keys(truth) if base is None else {}
+    clicks = sum(int((truth.joints[f, :, 2] > 0).sum()) for f in keys)
+    out = Run()
+    with open_video(video) as v:
+        first, boxes = runner(video, v, level, workers, cache, base)(keys)
+
+        def frames(a, b):
+            return (v[i] for i in range(a, min(b, len(v))))
+
+        fixes: dict = {}
+        kept: dict = {}
+        seen = set(keys)
+        pred = first.joints.astype(np.float64)
+        for _ in range(rounds + 1):
+            ok, overall = good(pred, truth.joints, size)
+            out.clicks.append(clicks)
+            out.pck.append(overall)
+            if ok:
+                out.done = True
+                break
+            f = suggest_frame(pred, boxes, seen)
+            if f is None:
+                break
+            seen.add(f)
+            joints, dragged = correct(pred[f], truth.joints[f], size[f])
+            off = np.flatnonzero(np.any(joints[:, :3] != pred[f, :, :3], axis=1))
+            if len(off):
+                fixes[f] = {int(j): [float(x) for x in joints[j, :3]] for j in off}
+                clicks += dragged
+                pred = corrected_track(first, fixes, frames, kept).joints.astype(np.float64)
+    return out
 
 
 def golf_window(number: int, work: Path) -> tuple[Path, int]:
@@ -259,6 +312,9 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="folder for the PCK-versus-clicks plot")
     parser.add_argument("--only", default=None, metavar="NAME",
                         help="only the sequences whose name contains NAME (e.g. golf)")
+    parser.add_argument("--corrections", action="store_true",
+                        help="kfstudio's annotator corrects joints and never makes a key "
+                             "frame: one run, the frames near each correction fused again")
     args = parser.parse_args()
     rounds = args.rounds or (4 if args.quick else 40)
     level = "transfer" if args.quick else "full"
@@ -268,8 +324,9 @@ def main() -> None:
         baselines: dict[Path, tuple] = {}
         for name, video, base in sequences(work, args.quick, args.only):
             truth = read_truth(video.parent / "truth.json")
-            kf = kfstudio_loop(video, truth, rounds, level, args.workers,
-                               work / f"cache-{len(rows) + len(foreign)}", base)
+            loop = corrections_loop if args.corrections else kfstudio_loop
+            kf = loop(video, truth, rounds, level, args.workers,
+                      work / f"cache-{len(rows) + len(foreign)}", base)
             if base is not None:  # the baselines have no library: theirs from the 2 key frames
                 _, interp, uniform, lk = baselines[video]
                 foreign.append((name, kf, interp, uniform, lk))

@@ -13,19 +13,20 @@ from kfstudio.track.corrections import (
     REACH,
     SEAM_TOL,
     FusionInput,
+    corrected_reference,
     corrected_track,
     correction_windows,
 )
 from kfstudio.track.temporal import FusionConfig, fuse_joints
 
-N, STEP = 200, (1.5, 0.5)
-CONFIG = FusionConfig(track_frames=20)  # windows of 40 frames either side: 200 holds two
+N, STEP = 400, (0.5, 0.25)
+CONFIG = FusionConfig(track_frames=20)  # windows of 60 frames either side
 
 
 def _video():
     """A texture sliding by STEP px a frame and two points on it (their truth per frame)."""
     rng = np.random.default_rng(7)
-    big = cv2.GaussianBlur(rng.integers(0, 255, (700, 900)).astype(np.uint8), (5, 5), 1.5)
+    big = cv2.GaussianBlur(rng.integers(0, 255, (800, 1100)).astype(np.uint8), (5, 5), 1.5)
     frames = []
     for t in range(N):
         m = np.float32([[1, 0, -STEP[0] * t], [0, 1, -STEP[1] * t]])
@@ -83,24 +84,17 @@ def biased(video):
 
 def _full(frames, track, fix):
     """The reference: the whole video fused again with the corrections among the anchors."""
-    given = track.fusion_input
-    joints, prov = given.joints.copy(), given.provenance.copy()
-    for f, c in fix.items():
-        for j, v in c.items():
-            joints[f, j, :3] = v
-            prov[f, j] = PROVENANCE.index("user")
-    full, _ = fuse_joints(lambda: iter(frames), joints, prov, given.boxes, CONFIG,
-                          frame_range=_ranged(frames))
-    return full
+    return corrected_reference(track, fix, _ranged(frames)).joints
 
 
 def test_windows_reach_either_side_and_merge():
     reach = REACH * CONFIG.track_frames
     assert correction_windows([100], N, CONFIG) == [(100 - reach, 100 + reach + 1)]
-    assert correction_windows([5, 195], N, CONFIG) == [(0, 5 + reach + 1), (195 - reach, N)]
-    assert correction_windows([50, 120, 60], N, CONFIG) == [(50 - reach, 120 + reach + 1)]
-    with pytest.raises(ValueError, match="frame 200"):
-        correction_windows([200], N, CONFIG)
+    assert correction_windows([5, N - 5], N, CONFIG) == [(0, 5 + reach + 1), (N - 5 - reach, N)]
+    assert correction_windows([100, 80, 90], N, CONFIG) == [(80 - reach, 100 + reach + 1)]
+    assert len(correction_windows([10, 10 + 2 * reach + 1], N, CONFIG)) == 1  # they touch
+    with pytest.raises(ValueError, match="frame 400"):
+        correction_windows([N], N, CONFIG)
 
 
 def test_a_correction_fuses_its_window_again_as_a_full_fusion_would(run):
@@ -110,7 +104,8 @@ def test_a_correction_fuses_its_window_again_as_a_full_fusion_would(run):
     out = corrected_track(track, fix, _ranged(frames, log), kept)
     a, b = correction_windows(fix, N, CONFIG)[0]
     assert [k[:2] for k in kept] == [(a, b)]  # it held: not grown
-    assert all(a <= s and e <= b for s, e in log)  # only the window's frames were read
+    margin = CONFIG.track_frames  # only the window's frames and its margins were read
+    assert all(a - margin <= s and e <= b + margin for s, e in log)
     full = _full(frames, track, fix)
     height = track.fusion_input.boxes[0, 3] - track.fusion_input.boxes[0, 1]
     inside = np.abs(out.joints[a:b, :, :2] - full[a:b, :, :2]).max()
@@ -139,7 +134,9 @@ def test_the_seams_are_continuous_and_no_correction_gives_the_run_back(run):
     fix = {100: {0: [*truth[100, 0], 1.0]}}
     out = corrected_track(track, fix, _ranged(frames))
     a, b = correction_windows(fix, N, CONFIG)[0]
-    np.testing.assert_allclose(out.joints[[a, b - 1]], track.joints[[a, b - 1]], atol=1e-4)
+    height = track.fusion_input.boxes[0, 3] - track.fusion_input.boxes[0, 1]
+    seam = np.abs(out.joints[[a, b - 1], :, :2] - track.joints[[a, b - 1], :, :2]).max()
+    assert seam < 0.1 * SEAM_TOL * height, seam  # the window's ends meet the run's frames
     same = corrected_track(track, {}, _ranged(frames))
     np.testing.assert_array_equal(same.joints, track.joints)
 
@@ -176,6 +173,7 @@ def test_the_studio_fuses_a_correction_into_the_frames_near_it(tmp_path):
     from pathlib import Path
 
     from kfstudio.evaluation.cases import trimmed
+    from kfstudio.io.video import open_video
     from kfstudio.studio.serve import start
 
     sample = Path(__file__).resolve().parents[1] / "sample_data" / "forehand"
@@ -186,6 +184,12 @@ def test_the_studio_fuses_a_correction_into_the_frames_near_it(tmp_path):
         st.run_matcher().join()
         run = st.run_result
         assert run is not None and run.fusion_input is not None
+        # the reference fuses the run's own inputs as the run did
+        with open_video(video) as reader:
+            def frames(a, b):
+                return (reader[i] for i in range(a, b))
+            np.testing.assert_allclose(corrected_reference(run, {}, frames).joints,
+                                       run.joints, atol=1e-3)
         t = next(f for f in range(15, 30) if st.session.keyframe_at(f) is None)
         j = st.session.skeleton.joints.index("r_wrist")
         x, y = (float(v) for v in run.joints[t, j, :2] + (20.0, 0.0))

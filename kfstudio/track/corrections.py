@@ -5,13 +5,14 @@ the temporal fusion (``track.temporal``), like a key frame's joint: the frames a
 follow it, through the anchored motion tracks for up to ``track_frames`` frames and through
 the smoother's motion beyond. Its pull on the full fusion falls off with distance, so only
 a window of REACH x ``track_frames`` frames on either side of the corrected frames is fused
-again, from the fusion's own inputs kept with the track (``FusionInput``), with the
-window's two edge frames held where the run put them (as anchors): the track stays
-continuous at the seams and is unchanged outside the windows. A window's result depends on
-the run and the corrections in it alone, so removing a window's last correction gives the
-run's joints back exactly. Against fusing the whole video again with the corrections among
-the anchors, the window's joints agree to a small fraction of the region's height
-(tests/test_corrections.py; on the sample, ``benchmarks/correction_fusion.py``).
+again (wider where the joints still move near its edges: ``grown``), from the fusion's own
+inputs kept with the track (``FusionInput``), with the stretch's two end frames held where
+the run put them (``fuse_window``): the track stays continuous at the seams and is
+unchanged outside the windows. A window's result depends on the run and the corrections in
+and near it alone, so removing a window's last correction gives the run's joints back
+exactly. Against fusing the whole video again with the corrections among the anchors
+(``corrected_reference``), the windows' joints agree to a small fraction of the region's
+height (tests/test_corrections.py; real clips: ``benchmarks/correction_fusion.py``).
 """
 
 from __future__ import annotations
@@ -25,9 +26,19 @@ from ..model import PROVENANCE, Library, Track
 from .limbs import keep_near_parents
 from .temporal import FusionConfig, fuse_joints
 
-REACH = 2  # the window reaches this many x ``track_frames`` frames either side ...
-SEAM_TOL = 0.005  # ... and grows while its joints move more than this x the region's height
-                  # near its held edges
+# The window reaches REACH x ``track_frames`` frames either side of its corrections, and
+# grows by as many on a side while its joints move by more than SEAM_TOL x the region's
+# height within ``track_frames`` of that side's held edge. Measured on real clips (the
+# sample, the golf swings; ``benchmarks/correction_fusion.py``): the whole video fused
+# again moved joints by up to 0.25-0.45 x the height within 30 frames of a correction, by
+# 0.01-0.03 at 60-70 frames and by nothing beyond 70, except on the slowed-down golf swing
+# 3 (0.11 at 90-100 frames, nothing beyond 100).
+REACH = 3
+SEAM_TOL = 0.01
+# a window (with its margins) over more than this share of the video is the whole video:
+# fused once, not grown step by step (on the 150-450-frame clips a grown window cost as
+# much as the whole)
+WHOLE_SHARE = 0.5
 
 USER = PROVENANCE.index("user")
 MATCHED = PROVENANCE.index("matched")
@@ -81,9 +92,13 @@ def fuse_window(frame_range: Callable[[int, int], Iterable[np.ndarray]], fused: 
                 given: FusionInput, corrections: Corrections, window: tuple[int, int]
                 ) -> np.ndarray:
     """(b - a, J, 4) the joints of frames a..b-1 fused again with the corrections in the
-    window as anchors; ``fused`` (N, J, 4) is the run's track, whose joints hold the
-    window's edge frames (where the window does not end the video).
+    window as anchors; ``fused`` (N, J, 4) is the run's track.
 
+    The stretch fused reaches ``track_frames`` further on either side (the margin: every
+    anchor whose motion track reaches into the window is in it, so the window sees what
+    the run saw), and the stretch's two end frames are held at the run's joints (where it
+    does not end the video): given them, the smoother's frames inside depend on nothing
+    outside.
     frame_range: frame_range(start, stop) iterates the video's frames start..stop-1.
     corrections: {frame: {joint: (x, y, visible)}}; a joint marked not visible is no anchor
         (it is returned as the user left it)."""
@@ -91,32 +106,32 @@ def fuse_window(frame_range: Callable[[int, int], Iterable[np.ndarray]], fused: 
     n = len(fused)
     if not 0 <= a < b <= n:
         raise ValueError(f"window {window} is not within the track's {n} frames")
-    joints = np.array(given.joints[a:b], np.float64)
-    prov = np.array(given.provenance[a:b])
-    held = []
-    for edge, f, inside in ((0, a, a > 0), (b - a - 1, b - 1, b < n)):
-        hold = (prov[edge] == MATCHED) if inside else np.zeros(prov.shape[1], bool)
-        joints[edge, hold] = fused[f, hold]
-        prov[edge, hold] = USER
-        held.append((edge, f, hold))
-    put = _put(corrections, a, b, joints.shape[1])
+    margin = max(int(given.config.track_frames), 1)
+    a0, b0 = max(0, a - margin), min(n, b + margin)
+    joints = np.array(given.joints[a0:b0], np.float64)
+    prov = np.array(given.provenance[a0:b0])
+    held = np.zeros(prov.shape, bool)
+    for edge, f, inside in ((0, a0, a0 > 0), (-1, b0 - 1, b0 < n)):
+        if inside:
+            held[edge] = prov[edge] == MATCHED
+            joints[edge, held[edge]] = fused[f, held[edge]]
+    put = _put(corrections, a0, b0, joints.shape[1])
     for (i, j), v in put.items():
         joints[i, j, :3], joints[i, j, 3] = v, 1.0
         prov[i, j] = USER if v[2] > 0 else NONE
+        held[i, j] = False
 
     def local(start: int, stop: int):
-        return frame_range(a + start, a + min(stop, b - a))
+        return frame_range(a0 + start, a0 + min(stop, b0 - a0))
 
-    spread = given.spread[a:b] if given.spread is not None else None
-    out, _ = fuse_joints(lambda: local(0, b - a), joints, prov, given.boxes[a:b],
-                         given.config, spread=spread, frame_range=local)
-    free = (given.provenance[a:b] == MATCHED) & (prov != USER)
+    spread = given.spread[a0:b0] if given.spread is not None else None
+    out, _ = fuse_joints(lambda: local(0, b0 - a0), joints, prov, given.boxes[a0:b0],
+                         given.config, spread=spread, frame_range=local, held=held)
+    free = (given.provenance[a0:b0] == MATCHED) & (prov != USER) & ~held
     out, _ = keep_near_parents(out, given.library, given.size, free)
-    for edge, f, hold in held:  # the run's joints, confidence and all
-        out[edge, hold] = fused[f, hold]
     for (i, j), v in put.items():
         out[i, j, :3], out[i, j, 3] = v, 1.0
-    return out
+    return out[a - a0:b - a0]
 
 
 def _put(corrections: Corrections, a: int, b: int, n_j: int) -> dict:
@@ -169,7 +184,12 @@ def _fused_windows(fused, given, corrections, frame_range, kept: dict) -> list:
     done: list = []
     while pending:
         a, b = pending.pop(0)
-        key = (a, b, _key(corrections, a, b))
+        margin = max(int(given.config.track_frames), 1)  # fuse_window reads this far out
+        if b - a + 2 * margin > WHOLE_SHARE * len(fused):
+            a, b = 0, len(fused)
+            pending = []
+            done = []
+        key = (a, b, _key(corrections, a - margin, b + margin))
         if key not in kept:
             part = fuse_window(frame_range, fused, given, corrections, (a, b))
             kept[key] = (part, grown(part, fused, given, (a, b)))
@@ -190,22 +210,37 @@ def _fused_windows(fused, given, corrections, frame_range, kept: dict) -> list:
 
 def grown(part: np.ndarray, fused: np.ndarray, given: FusionInput,
           window: tuple[int, int]) -> tuple[int, int]:
-    """The window, wider on each side where its joints still moved by more than
-    SEAM_TOL x the region's height within ``track_frames`` of its held edge (the
-    correction's pull reaches past it): that side extended by the window's length; the
-    window itself where it holds."""
+    """The window, wider by REACH x ``track_frames`` on each side where its joints still
+    moved by more than SEAM_TOL x the region's height within ``track_frames`` of its held
+    edge (the correction's pull reaches past it); the window itself where it holds."""
     a, b = window
     n = len(fused)
     band = max(int(given.config.track_frames), 1)
+    step = REACH * band
     heights = np.maximum(given.boxes[a:b, 3] - given.boxes[a:b, 1], 1.0)
     moved = np.hypot(*(part[:, :, :2] - fused[a:b, :, :2]).transpose(2, 0, 1))
     moved = np.nan_to_num(moved / heights[:, None]).max(axis=1)
-    span = b - a
     if a > 0 and moved[:band].max() > SEAM_TOL:
-        a = max(0, a - span)
+        a = max(0, a - step)
     if b < n and moved[-band:].max() > SEAM_TOL:
-        b = min(n, b + span)
+        b = min(n, b + step)
     return a, b
+
+
+def corrected_reference(track: Track, corrections: Corrections,
+                        frame_range: Callable[[int, int], Iterable[np.ndarray]]) -> Track:
+    """What ``corrected_track`` stands for, slowly: the whole video fused again from the
+    track's fusion inputs with the corrections among the anchors (the reference the tests
+    and ``benchmarks/correction_fusion.py`` compare the windows with)."""
+    given = track.fusion_input
+    if given is None or given.joints.shape != track.joints.shape:
+        raise ValueError("the track keeps no fusion inputs of its own length")
+    n = track.n_frames
+    whole = fuse_window(frame_range, track.joints, given, corrections, (0, n))
+    prov = np.array(track.provenance)
+    for (f, j) in _put(corrections, 0, n, prov.shape[1]):
+        prov[f, j] = USER
+    return replace(track, joints=whole.astype(np.float32), provenance=prov)
 
 
 def _key(corrections: Corrections, a: int, b: int) -> tuple:

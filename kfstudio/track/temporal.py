@@ -146,8 +146,8 @@ def _step_reference(prev, grey, points, height, scale, config):
 def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
                 provenance: np.ndarray, boxes: np.ndarray,
                 config: FusionConfig | None = None, *, spread: np.ndarray | None = None,
-                frame_range: Callable[[int, int], Iterable[np.ndarray]] | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
+                frame_range: Callable[[int, int], Iterable[np.ndarray]] | None = None,
+                held: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Joints (N, J, 4) fused over time, and their smoothed sd (N, J) in px.
 
     frames: returns a fresh iterator over the video's frames (read ``iterations`` times).
@@ -160,6 +160,8 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     frame_range: frame_range(start, stop) iterates frames start..stop-1 (the anchored
         tracks' backward pass reads blocks); None: taken from ``frames`` (decodes from the
         start for each block).
+    held: (N, J) joints held where they are, like anchors but starting no motion track
+        (the edges of a stretch fused again: ``track.corrections``); None: none.
     With ``config.track_coefficients`` every matched joint is also observed by the motion
     tracks from its anchors (``track.anchored``), forwards and backwards, each reweighted on
     its own: where the matcher and the tracks disagree, the one the neighbouring frames do
@@ -177,11 +179,15 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
         return joints.copy(), np.zeros((n, n_j))
     heights = np.maximum(np.asarray(boxes, np.float64)[:, 3] - boxes[:, 1], 1.0)
     anchor = np.isin(provenance, [PROVENANCE.index("keyframe"), PROVENANCE.index("user")])
-    matched = provenance == PROVENANCE.index("matched")
+    held = np.zeros((n, n_j), bool) if held is None else np.asarray(held, bool)
+    if held.shape != (n, n_j):
+        raise ValueError(f"held must be (N, J) = {(n, n_j)}, got {held.shape}")
+    fixed_at = anchor | held
+    matched = (provenance == PROVENANCE.index("matched")) & ~held
     if spread is None:
         spread = config.obs_sd / np.sqrt(np.clip(joints[:, :, 3], 0.1, 1.0))
-    sd = np.where(anchor, config.anchor_sd, spread * heights[:, None])
-    r = np.where(anchor | matched, sd**2, np.inf)
+    sd = np.where(fixed_at, config.anchor_sd, spread * heights[:, None])
+    r = np.where(fixed_at | matched, sd**2, np.inf)
     if not np.isfinite(r).any():
         return joints.copy(), np.full((n, n_j), np.inf)
     ys, rs = [joints[:, :, :2]], [r]
@@ -194,7 +200,7 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
             rs.append(np.where(matched & np.isfinite(s), s**2, np.inf))
     ys = [y.reshape(n, 2 * n_j) for y in ys]
     rs = [np.repeat(r, 2, axis=1) for r in rs]
-    fixed = [np.repeat(anchor, 2, axis=1)] + [None] * (len(ys) - 1)
+    fixed = [np.repeat(fixed_at, 2, axis=1)] + [None] * (len(ys) - 1)
     estimate = _filled(joints[:, :, :2], np.isfinite(r))
     for _ in range(max(config.iterations, 1)):
         u, q = joint_motions(frames(), estimate, heights, config)
@@ -203,7 +209,7 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
         estimate = mean.reshape(n, n_j, 2)
     sd_out = np.sqrt(var.reshape(n, n_j, 2).max(axis=2))
     out = joints.copy()
-    free = ~anchor
+    free = ~fixed_at
     out[:, :, :2] = np.where(free[:, :, None], estimate, joints[:, :, :2])
     out[:, :, 3] = np.where(free, np.exp(-sd_out / (config.confident_sd * heights[:, None])),
                             1.0)
