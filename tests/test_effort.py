@@ -35,3 +35,17 @@ def test_annotation_effort_quick(tmp_path):
     assert re.search(r"no more clicks than the best baseline on [0-2] of 2", out.stdout)
     assert (tmp_path / "annotation_effort.png").stat().st_size > 10_000
     assert time.monotonic() - t < 300
+
+
+@pytest.mark.slow
+def test_annotation_effort_quick_with_corrections_only(tmp_path):
+    """The annotator who corrects and never promotes: one run, then the corrections fused
+    near them (track.corrections); the clicks only fall as PCK rises."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "annotation_effort.py"),
+                          "--quick", "--corrections", "--only", "sample"],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    line = next(s for s in out.stdout.splitlines() if s.startswith("sample"))
+    got = re.search(r"kfstudio (\d+) clicks.*? PCK ([0-9.]+);", line)
+    assert got and int(got.group(1)) >= 28 and 0.5 < float(got.group(2)) <= 1.0, line
+    assert re.search(r"post-start clicks ratio kfstudio/interpolation = [0-9.]+", out.stdout)
