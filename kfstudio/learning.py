@@ -10,6 +10,7 @@ import numpy as np
 
 from .analysis import analyse, phase_library, track
 from .io.library import read_library
+from .io.shared import penn_to_person
 from .io.truth import read_truth
 from .model import PROVENANCE
 from .track.config import LocaliseConfig
@@ -17,7 +18,6 @@ from .track.learn import (
     fit_outlier_mixture,
     link_residuals,
     nearest_key_poses,
-    penn_to_person,
     stroke_key_frames,
     summarise_links,
 )

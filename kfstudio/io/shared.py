@@ -45,6 +45,25 @@ class PennSequence:
     size: tuple[int, int]  # width, height of the original video
 
 
+# Penn Action's 13 joints, in its label files' order
+PENN_JOINTS = ("head", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist",
+               "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
+
+
+def penn_to_person(xy: np.ndarray, visible: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """Penn Action's 13 joints (T, 13, 2) as the person's 14 (T, 14, 3); neck = mid-shoulders."""
+    out = np.zeros((len(xy), len(skeleton.joints), 3))
+    for i, name in enumerate(PENN_JOINTS):
+        j = skeleton.index(name)
+        out[:, j, :2] = xy[:, i]
+        out[:, j, 2] = visible[:, i] & np.all(xy[:, i] != 0, axis=1)
+    ls, rs = skeleton.index("l_shoulder"), skeleton.index("r_shoulder")
+    neck = skeleton.index("neck")
+    out[:, neck, :2] = 0.5 * (out[:, ls, :2] + out[:, rs, :2])
+    out[:, neck, 2] = out[:, ls, 2] * out[:, rs, 2]
+    return out
+
+
 def penn_ids(action: str | None = None) -> list[int]:
     """Sequence ids present (tennis_forehand 1984-2140, tennis_serve 2141-2326)."""
     folder = shared_data_dir() / "penn_action_tennis"

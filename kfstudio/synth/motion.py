@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..io.shared import PENN_JOINTS
 from ..model import Skeleton
 
 FPS = 25.0
@@ -167,8 +168,6 @@ def procedural_tennis(
     return Motion(joints, tuple(events))
 
 
-PENN_JOINTS = ("head", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist",
-               "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
 PENN_FPS = 30.0
 # our bones as (parent, child, length / height); the shoulders and hips hang off the
 # neck and pelvis with half widths

@@ -82,22 +82,6 @@ def nearest_key_poses(joints: np.ndarray, key_frames) -> np.ndarray:
     return np.asarray(key_frames)[np.argmin(d, axis=1)]
 
 
-def penn_to_person(xy: np.ndarray, visible: np.ndarray, skeleton: Skeleton) -> np.ndarray:
-    """Penn Action's 13 joints (T, 13, 2) as the person's 14 (T, 14, 3); neck = mid-shoulders."""
-    from ..synth.motion import PENN_JOINTS
-
-    out = np.zeros((len(xy), len(skeleton.joints), 3))
-    for i, name in enumerate(PENN_JOINTS):
-        j = skeleton.index(name)
-        out[:, j, :2] = xy[:, i]
-        out[:, j, 2] = visible[:, i] & np.all(xy[:, i] != 0, axis=1)
-    ls, rs = skeleton.index("l_shoulder"), skeleton.index("r_shoulder")
-    neck = skeleton.index("neck")
-    out[:, neck, :2] = 0.5 * (out[:, ls, :2] + out[:, rs, :2])
-    out[:, neck, 2] = out[:, ls, 2] * out[:, rs, 2]
-    return out
-
-
 def stroke_key_frames(n: int, phases=(0.0, 1 / 3, 2 / 3, 1.0)) -> list[int]:
     return [int(round(f * (n - 1))) for f in phases]
 
