@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -201,14 +201,17 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
             partial: Callable[[list, np.ndarray, list], None] | None = None,
             boxes: np.ndarray | None = None, user_boxes: dict[int, tuple] | None = None,
             user_regions: dict[int, tuple] | None = None,
-            region: RegionConfig | None = None) -> Analysis:
+            region: RegionConfig | None = None,
+            region_keyframes: Collection[int] | None = None) -> Analysis:
     """Follow the person's region, track head and body (when pruning), then match every
     frame to every key frame (cached per key frame).
 
     The region (``track.region``): anchored at the video's own key frames and at
     ``user_boxes`` (frame -> person box x0, y0, x1, y1, as drawn or from a COCO bbox),
     and at ``user_regions`` (frame -> region of interest, as drawn in the studio), found by
-    the person detector elsewhere, fused over time by median flow.
+    the person detector elsewhere, fused over time by median flow. ``region_keyframes``:
+    the frames whose own key frames anchor it (None: all; the studio pins them,
+    ``track.region.anchoring_frames``).
     ``boxes`` (N, 4): regions of interest from elsewhere for every frame (reference joints
     in an evaluation) instead; torso-anchored like the key frames' (``body_box``).
 
@@ -229,7 +232,8 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
         anchors = {int(f): (person_to_region(b)[0], "user") for f, b in (user_boxes or {}).items()}
         anchors.update({int(f): (np.asarray(b, np.float64), "user")
                         for f, b in (user_regions or {}).items()})
-        regions = _regions(video, library, cache, boxes, anchors, region, progress)
+        regions = _regions(video, library, cache, boxes, anchors, region, progress,
+                           region_keyframes)
         quads = None
         if options.prune:
             quad_key = digest("quads", regions.boxes.round(2), repr(config))
@@ -278,7 +282,8 @@ def _counted(video, stage: str, progress):
             progress(stage, t + 1, n)
 
 
-def _regions(video, library, cache, boxes, user, config, progress) -> Regions:
+def _regions(video, library, cache, boxes, user, config, progress,
+             region_keyframes=None) -> Regions:
     n, size = len(video), video.size
     if boxes is not None:
         boxes = np.asarray(boxes, dtype=np.float64)
@@ -289,7 +294,8 @@ def _regions(video, library, cache, boxes, user, config, progress) -> Regions:
                                                         np.uint8), np.ones(n))
     config = config or RegionConfig()
     anchors = {f: (np.asarray(ks[0].box, float), "keyframe")
-               for f, ks in own_keyframes(library, video.path).items()}
+               for f, ks in own_keyframes(library, video.path).items()
+               if region_keyframes is None or f in region_keyframes}
     for f, anchor in user.items():
         if not 0 <= f < n:
             raise ValueError(f"a box is given for frame {f}, outside 0..{n - 1}")

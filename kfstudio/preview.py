@@ -100,9 +100,13 @@ def preview(video_path, library: Library, every: int | None = None, *,
             sampled = replace(library, keyframes=tuple(
                 replace(k, source=str(folder), frame=index[k.frame]) if id(k) in mine else k
                 for k in library.keyframes))
+            options = dict(analyse_options or {})
+            if options.get("region_keyframes") is not None:  # frames of the video: renumbered
+                options["region_keyframes"] = {index[int(f)] for f in
+                                               options["region_keyframes"] if int(f) in index}
             a = analyse(folder, sampled, workers=workers, progress=progress,
                         user_boxes=sampled_boxes(user_boxes),
-                        user_regions=sampled_boxes(user_regions), **(analyse_options or {}))
+                        user_regions=sampled_boxes(user_regions), **options)
             short = track(a, sampled, workers=workers, progress=progress,
                           **(track_options or {}))
     done = filled(short, frames, n, fps, str(video_path))

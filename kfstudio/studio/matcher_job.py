@@ -8,11 +8,12 @@ import time
 
 import numpy as np
 
-from ..analysis import analyse, cached_keyframes, track
+from ..analysis import analyse, cached_keyframes, own_keyframes, track
 from ..detection import detect
 from ..io.cache import evicted, eviction_note, results_cache_dir
 from ..preview import preview
 from ..track.pipeline import PipelineOptions
+from ..track.region import anchoring_frames
 from .panels import LOG
 
 
@@ -85,7 +86,19 @@ class MatcherJob:
         self.redraw()
         return self.detections
 
-    def _first_pass(self, library, options, progress, note) -> None:
+    def _anchoring_frames(self, library) -> set[int]:
+        """The frames whose key frames anchor the region in this run: fixed at the first,
+        and a key frame added later only where the last run's region missed it
+        (``track.region.anchoring_frames``): one added where the region was right is matched
+        alone, every other frame's matches stay cached."""
+        own = {f: ks[0].box for f, ks in own_keyframes(library, self.session.video).items()}
+        with self.lock:
+            before = self.analysis
+        regions = (before.regions.boxes if before is not None
+                   and len(before.regions.boxes) == len(self.reader) else None)
+        return anchoring_frames(own, self.session.region_anchors(), regions)
+
+    def _first_pass(self, library, options, progress, note, anchoring=None) -> None:
         """Every k-th frame tracked and the rest filled (``kfstudio.preview``),
         with its detections, shown while the full run matches every frame; kept if that run
         is cancelled."""
@@ -93,7 +106,8 @@ class MatcherJob:
         analysis, first = preview(self.session.video, library,
                                   workers=self.workers, progress=progress,
                                   user_regions=self.session.regions(),
-                                  analyse_options={"options": options},
+                                  analyse_options={"options": options,
+                                                   "region_keyframes": anchoring},
                                   track_options={"level": self.level})
         with self.lock:  # the full run's chunks mark their frames (the timeline's bar)
             self.refined = np.zeros(len(self.reader), bool)
@@ -151,15 +165,18 @@ class MatcherJob:
                     LOG.exception("drawing the partial curves failed")
 
             options = PipelineOptions(prune=self.level != "transfer")
+            anchoring = self._anchoring_frames(library)
             # nothing shown yet and most key frames to match anew: a first pass in seconds
             if self.result is None and 2 * cached_keyframes(
                     self.session.video, library, options, results_cache_dir()) < len(
                     library.keyframes):
-                self._first_pass(library, options, progress, note)
+                self._first_pass(library, options, progress, note, anchoring)
             removed_before = evicted()
             analysis = analyse(self.session.video, library, options, workers=self.workers,
                                cache_dir=results_cache_dir(), progress=progress,
-                               partial=partial, user_regions=self.session.regions())
+                               partial=partial, user_regions=self.session.regions(),
+                               region_keyframes=anchoring)
+            self.session.pin_region_anchors(anchoring)
             if note:
                 note.body = "locating joints"
             result = track(analysis, library, level=self.level, workers=self.workers,

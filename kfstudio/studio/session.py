@@ -489,6 +489,32 @@ class Session:
                 write_text_atomic(self.project / "settings.json", json.dumps(fixed))
         return replace_settings(library, self.settings)
 
+    # -- the key frames that anchor the region, fixed like the settings ----------------------
+    def region_anchors(self) -> set[int] | None:
+        """Frames whose key frames anchor the region tracker (``anchors.json``; None before
+        the first run, or when the file cannot be read: then every key frame anchors)."""
+        path = self.project / "anchors.json"
+        if not path.is_file():
+            return None
+        try:
+            doc = safe.parse_json(path.read_bytes(), ValueError, str(path))
+            frames = doc.get("frames") if isinstance(doc, dict) else None
+            if not isinstance(frames, list) or not all(
+                    isinstance(f, int) and not isinstance(f, bool) and f >= 0 for f in frames):
+                raise ValueError('"frames" must be a list of frame numbers')
+            return set(frames)
+        except (OSError, ValueError):  # nothing is lost: the next run anchors them all
+            return None
+
+    def pin_region_anchors(self, frames) -> None:
+        """Keep ``frames`` as the key frames that anchor the region (``track.region.
+        anchoring_frames`` chose them). Not an edit: undo leaves it, like the settings."""
+        frames = sorted(int(f) for f in frames)
+        with self.lock:
+            if self.region_anchors() != set(frames):
+                write_text_atomic(self.project / "anchors.json",
+                                  json.dumps({"frames": frames}))
+
     def import_library(self, data: bytes) -> list[str]:
         """Add the key frames of an uploaded .kfl; returns their names. The file is checked
         before it is kept: a rejected upload leaves nothing in the project."""

@@ -409,6 +409,37 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
     return Regions(clip_boxes(from_state(state), size), src, confidence)
 
 
+# A key frame added after the region was tracked anchors it only where the region it had
+# is off the key frame's box by more than this x the region's height: where it was right,
+# the key frame moves no other frame's region and is matched alone (the speed issue's "a
+# new key frame matches only itself"). On the sample the tracked region is within
+# 0.006-0.02 x its height of the reference's box on frames 120-500.
+REANCHOR = 0.05
+
+
+def anchoring_frames(own: dict[int, np.ndarray], pinned: set[int] | None,
+                     regions: np.ndarray | None, tol: float = REANCHOR) -> set[int]:
+    """The frames of the own key frames ``own`` (frame -> box) that anchor the region:
+    every one at the first run (``pinned`` None) or without the regions of a run before
+    (``regions`` (N, 4) None); after that the ``pinned`` ones still key frames, and of the
+    others those whose box the region at their frame misses by more than ``tol`` x its
+    height (any side)."""
+    if pinned is None or regions is None:
+        return set(own)
+    out = {f for f in pinned if f in own}
+    for f, box in own.items():
+        if f in out:
+            continue
+        if not 0 <= f < len(regions):  # not a frame of that run: nothing to compare
+            out.add(f)
+            continue
+        r = np.asarray(regions[f], np.float64)
+        height = max(r[3] - r[1], 1.0)
+        if np.abs(np.asarray(box, np.float64) - r).max() > tol * height:
+            out.add(f)
+    return out
+
+
 def _observations(n, anchors, chosen, config: RegionConfig):
     obs = np.zeros((n, 4))
     var = np.full((n, 4), np.inf)
