@@ -39,6 +39,7 @@ SEAM_TOL = 0.01
 # fused once, not grown step by step (on the 150-450-frame clips a grown window cost as
 # much as the whole)
 WHOLE_SHARE = 0.5
+KEPT = 64  # windows kept for undo and redo (the oldest go first)
 
 USER = PROVENANCE.index("user")
 MATCHED = PROVENANCE.index("matched")
@@ -193,6 +194,8 @@ def _fused_windows(fused, given, corrections, frame_range, kept: dict) -> list:
         if key not in kept:
             part = fuse_window(frame_range, fused, given, corrections, (a, b))
             kept[key] = (part, grown(part, fused, given, (a, b)))
+            for old in list(kept)[:-KEPT]:  # dicts keep insertion order: oldest first
+                del kept[old]
         part, wider = kept[key]
         if wider == (a, b):
             done.append(((a, b), part))
