@@ -37,7 +37,7 @@ from .track.region import (
     follow_regions,
     person_to_region,
 )
-from .track.region_fit import IDENTITY, adjusted, fit_correction
+from .track.region_fit import IDENTITY, RULE as FIT_RULE, adjusted, fit_correction
 from .track.spread import matched_features, matched_spread
 from .track.temporal import FusionConfig, fuse_joints
 from .track.transfer import transfer_moves
@@ -331,7 +331,7 @@ def _refit(video, regions: Regions, library: Library, cache, key: str, config: R
     if (anchors or not config.refit
             or (regions.source == REGION_SOURCES.index("template")).any()):
         return regions
-    fit_key = digest("refit", key, _crops_digest(library))
+    fit_key = digest("refit", key, _crops_digest(library), FIT_RULE)
     hit = cache.load_array("refit", fit_key) if cache else None
     if hit is not None:
         fitted = tuple(float(v) for v in hit)

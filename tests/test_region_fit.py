@@ -104,3 +104,11 @@ def test_frames_that_disagree_on_the_scale_keep_the_regions(monkeypatch):
     monkeypatch.setattr(region_fit, "best_correction", lambda *a: (next(steady), -0.075, 0.0))
     assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == \
         pytest.approx((1.21, -0.075, 0.0))
+
+
+def test_a_correction_that_only_shifts_the_region_is_not_applied(monkeypatch):
+    """Golfer 3's library on golfer 1: every frame's best box the same size, shifted up and
+    sideways (what the look aligns there is the library's framing): no correction."""
+    lib = _library(_figure())
+    monkeypatch.setattr(region_fit, "best_correction", lambda *a: (1.0, -0.075, 0.075))
+    assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == IDENTITY

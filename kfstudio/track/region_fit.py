@@ -44,6 +44,17 @@ SAMPLES = 60  # frames searched (evenly spread over the video)
 # (one search step either way), or the video keeps its regions
 AGREE_SCALE = 1.1 ** 2 + 1e-6
 IDENTITY = (1.0, 0.0, 0.0)
+# SCALE_ONLY_SHIFTS: a correction that keeps the region's size is not applied. The
+# conversion's known error is its scale (0.78 and 0.83 of the reference's height on two of
+# the golfers); a shift alone has no such cause, and is where the look aligns the
+# library's own framing instead of the person: on the two golf pairs whose median scale
+# was 1.0 (golfer 1's library on golfer 3, golfer 3's on golfer 1) the shift lowered the
+# region's IoU with the reference box (0.650 -> 0.650, 0.757 -> 0.714) and upper-body
+# PCK@0.2 (0.866 -> 0.824, 0.963 -> 0.721), while the four pairs it scaled gained IoU
+# (0.527 -> 0.704, 0.757 -> 0.799, 0.650 -> 0.852, 0.527 -> 0.609). Set on those six pairs:
+# thin evidence, written down as such.
+# what a cached correction was found with (a cache key: another rule finds it again)
+RULE = repr((SCALES, SHIFTS_Y, SHIFTS_X, SAMPLES, AGREE_SCALE, "no shift alone"))
 
 
 def padded_crop(image: np.ndarray, box) -> np.ndarray:
@@ -108,4 +119,6 @@ def fit_correction(frame: Callable[[int], np.ndarray], boxes: np.ndarray,
     if hi / lo > AGREE_SCALE:  # the frames disagree on the scale: the look does not say
         return IDENTITY
     s, dy, dx = np.median(found, axis=0)
+    if abs(s - 1.0) < 1e-6:  # a shift alone is not trusted (SCALE_ONLY_SHIFTS)
+        return IDENTITY
     return float(s), float(dy), float(dx)
