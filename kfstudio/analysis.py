@@ -37,7 +37,8 @@ from .track.region import (
     follow_regions,
     person_to_region,
 )
-from .track.region_fit import IDENTITY, RULE as FIT_RULE, adjusted, fit_correction
+from .track.region_fit import IDENTITY, adjusted, fit_correction
+from .track.region_fit import RULE as FIT_RULE
 from .track.spread import matched_features, matched_spread
 from .track.temporal import FusionConfig, fuse_joints
 from .track.transfer import transfer_moves
