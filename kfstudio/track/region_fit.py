@@ -14,13 +14,13 @@ of frames the region is scaled (SCALES) and shifted (SHIFTS_Y, SHIFTS_X, in regi
 to the box whose HOG descriptor is nearest any key frame's crop, and the video's regions
 all take the median of those frames' best scale and shifts: one correction for the video,
 since the conversion's error is the person's build and framing, while a per-frame search
-follows the look's noise. Where the frames' best scales disagree (AGREE_SCALE) the
-regions stay as found. Measured (``benchmarks/cross_person.py``, docs/cross-person.md),
-upper-body PCK@0.2 of the six foreign golf pairs 0.848 / 0.866 / 0.794 / 0.805 / 0.963 /
-0.899 -> 0.934 / 0.824 / 0.962 / 0.945 / 0.721 / 0.918 (golfer 3's library on golfer 1 is
-moved off her: what the look aligns includes the library's own framing); Pose2Sim's other
-cameras 0.777 / 0.279 / 0.003 -> 0.776 / 0.230 / 0.000 (without the agreement check camera 2
-fell to 0.501).
+follows the look's noise. Where the frames' best scales disagree (AGREE_SCALE), or the
+best scale is 1.0 (a shift alone: SCALE_ONLY_SHIFTS), the regions stay as found. Measured
+(``benchmarks/cross_person.py``, docs/cross-person.md), upper-body PCK@0.2 of the six
+foreign golf pairs 0.848 / 0.866 / 0.794 / 0.805 / 0.963 / 0.899 -> 0.934 / 0.866 / 0.962 /
+0.945 / 0.960 / 0.918 (with shifts alone applied, 0.824 and 0.721 on the two pairs they
+moved); Pose2Sim's other cameras 0.777 / 0.279 / 0.003 -> 0.776 / 0.230 / 0.000 (without
+the agreement check camera 2 fell to 0.501).
 
 It applies only where nothing anchors the regions (no key frame of this video, no box or
 region from the user): anchored regions are in the key frames' convention already.
