@@ -12,7 +12,8 @@ LOG = logging.getLogger("kfstudio.studio")
 
 HELP = """
 **Mouse** — click: place the selected joint (on a key frame) or correct it (on a tracked
-frame); drag a joint to move it; in *silhouette* mode click adds a vertex, alt-click deletes
+frame: the frames around it follow your correction a moment later); drag a joint to move
+it; in *silhouette* mode click adds a vertex, alt-click deletes
 the nearest; in *erase* mode drag a box to erase background edges; shift-drag sets the
 region of interest (on a key frame its own; on any other frame an anchor that the region
 tracker follows from, without making a key frame; its outline: green key frame, blue yours,
