@@ -18,6 +18,7 @@ def test_anchoring_frames_fixed_at_the_first_run_then_only_where_the_region_miss
     own = {1: near, 4: near, 6: far}
     assert anchoring_frames(own, None, regions) == {1, 4, 6}  # the first run: all
     assert anchoring_frames(own, {1}, None) == {1, 4, 6}  # no run to compare with
+    assert anchoring_frames(own, {1}, None, seen={1, 4}) == {1, 6}  # 4 was left out before
     assert anchoring_frames(own, {1}, regions) == {1, 6}  # 4 was where the region was
     assert anchoring_frames({4: near}, {1, 4}, regions) == {4}  # 1 is no key frame now
     assert anchoring_frames({12: near}, set(), regions) == {12}  # not a frame of that run
@@ -28,24 +29,37 @@ def test_a_key_frame_added_in_the_studio_where_the_region_was_right_is_matched_a
     from kfstudio.studio.serve import start
 
     video, truth = trimmed(SAMPLE, tmp_path / "clip", 60)
-    server, st = start([str(video)], library=str(SAMPLE / "library.kfl"),
-                       project=tmp_path / "p", port=0, workers=1, level="transfer")
+
+    def studio():
+        return start([str(video)], library=str(SAMPLE / "library.kfl"),
+                     project=tmp_path / "p", port=0, workers=1, level="transfer")
+
+    server, st = studio()
+    own = {38, 47, 53, 58}  # the sample's key frames' frames
     try:
         st.run_matcher().join()
         first = st.analysis
-        own = {38, 47, 53, 58}  # the sample's key frames' frames
-        assert st.session.region_anchors() == own
+        assert st.session.region_anchors() == (own, own)
         joints = [[float(x), float(y), float(v > 0)] for x, y, v in truth.joints[50]]
         st.session.edit("add_keyframe", frame=50, name="added", half="upper", joints=joints)
         st.run_matcher().join()
         assert st.analysis.recomputed == ("added",)  # the others' matches from the cache
         np.testing.assert_array_equal(st.analysis.boxes, first.boxes)
-        assert st.session.region_anchors() == own
+        assert st.session.region_anchors() == (own, own | {50})
+    finally:
+        st.close()
+        server.stop()
+    # reopened: the key frame left out stays out (nothing is matched again)
+    server, st = studio()
+    try:
+        st.run_matcher().join()
+        assert st.analysis.recomputed == ()
+        np.testing.assert_array_equal(st.analysis.boxes, first.boxes)
         # a key frame the region misses (its joints 60 px lower) anchors it
         low = [[x, y + 60.0, v] for x, y, v in joints]
         st.session.edit("add_keyframe", frame=20, name="low", half="upper", joints=low)
         st.run_matcher().join()
-        assert st.session.region_anchors() == own | {20}
+        assert st.session.region_anchors()[0] == own | {20}
         assert not np.array_equal(st.analysis.boxes[20], first.boxes[20])
     finally:
         st.close()

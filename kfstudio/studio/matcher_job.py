@@ -86,17 +86,20 @@ class MatcherJob:
         self.redraw()
         return self.detections
 
-    def _anchoring_frames(self, library) -> set[int]:
-        """The frames whose key frames anchor the region in this run: fixed at the first,
-        and a key frame added later only where the last run's region missed it
-        (``track.region.anchoring_frames``): one added where the region was right is matched
-        alone, every other frame's matches stay cached."""
+    def _anchoring_frames(self, library) -> tuple[set[int], set[int]]:
+        """The frames whose key frames anchor the region in this run, and those of every
+        own key frame: fixed at the first run, and a key frame added later only where the
+        last run's region missed it (``track.region.anchoring_frames``): one added where the
+        region was right is matched alone, every other frame's matches stay cached."""
         own = {f: ks[0].box for f, ks in own_keyframes(library, self.session.video).items()}
         with self.lock:
             before = self.analysis
         regions = (before.regions.boxes if before is not None
                    and len(before.regions.boxes) == len(self.reader) else None)
-        return anchoring_frames(own, self.session.region_anchors(), regions)
+        pinned = self.session.region_anchors()
+        frames = anchoring_frames(own, pinned and pinned[0], regions,
+                                  seen=pinned and pinned[1])
+        return frames, set(own)
 
     def _first_pass(self, library, options, progress, note, anchoring=None) -> None:
         """Every k-th frame tracked and the rest filled (``kfstudio.preview``),
@@ -165,7 +168,7 @@ class MatcherJob:
                     LOG.exception("drawing the partial curves failed")
 
             options = PipelineOptions(prune=self.level != "transfer")
-            anchoring = self._anchoring_frames(library)
+            anchoring, judged = self._anchoring_frames(library)
             # nothing shown yet and most key frames to match anew: a first pass in seconds
             if self.result is None and 2 * cached_keyframes(
                     self.session.video, library, options, results_cache_dir()) < len(
@@ -176,7 +179,7 @@ class MatcherJob:
                                cache_dir=results_cache_dir(), progress=progress,
                                partial=partial, user_regions=self.session.regions(),
                                region_keyframes=anchoring)
-            self.session.pin_region_anchors(anchoring)
+            self.session.pin_region_anchors(anchoring, judged)
             if note:
                 note.body = "locating joints"
             result = track(analysis, library, level=self.level, workers=self.workers,

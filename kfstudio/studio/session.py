@@ -490,30 +490,36 @@ class Session:
         return replace_settings(library, self.settings)
 
     # -- the key frames that anchor the region, fixed like the settings ----------------------
-    def region_anchors(self) -> set[int] | None:
-        """Frames whose key frames anchor the region tracker (``anchors.json``; None before
-        the first run, or when the file cannot be read: then every key frame anchors)."""
+    def region_anchors(self) -> tuple[set[int], set[int]] | None:
+        """(frames whose key frames anchor the region, frames of the key frames the last
+        run saw) from ``anchors.json``; None before the first run, or when the file cannot
+        be read (then every key frame anchors again)."""
         path = self.project / "anchors.json"
         if not path.is_file():
             return None
         try:
             doc = safe.parse_json(path.read_bytes(), ValueError, str(path))
-            frames = doc.get("frames") if isinstance(doc, dict) else None
-            if not isinstance(frames, list) or not all(
-                    isinstance(f, int) and not isinstance(f, bool) and f >= 0 for f in frames):
-                raise ValueError('"frames" must be a list of frame numbers')
-            return set(frames)
+            out = []
+            for name in ("frames", "seen"):
+                frames = doc.get(name) if isinstance(doc, dict) else None
+                if not isinstance(frames, list) or not all(
+                        isinstance(f, int) and not isinstance(f, bool) and f >= 0
+                        for f in frames):
+                    raise ValueError(f'"{name}" must be a list of frame numbers')
+                out.append(set(frames))
+            return out[0], out[1]
         except (OSError, ValueError):  # nothing is lost: the next run anchors them all
             return None
 
-    def pin_region_anchors(self, frames) -> None:
-        """Keep ``frames`` as the key frames that anchor the region (``track.region.
-        anchoring_frames`` chose them). Not an edit: undo leaves it, like the settings."""
-        frames = sorted(int(f) for f in frames)
+    def pin_region_anchors(self, frames, seen) -> None:
+        """Keep ``frames`` as the key frames that anchor the region and ``seen`` as those
+        this run judged (``track.region.anchoring_frames``). Not an edit: undo leaves it,
+        like the settings."""
+        doc = {"frames": sorted(int(f) for f in frames), "seen": sorted(int(f) for f in seen)}
         with self.lock:
-            if self.region_anchors() != set(frames):
-                write_text_atomic(self.project / "anchors.json",
-                                  json.dumps({"frames": frames}))
+            before = self.region_anchors()
+            if before is None or before != (set(doc["frames"]), set(doc["seen"])):
+                write_text_atomic(self.project / "anchors.json", json.dumps(doc))
 
     def import_library(self, data: bytes) -> list[str]:
         """Add the key frames of an uploaded .kfl; returns their names. The file is checked

@@ -418,19 +418,20 @@ REANCHOR = 0.05
 
 
 def anchoring_frames(own: dict[int, np.ndarray], pinned: set[int] | None,
-                     regions: np.ndarray | None, tol: float = REANCHOR) -> set[int]:
+                     regions: np.ndarray | None, tol: float = REANCHOR,
+                     seen: set[int] | None = None) -> set[int]:
     """The frames of the own key frames ``own`` (frame -> box) that anchor the region:
-    every one at the first run (``pinned`` None) or without the regions of a run before
-    (``regions`` (N, 4) None); after that the ``pinned`` ones still key frames, and of the
-    others those whose box the region at their frame misses by more than ``tol`` x its
-    height (any side)."""
-    if pinned is None or regions is None:
+    every one at the first run (``pinned`` None); after that the ``pinned`` ones still key
+    frames, none of those ``seen`` at an earlier run and left out then, and of the new ones
+    those whose box the region at their frame (``regions`` (N, 4) of the last run) misses by
+    more than ``tol`` x its height (any side), or all of them without such regions."""
+    if pinned is None:
         return set(own)
     out = {f for f in pinned if f in own}
     for f, box in own.items():
-        if f in out:
+        if f in out or f in (seen or ()):
             continue
-        if not 0 <= f < len(regions):  # not a frame of that run: nothing to compare
+        if regions is None or not 0 <= f < len(regions):  # nothing to compare with
             out.add(f)
             continue
         r = np.asarray(regions[f], np.float64)
