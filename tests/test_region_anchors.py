@@ -19,6 +19,8 @@ def test_anchoring_frames_fixed_at_the_first_run_then_only_where_the_region_miss
     assert anchoring_frames(own, None, regions) == {1, 4, 6}  # the first run: all
     assert anchoring_frames(own, {1}, None) == {1, 4, 6}  # no run to compare with
     assert anchoring_frames(own, {1}, None, seen={1, 4}) == {1, 6}  # 4 was left out before
+    moved = {**own, 4: far}  # the user moved 4's box: judged again
+    assert anchoring_frames(moved, {1}, regions, seen={1, 4}) == {1, 4, 6}
     assert anchoring_frames(own, {1}, regions) == {1, 6}  # 4 was where the region was
     assert anchoring_frames({4: near}, {1, 4}, regions) == {4}  # 1 is no key frame now
     assert anchoring_frames({12: near}, set(), regions) == {12}  # not a frame of that run
@@ -46,6 +48,10 @@ def test_a_key_frame_added_in_the_studio_where_the_region_was_right_is_matched_a
         assert st.analysis.recomputed == ("added",)  # the others' matches from the cache
         np.testing.assert_array_equal(st.analysis.boxes, first.boxes)
         assert st.session.region_anchors() == (own, own | {50})
+        from kfstudio.studio.matcher_job import run_summary
+
+        said = run_summary(st.analysis, st.library, {}, 0, unanchored=1)
+        assert "1 key frame left the region as it was" in said
     finally:
         st.close()
         server.stop()

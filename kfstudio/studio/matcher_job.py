@@ -21,8 +21,10 @@ class Cancelled(Exception):
     pass
 
 
-def run_summary(analysis, library, redone: dict[str, int], n_detections: int) -> str:
-    """What a run recomputed (the rest came from the cache) and what it found."""
+def run_summary(analysis, library, redone: dict[str, int], n_detections: int,
+                unanchored: int = 0) -> str:
+    """What a run recomputed (the rest came from the cache) and what it found;
+    ``unanchored``: key frames of this video that do not anchor the region."""
     k = len(analysis.recomputed)
     parts = [f"matched {k} of {len(library.keyframes)} key frames anew" if k else
              "matches from the cache"]
@@ -36,6 +38,9 @@ def run_summary(analysis, library, redone: dict[str, int], n_detections: int) ->
     empty = len(analysis.empty_frames())
     if empty:
         parts.append(f"{empty} frames without edge points in the region")
+    if unanchored:  # added where the region was right (track.region.anchoring_frames)
+        parts.append(f"{unanchored} key frame{'s' if unanchored > 1 else ''} left the region "
+                     "as it was (it fitted there)")
     fitted = analysis.regions.fitted
     if fitted is not None:  # moved to look like the key frames (track.region_fit)
         parts.append(f"regions scaled x{fitted[0]:.2f} to look like the key frames")
@@ -187,7 +192,8 @@ class MatcherJob:
             detections = self._show(analysis, result, library)
             if note:
                 note.title = "Matching done"
-                note.body = run_summary(analysis, library, redone, len(detections))
+                note.body = run_summary(analysis, library, redone, len(detections),
+                                        len(judged - anchoring))
             fit = result.meta["fit"]
             if fit["verdict"] != "fits":  # said plainly, and kept until closed
                 foreign = bool(self.session.foreign_keyframes())

@@ -422,17 +422,19 @@ def anchoring_frames(own: dict[int, np.ndarray], pinned: set[int] | None,
                      seen: set[int] | None = None) -> set[int]:
     """The frames of the own key frames ``own`` (frame -> box) that anchor the region:
     every one at the first run (``pinned`` None); after that the ``pinned`` ones still key
-    frames, none of those ``seen`` at an earlier run and left out then, and of the new ones
-    those whose box the region at their frame (``regions`` (N, 4) of the last run) misses by
-    more than ``tol`` x its height (any side), or all of them without such regions."""
+    frames, and of the others those whose box the region at their frame (``regions``
+    (N, 4) of the last run) misses by more than ``tol`` x its height (any side: a box the
+    user moved is judged again). Without such regions (a reopened project) the ones
+    ``seen`` at an earlier run stay as they were, and the others anchor."""
     if pinned is None:
         return set(own)
     out = {f for f in pinned if f in own}
     for f, box in own.items():
-        if f in out or f in (seen or ()):
+        if f in out:
             continue
         if regions is None or not 0 <= f < len(regions):  # nothing to compare with
-            out.add(f)
+            if f not in (seen or ()):
+                out.add(f)
             continue
         r = np.asarray(regions[f], np.float64)
         height = max(r[3] - r[1], 1.0)
