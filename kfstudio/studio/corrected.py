@@ -68,7 +68,9 @@ class CorrectionFusion:
             LOG.exception("fusing the corrections failed")
             self.notify("Correction not fused", f"the frames near it keep the run's joints: "
                         f"{exc}", color="yellow")
-            self._applied = fixes
+            with self.lock:
+                if self.run_result is base:  # said once for these corrections
+                    self._applied = fixes
             return
         with self.lock:
             if self.run_result is not base:  # a new run came meanwhile: it fuses them itself
