@@ -118,6 +118,15 @@ def post(r: Run) -> int:
     return r.total - r.clicks[0]
 
 
+def record(run: Run, clicks: int, pred, truth, size) -> bool:
+    """One round's clicks and PCK@0.1 into ``run``; whether the goal is reached."""
+    ok, overall = good(pred, truth.joints, size)
+    run.clicks.append(clicks)
+    run.pck.append(overall)
+    run.done = ok
+    return ok
+
+
 def oracle_loop(predict, truth, rounds: int, pick, start: bool = True) -> Run:
     """The annotator's rounds: ``predict(keys)`` gives the tool's joints from the key frames
     (frame -> joints), ``pick(pred, keys)`` the frame to check next (None: none left).
@@ -128,11 +137,7 @@ def oracle_loop(predict, truth, rounds: int, pick, start: bool = True) -> Run:
     clicks = sum(int((truth.joints[f, :, 2] > 0).sum()) for f in keys)
     for _ in range(rounds + 1):
         pred = predict(keys)
-        ok, overall = good(pred, truth.joints, size)
-        run.clicks.append(clicks)
-        run.pck.append(overall)
-        if ok:
-            run.done = True
+        if record(run, clicks, pred, truth, size):
             break
         f = pick(pred, keys)
         if f is None:
@@ -229,11 +234,7 @@ def corrections_loop(video: Path, truth, rounds: int, level: str, workers: int, 
         seen = set(keys)
         pred = first.joints.astype(np.float64)
         for _ in range(rounds + 1):
-            ok, overall = good(pred, truth.joints, size)
-            out.clicks.append(clicks)
-            out.pck.append(overall)
-            if ok:
-                out.done = True
+            if record(out, clicks, pred, truth, size):
                 break
             f = suggest_frame(pred, boxes, seen)
             if f is None:

@@ -18,6 +18,7 @@ from kfstudio.track.corrections import (
     correction_windows,
 )
 from kfstudio.track.temporal import FusionConfig, fuse_joints
+from tests.test_fusion_spread import _ranged  # frame_range over a list of frames
 
 N, STEP = 400, (0.5, 0.25)
 CONFIG = FusionConfig(track_frames=20)  # windows of 60 frames either side
@@ -34,14 +35,6 @@ def _video():
     start = np.array([[300.0, 200.0], [340.0, 260.0]])
     truth = start[None] - np.arange(N)[:, None, None] * np.array(STEP)  # the texture moves
     return frames, truth
-
-
-def _ranged(frames, log=None):
-    def frame_range(a, b):
-        if log is not None:
-            log.append((a, b))
-        return iter(frames[a:b])
-    return frame_range
 
 
 def _run(frames, truth, biased: tuple[int, int], noise: float):
