@@ -9,7 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .io.cache import PairSpill, ResultCache, digest, keyframe_digest, match_digest, video_key
+from .io.cache import (
+    HistogramStore,
+    PairSpill,
+    ResultCache,
+    digest,
+    keyframe_digest,
+    match_digest,
+    video_key,
+)
 from .io.video import open_video
 from .model import PROVENANCE, Keyframe, Library, Track
 from .track.appearance import appearance_distances
@@ -203,7 +211,8 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
             boxes: np.ndarray | None = None, user_boxes: dict[int, tuple] | None = None,
             user_regions: dict[int, tuple] | None = None,
             region: RegionConfig | None = None,
-            region_keyframes: Collection[int] | None = None) -> Analysis:
+            region_keyframes: Collection[int] | None = None,
+            keep_histograms: bool = False) -> Analysis:
     """Follow the person's region, track head and body (when pruning), then match every
     frame to every key frame (cached per key frame).
 
@@ -223,7 +232,11 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
     "match");
     ``partial(frames, distances, columns)`` receives the distances (len(frames),
     len(columns)) of the key frames being computed as chunks finish (the studio fills its
-    curves with it); an exception raised by either cancels the run."""
+    curves with it); an exception raised by either cancels the run.
+
+    ``keep_histograms`` (with a cache): the frames' type histograms are kept in it too
+    (``io.cache.HistogramStore``, about 1 MB a frame), so that a key frame added later is
+    matched without building them again (the studio's re-run after an edit)."""
     options = options or PipelineOptions()
     config = config or LocaliseConfig()
     with open_video(video_path) as video:
@@ -249,8 +262,9 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
         look = _look(video, regions.boxes, library, cache, progress)
         fit_look = (None if regions.before_fit is None else
                     _look(video, np.round(regions.before_fit, ROUND), library, cache, progress))
+    store = HistogramStore(cache) if cache and keep_histograms else None
     results, recomputed, again = _match(video_path, library, options, regions.boxes, quads,
-                                        cache, workers, config, progress, partial)
+                                        cache, workers, config, progress, partial, store)
     names = library.names()
     return Analysis(str(video_path), fps, size, regions.boxes, quads, results,
                     tuple(names[i] for i in recomputed), regions,
@@ -348,7 +362,7 @@ def _refit(video, regions: Regions, library: Library, cache, key: str, config: R
 
 
 def _match(video_path, library, options, boxes, quads, cache, workers, config, progress,
-           partial):
+           partial, histograms=None):
     """Every frame against every key frame; cached rows are reused where the frame's region
     (and quadrangles) did not move, so a new anchor recomputes only the frames it moved, and
     a key frame whose joints alone changed (not what its matching uses: ``match_digest``)
@@ -423,7 +437,8 @@ def _match(video_path, library, options, boxes, quads, cache, workers, config, p
 
             res = match_frames(functools.partial(open_video, str(video_path)), library, boxes,
                                options, frames=frames.tolist(), workers=workers, quads=quads,
-                               progress=tick, partial=chunk, only=ids, keep_pairs=False)
+                               progress=tick, partial=chunk, only=ids, keep_pairs=False,
+                               histograms=histograms)
             cols = sorted({1 if library.keyframes[i].half == "lower" else 0 for i in ids})
             n_edges[np.ix_(frames, cols)] = res.n_edges[:, cols]  # only the halves matched
             for col, i in enumerate(ids):

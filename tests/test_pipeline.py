@@ -96,6 +96,32 @@ def test_cache_recomputes_only_the_edited_key_frame(clip, analysed):
     np.testing.assert_array_equal(third.results.n_edges, fresh.results.n_edges)
 
 
+def test_kept_frame_histograms_match_an_edited_key_frame_as_a_fresh_run(clip, analysed,
+                                                                          tmp_path):
+    """The studio keeps the frames' type histograms: the edited key frame is matched from
+    them and gives exactly what a fresh run of the whole library gives."""
+    from dataclasses import replace
+
+    from kfstudio.model import Library
+
+    library, first = analysed
+    cache = tmp_path / "kept"
+    kept = analyse(clip / "video.mp4", library, PipelineOptions(), workers=2, cache_dir=cache,
+                   keep_histograms=True)
+    np.testing.assert_array_equal(kept.results.distances, first.results.distances)
+    assert list(cache.glob("*/hist-*.npz"))
+    k = library.keyframes[2]
+    edited = Library(library.skeleton, (*library.keyframes[:2], replace(
+        k, edges=replace(k.edges, points=k.edges.points + 1.0)), *library.keyframes[3:]))
+    again = analyse(clip / "video.mp4", edited, PipelineOptions(), workers=2, cache_dir=cache,
+                    keep_histograms=True)
+    assert again.recomputed == (k.name,)
+    fresh = analyse(clip / "video.mp4", edited, PipelineOptions(), workers=2)
+    for field in ("distances", "own_costs", "joints", "n_edges"):
+        np.testing.assert_array_equal(getattr(again.results, field),
+                                      getattr(fresh.results, field))
+
+
 def test_a_moved_joint_is_transferred_again_without_matching(clip, analysed):
     """A joint moved without changing what the matching uses (the edges, the pruning's
     quadrangle sides) keeps the key frame's cached matches; its joints are transferred

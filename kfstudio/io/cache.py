@@ -4,7 +4,8 @@ Layout: ``<cache dir>/<video key>/`` holds, per stage, ``regions-<hash>.npz`` (t
 per frame), ``quads-<hash>.npz`` (head and body quadrangles), ``kf-<hash>.npz`` (one key
 frame against every frame: distances, own costs, joints, and the regions the frames were
 matched in), ``chain-<hash>.npz`` (the chain pass: per frame its output and a digest of
-its inputs) and ``fuse-<hash>.npz`` (the fused joints). The video key covers the path, size
+its inputs), ``fuse-<hash>.npz`` (the fused joints) and, for the studio, ``hist-<hash>.npz``
+(the frames' type histograms, ``HistogramStore``). The video key covers the path, size
 and modification time; every stage's hash covers what changes its result, so editing one
 key frame invalidates only its file and the frames whose inputs it changed.
 The default folder is the per-user cache (``results_cache_dir``), never beside the input.
@@ -65,6 +66,7 @@ def results_cache_dir() -> Path:
 
 
 CACHE_MAX_DEFAULT = 2 * 1024**3  # bytes
+HISTOGRAM_SHARE = 0.5  # of the cap, the most one video's kept frame histograms take
 _UNITS = {"": 1, "B": 1, "K": 1024, "KB": 1024, "M": 1024**2, "MB": 1024**2, "G": 1024**3,
           "GB": 1024**3, "T": 1024**4, "TB": 1024**4}
 _LIMIT: list[int] = []  # set by set_cache_max (the --cache-max flag)
@@ -308,9 +310,9 @@ class ResultCache:
         self.dir = self.root / video_key(video_path)
         self.dir.mkdir(parents=True, exist_ok=True)
 
-    def _save(self, name: str, **arrays) -> None:
+    def _save(self, name: str, compress: bool = True, **arrays) -> None:
         buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
+        (np.savez_compressed if compress else np.savez)(buf, **arrays)
         self.dir.mkdir(parents=True, exist_ok=True)  # another video's run may have emptied it
         write_bytes_atomic(self.dir / name, buf.getvalue())
         enforce_cap(self.root, cache_max(), keep=(self.dir / name,))
@@ -340,8 +342,9 @@ class ResultCache:
             pass
         return out
 
-    def save_arrays(self, kind: str, key: str, **arrays: np.ndarray) -> None:
-        self._save(f"{kind}-{key}.npz", **arrays)
+    def save_arrays(self, kind: str, key: str, compress: bool = True,
+                    **arrays: np.ndarray) -> None:
+        self._save(f"{kind}-{key}.npz", compress, **arrays)
 
     def load_keyframe(self, key: str, n_frames: int):
         """(distances, own costs, joints, joints' key, edge counts, boxes, quadrangles or
@@ -368,3 +371,42 @@ class ResultCache:
         self._save(f"kf-{key}.npz", distances=distances, own_costs=own_costs, joints=joints,
                    joints_key=np.array(joints_key), n_edges=n_edges, boxes=boxes,
                    quads=np.zeros(0) if quads is None else quads, **pack_pairs(pairs))
+
+
+class HistogramStore:
+    """The frames' type histograms of one video, kept in its cache (``hist-<hash>.npz``, one
+    per chunk of frames matched together, not compressed: reading one is much faster than
+    building it, compressing it is not). What ``track.pipeline.match_frames`` takes as
+    ``histograms``: with them a key frame added or re-traced later is matched without
+    building any frame's histogram again. About 0.75 MB a frame, so only the studio keeps
+    them (where key frames are added one at a time), and one video's never take more than
+    ``HISTOGRAM_SHARE`` of the cap: a long video keeps those of its first frames only,
+    rather than writing and evicting its own over and over."""
+
+    def __init__(self, cache: ResultCache):
+        self.cache = cache
+
+    def load(self, signature: list) -> dict[str, np.ndarray] | None:
+        return self.cache.load_arrays("hist", digest(*signature))
+
+    def save(self, signature: list, arrays: dict[str, np.ndarray]) -> bool:
+        """Keep one chunk's histograms; False where the video's share of the cap is full."""
+        size = sum(a.nbytes for a in arrays.values())
+        if self.held() + size > HISTOGRAM_SHARE * cache_max():
+            return False
+        self.cache.save_arrays("hist", digest(*signature), compress=False, **arrays)
+        return True
+
+    def held(self) -> int:
+        """Bytes of the histograms this video's folder holds."""
+        total = 0
+        try:
+            for f in os.scandir(self.cache.dir):
+                if f.name.startswith("hist-") and ENTRY.match(f.name):
+                    try:
+                        total += f.stat(follow_symlinks=False).st_size
+                    except FileNotFoundError:
+                        pass
+        except FileNotFoundError:
+            pass
+        return total

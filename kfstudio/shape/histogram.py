@@ -120,6 +120,54 @@ class TypeHistogram:
         return self.parts == other.parts and self.radius == other.radius
 
 
+def pack_histogram(h: TypeHistogram) -> dict[str, np.ndarray] | None:
+    """A sparse histogram's H as small arrays, to keep on disk (``unpack_histogram`` gives
+    it back exactly): its codes, per column the number of stored rows, the rows (uint16,
+    as ``MAX_POINTS`` allows) and the counts (the last two in the narrowest unsigned type
+    that holds them).
+    None for a dense one (an exact histogram is rebuilt faster than it is read)."""
+    if h.sparse is None or not isinstance(h.sparse, sp.csc_matrix):
+        return None
+    data = h.sparse.data
+    top = float(data.max()) if len(data) else 0.0
+    if not np.array_equal(data, np.round(data)) or top >= 2**32:
+        return None  # not counts: nothing to gain by packing
+    per_column = np.diff(h.sparse.indptr)
+    count_type, column_type = (_narrowest(top), _narrowest(per_column.max(initial=0)))
+    return {"codes": np.asarray(h.codes, np.int64), "per_column": per_column.astype(column_type),
+            "rows": h.sparse.indices.astype(np.uint16), "counts": data.astype(count_type),
+            "n_subsets": np.array(h.n_subsets, np.int64)}
+
+
+def _narrowest(top) -> type:
+    """The narrowest unsigned integer type that holds 0..top (top < 2**32)."""
+    return np.uint8 if top < 2**8 else np.uint16 if top < 2**16 else np.uint32
+
+
+def unpack_histogram(edges: EdgeSet, arrays: dict, *, rho: float, radius: float | None,
+                     seed: int, parts) -> TypeHistogram | None:
+    """``pack_histogram``'s arrays as the histogram of ``edges`` built with these settings;
+    None when they do not fit the edges (a damaged or foreign entry)."""
+    try:
+        codes = np.asarray(arrays["codes"], np.int64)
+        per_column = np.asarray(arrays["per_column"], np.int64)
+        rows = np.asarray(arrays["rows"], np.int32)
+        counts = np.asarray(arrays["counts"], np.float64)
+        n_subsets = int(arrays["n_subsets"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    n = len(edges)
+    if len(per_column) != 4 * len(codes) or int(per_column.sum()) != len(rows) \
+            or len(counts) != len(rows) or (len(rows) and int(rows.max()) >= n):
+        return None
+    indptr = np.zeros(len(per_column) + 1, np.int32)
+    np.cumsum(per_column, out=indptr[1:])
+    h = sp.csc_matrix((counts, rows, indptr), shape=(n, 4 * len(codes)))
+    h.has_sorted_indices = False  # as built (``_sparse_from_lists``)
+    return TypeHistogram(edges, codes, float(rho), radius, int(seed), normalise_parts(parts),
+                         n_subsets, sparse=h)
+
+
 def _check_edges(edges: EdgeSet) -> None:
     if not isinstance(edges, EdgeSet):
         raise TypeError(f"expected an EdgeSet, got {type(edges).__name__}")

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..model import EdgeSet
 from .correspond import assign, matching_distance
+from .definition import normalise_parts
 from .histogram import TypeHistogram, type_histogram
 from .votes import normalise_votes, vote_matrix
 
@@ -207,9 +208,15 @@ class OrderStructureMatcher:
         radius = (shared if shared is not None else self.shared_settings(edge_sets))["radius"]
         return [self.prepare(e, radius) for e in edge_sets]
 
-    def frame_histogram(self, edges: EdgeSet, radius: float | None) -> TypeHistogram:
+    def frame_sampling(self, radius: float | None) -> dict:
+        """What a frame's histogram is built with besides its edges (``type_histogram``'s
+        keywords): the frame-side sampling, the locality radius, the seed and the parts."""
         rho = self.rho if self.rho is not None else (FAST_RHO if self.mode == "fast" else 1.0)
-        return type_histogram(edges, rho=rho, radius=radius, seed=self.seed, parts=self.parts)
+        return {"rho": float(rho), "radius": radius, "seed": int(self.seed),
+                "parts": normalise_parts(self.parts)}
+
+    def frame_histogram(self, edges: EdgeSet, radius: float | None) -> TypeHistogram:
+        return type_histogram(edges, **self.frame_sampling(radius))
 
     def match(self, prepared, edges: EdgeSet, allowed=None,
               frame_hist: TypeHistogram | None = None):
@@ -240,9 +247,12 @@ class OrderStructureMatcher:
         off = np.hypot(*(d - np.median(d, axis=0)).T)
         return 1.0 - float(np.sum(cos[off <= self.inlier * shape_height(a)])) / len(cos)
 
-    def match_many(self, prepared: list, edges: EdgeSet, allowed=None) -> list:
-        """Match one frame against several prepared key frames, sharing the frame's H."""
-        cache: dict = {}
+    def match_many(self, prepared: list, edges: EdgeSet, allowed=None,
+                   histograms: dict | None = None) -> list:
+        """Match one frame against several prepared key frames, sharing the frame's H.
+        ``histograms`` (locality radius -> the frame's histogram), when given, is used and
+        filled: a caller can keep the histograms it built, or give back ones it kept."""
+        cache: dict = {} if histograms is None else histograms
         out = []
         for p, mask in zip(prepared, per_keyframe(allowed, len(prepared)), strict=True):
             hist = None

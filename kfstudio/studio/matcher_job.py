@@ -183,7 +183,7 @@ class MatcherJob:
             analysis = analyse(self.session.video, library, options, workers=self.workers,
                                cache_dir=results_cache_dir(), progress=progress,
                                partial=partial, user_regions=self.session.regions(),
-                               region_keyframes=anchoring)
+                               region_keyframes=anchoring, keep_histograms=True)
             self.session.pin_region_anchors(anchoring, judged)
             if note:
                 note.body = "locating joints"

@@ -12,6 +12,7 @@ import numpy as np
 from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
 from ..shape import ChamferMatcher, NoMatch, OrderStructureMatcher, ShapeContextMatcher
 from ..shape.edges import edges_from_image
+from ..shape.histogram import pack_histogram, unpack_histogram
 from ..shape.match import OWN_INLIER
 from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
@@ -30,6 +31,7 @@ SCORES = ("residual", "own", "combined")
 COMBINED_WEIGHT = 0.1
 TORSO_OFF = 0.15  # x the region's height: a transfer whose torso is off the placed key frame
 PLACED_CONFIDENCE = 0.5  # confidence of a key-frame joint placed on the region (no evidence)
+HISTOGRAM_FORMAT = "type-histogram-1"  # how kept frame histograms are packed (first in their key)
 
 
 def score_table(results, score: str, weight: float = COMBINED_WEIGHT) -> np.ndarray:
@@ -192,6 +194,18 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
     (K,) as in ``FrameResults.pairs``) for one frame.
 
     ``quads`` (2, 4, 2): the frame's head and body quadrangles, used to prune V."""
+    return match_edges(prep_edges(image, box, prep), box, prep, quads)
+
+
+def prep_edges(image: np.ndarray, box, prep: PreparedLibrary) -> dict[str, EdgeSet]:
+    """The frame's edge points of each half the prepared key frames match."""
+    return {half: frame_edges(image, box, half, prep.steps[half]) for half in prep.groups}
+
+
+def match_edges(edges_by_half: dict[str, EdgeSet], box, prep: PreparedLibrary, quads=None,
+                histograms: dict[str, dict] | None = None):
+    """``process_frame`` from the frame's edges; ``histograms`` (half -> the matcher's
+    histograms of the frame, ``OrderStructureMatcher.match_many``) is used and filled."""
     lib = prep.library
     k_all, n_j = len(lib.keyframes), len(lib.skeleton.joints)
     dist = np.full(k_all, np.inf)
@@ -200,10 +214,15 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
     counts = np.zeros(2, np.int64)
     corr: list = [None] * k_all
     for half, idx in prep.groups.items():
-        edges = frame_edges(image, box, half, prep.steps[half])
+        edges = edges_by_half[half]
         counts[0 if half != "lower" else 1] = len(edges)
         prepared = [prep.prepared[i] for i in idx]
-        results = prep.matcher.match_many(prepared, edges, _allowed(prep, idx, edges, box, quads))
+        allowed = _allowed(prep, idx, edges, box, quads)
+        if histograms is not None and isinstance(prep.matcher, OrderStructureMatcher):
+            results = prep.matcher.match_many(prepared, edges, allowed,
+                                              histograms.setdefault(half, {}))
+        else:
+            results = prep.matcher.match_many(prepared, edges, allowed)
         ids = half_joints(lib.skeleton, half)
         for i, m in zip(idx, results, strict=True):
             if isinstance(m, NoMatch):
@@ -216,16 +235,79 @@ def process_frame(image: np.ndarray, box, prep: PreparedLibrary, quads=None):
     return dist, own, joints, counts, corr
 
 
+def _histogram_signature(prep: PreparedLibrary, edges: list[dict[str, EdgeSet]],
+                         half: str) -> list:
+    """What one half's histograms of a chunk of frames depend on: each frame's edges and the
+    matcher's frame-side settings (the half's locality radius)."""
+    radius = getattr(prep.prepared[prep.groups[half][0]], "radius", None)
+    out: list = [HISTOGRAM_FORMAT, half, prep.matcher.frame_sampling(radius)]
+    for by_half in edges:
+        e = by_half[half]
+        out += [e.points, e.angles, e.part if e.part is not None else np.zeros(0)]
+    return out
+
+
+def _kept_histograms(store, prep: PreparedLibrary, edges: list[dict[str, EdgeSet]],
+                     half: str) -> list[dict]:
+    """Per frame of a chunk, the half's histograms ``store`` kept (radius -> histogram;
+    all empty where it kept none or they do not fit the edges)."""
+    out: list[dict] = [{} for _ in edges]
+    arrays = store.load(_histogram_signature(prep, edges, half))
+    if arrays is None:
+        return out
+    radius = getattr(prep.prepared[prep.groups[half][0]], "radius", None)
+    for j, by_half in enumerate(edges):
+        fields = {name.split("_", 1)[1]: a for name, a in arrays.items()
+                  if name.startswith(f"{j}_")}
+        if not fields:
+            continue
+        h = unpack_histogram(by_half[half], fields, **prep.matcher.frame_sampling(radius))
+        if h is None:
+            return [{} for _ in edges]  # a damaged entry: built again, all of it
+        out[j] = {radius: h}
+    return out
+
+
+def _keep_histograms(store, prep: PreparedLibrary, edges: list[dict[str, EdgeSet]],
+                     half: str, hists: list[dict]) -> None:
+    arrays = {}
+    for j, by_radius in enumerate(hists):
+        for h in by_radius.values():
+            packed = pack_histogram(h)
+            if packed is not None:
+                arrays.update({f"{j}_{k}": a for k, a in packed.items()})
+    if arrays:
+        store.save(_histogram_signature(prep, edges, half), arrays)
+
+
+def _match_chunk_kept(video, prep: PreparedLibrary, frames, boxes, quads, store) -> list:
+    """``process_frame`` for a chunk of frames with their histograms kept in ``store``
+    (per half: a key frame added later matches its half's without building any)."""
+    edges = [prep_edges(video[int(f)], b, prep) for f, b in zip(frames, boxes, strict=True)]
+    kept = {half: _kept_histograms(store, prep, edges, half) for half in prep.groups}
+    had = {half: sum(map(len, h)) for half, h in kept.items()}
+    out = [match_edges(e, b, prep, q, {half: kept[half][j] for half in kept})
+           for j, (e, b, q) in enumerate(zip(edges, boxes, quads, strict=True))]
+    for half, hists in kept.items():
+        if sum(map(len, hists)) > had[half]:  # some were built here
+            _keep_histograms(store, prep, edges, half, hists)
+    return out
+
+
 # -- process pool ---------------------------------------------------------------------------
 def _prepare(worker: dict, library: Library, options: PipelineOptions, only=None) -> None:
     worker["prep"] = PreparedLibrary(library, options, only)
 
 
-def _run_chunk(worker: dict, frames: Sequence[int], boxes: np.ndarray, quads, only=None):
+def _run_chunk(worker: dict, frames: Sequence[int], boxes: np.ndarray, quads, only=None,
+               store=None):
     video, prep = worker["frames"], worker["prep"]
     quads = [None] * len(frames) if quads is None else quads
-    out = [process_frame(video[int(f)], b, prep, q)
-           for f, b, q in zip(frames, boxes, quads, strict=True)]
+    if store is None or not isinstance(prep.matcher, OrderStructureMatcher):
+        out = [process_frame(video[int(f)], b, prep, q)
+               for f, b, q in zip(frames, boxes, quads, strict=True)]
+    else:
+        out = _match_chunk_kept(video, prep, frames, boxes, quads, store)
     if only is None:
         return out
     cols = list(only)
@@ -236,7 +318,8 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
                  options: PipelineOptions, *, frames: Sequence[int] | None = None,
                  workers: int = 1, quads=None, progress: Callable[[int], None] | None = None,
                  partial: Callable[[list, list], None] | None = None,
-                 only: Sequence[int] | None = None, keep_pairs: bool = True) -> FrameResults:
+                 only: Sequence[int] | None = None, keep_pairs: bool = True,
+                 histograms=None) -> FrameResults:
     """Match ``frames`` (default: all) of a video to every key frame (or the key frames
     ``only``, whose columns come back in that order), in a process pool.
 
@@ -246,14 +329,18 @@ def match_frames(open_frames: Callable, library: Library, boxes: np.ndarray,
     ``partial(frames, results)`` with its per-frame results; an exception raised by either
     cancels the run (the pool's pending chunks are dropped). Without ``keep_pairs`` the
     correspondences go to ``partial`` only (``FrameResults.pairs`` None), so that a long
-    video's are never all in memory.
+    video's are never all in memory. ``histograms``: a store of the frames' type histograms
+    (``load(signature)`` -> arrays or None, ``save(signature, arrays)``; picklable, used in
+    the workers) that keeps them between runs, so that matching another key frame later
+    builds none again; a kept histogram is exactly the one that would be built.
     """
     frames = list(range(len(boxes))) if frames is None else list(frames)
     quads = None if quads is None or not options.prune else np.asarray(quads)
     chunk = 16
     chunks = [frames[s : s + chunk] for s in range(0, len(frames), chunk)]
     only = None if only is None else [int(i) for i in only]
-    args = [(c, boxes[c], None if quads is None else quads[c], only) for c in chunks]
+    args = [(c, boxes[c], None if quads is None else quads[c], only, histograms)
+            for c in chunks]
     arrays: list[np.ndarray] = []  # the four results, filled chunk by chunk (no lists to stack)
     pairs: list = []
 
