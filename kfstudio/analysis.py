@@ -197,6 +197,8 @@ def _shows_crop(image: np.ndarray, k: Keyframe) -> bool:
 
 
 CHAIN_VERSIONS = 4  # chain-pass results kept per frame in the cache (undo finds them)
+MOTION_VERSIONS = 4  # the fusion's first motions kept per frame, likewise
+MOTION_FORMAT = "lk-ring-1"  # how those motions are measured (track.flow); part of their key
 
 # Regions and quadrangles are rounded to 1/100 px, and a cached match is reused only where
 # they are exactly as they were: a cached run gives exactly what a fresh one does, and an
@@ -555,11 +557,14 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:
             passes = fusion.iterations + (2 if fusion.track_coefficients is not None else 0)
+            memo = _MotionMemo(cache, fusion, len(t.joints)) if cache else None
             with open_video(analysis.video) as reader:  # one reader for every pass
                 frames, frame_range = _frame_passes(len(t.joints), passes, "fuse", progress,
                                                     reader)
                 hit, _ = fuse_joints(frames, t.joints, t.provenance, analysis.boxes, fusion,
-                                     spread=spread, frame_range=frame_range)
+                                     spread=spread, frame_range=frame_range, motions=memo)
+            if memo:
+                memo.save()
             if progress:  # the anchored tracks read only the frames near anchors
                 progress("fuse", len(t.joints), len(t.joints))
             if cache:
@@ -636,6 +641,50 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
     elif tick:
         tick(0, 0)  # nothing to recompute
     return out
+
+
+class _MotionMemo:
+    """The fusion's first motions (``track.temporal.MotionMemo``) in the cache: each step
+    under the digest of what it was measured at (frame, joints, region height), several
+    versions per step, so that an edit re-tracks only the frames whose joints it moved and
+    undoing it re-tracks nothing. A step taken from it is exactly the one measured."""
+
+    def __init__(self, cache: ResultCache, config, n: int):
+        self.cache, self.n = cache, n
+        self.key = digest("motion", MOTION_FORMAT, repr(config), n)
+        self.steps: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self.added = 0
+        hit = cache.load_arrays("motion", self.key)
+        if hit is not None and {"keys", "u", "q"} <= set(hit) \
+                and len(hit["keys"]) == len(hit["u"]) == len(hit["q"]):
+            self.steps = {k.tobytes(): (u, q)
+                          for k, u, q in zip(hit["keys"], hit["u"], hit["q"], strict=True)}
+
+    @staticmethod
+    def _step_key(t: int, points: np.ndarray, height: float) -> bytes:
+        return bytes.fromhex(digest(t, np.asarray(points, np.float64), float(height)))
+
+    def get(self, t: int, points: np.ndarray, height: float):
+        key = self._step_key(t, points, height)
+        hit = self.steps.pop(key, None)
+        if hit is not None and hit[0].shape == (len(points), 2):
+            self.steps[key] = hit  # used now: the newest, the last to go
+            return hit
+        return None
+
+    def put(self, t: int, points: np.ndarray, height: float, u: np.ndarray,
+            q: np.ndarray) -> None:
+        self.steps[self._step_key(t, points, height)] = (np.array(u), np.array(q))
+        self.added += 1
+
+    def save(self) -> None:
+        if not self.added or not self.steps:
+            return
+        keep = list(self.steps)[-MOTION_VERSIONS * self.n:]  # insertion order: newest last
+        self.cache.save_arrays(
+            "motion", self.key, keys=np.frombuffer(b"".join(keep), np.uint8).reshape(
+                len(keep), -1), u=np.stack([self.steps[k][0] for k in keep]),
+            q=np.stack([self.steps[k][1] for k in keep]))
 
 
 def _frame_passes(n: int, passes: int, stage: str, progress, reader):

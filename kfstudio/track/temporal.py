@@ -21,6 +21,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -74,16 +75,29 @@ class FusionConfig:
     matched_coefficients: tuple[float, ...] | None = None
 
 
+class MotionMemo(Protocol):
+    """Motions measured before (``fuse_joints``' ``motions``): ``get`` the step from frame t
+    to t + 1 measured at ``points`` (J, 2) in a region of ``height``, or None; ``put`` one.
+    A step is the same only where its frame, points and height are exactly as they were."""
+
+    def get(self, t: int, points: np.ndarray, height: float) -> tuple | None: ...
+
+    def put(self, t: int, points: np.ndarray, height: float, u: np.ndarray,
+            q: np.ndarray) -> None: ...
+
+
 def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.ndarray,
-                  config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
+                  config: FusionConfig, memo: MotionMemo | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Measured motion (N-1, J, 2) of ``points`` (N, J, 2) from each frame to the next and
     its variance (N-1, J) (px^2), from forward-backward LK of each point and its ring.
 
     One pass over ``frames``, all joints of a step at once (``joint_motions_reference`` does
     it joint by joint). Splitting the pass into runs of frames in threads was measured
     no faster on 2 cores: OpenCV's LK and the decoder already use both
-    [benchmarks/default_speed.py]."""
-    return _motions(frames, points, heights, config, _step)
+    [benchmarks/default_speed.py]. ``memo``: steps measured before are taken from it (their
+    frames are read but not tracked), the others are measured and put in it."""
+    return _motions(frames, points, heights, config, _step, memo)
 
 
 def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
@@ -93,19 +107,32 @@ def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
     return _motions(frames, points, heights, config, _step_reference)
 
 
-def _motions(frames, points, heights, config, step) -> tuple[np.ndarray, np.ndarray]:
+def _motions(frames, points, heights, config, step, memo=None
+             ) -> tuple[np.ndarray, np.ndarray]:
     """One pass over the frames (downscaled to WORK_SIDE), ``step`` on each pair of
-    neighbours."""
+    neighbours that ``memo`` does not hold."""
     n, n_j = points.shape[:2]
     u = np.zeros((n - 1, n_j, 2))
     q = np.zeros((n - 1, n_j))
+    held = np.zeros(max(n - 1, 0), bool)
+    if memo is not None:
+        for t in range(n - 1):
+            hit = memo.get(t, points[t], float(heights[t]))
+            if hit is not None:
+                u[t], q[t], held[t] = hit[0], hit[1], True
+    # a frame is made grey only for a step measured here (as its first or second frame)
+    wanted = np.zeros(n, bool)
+    wanted[:-1] |= ~held
+    wanted[1:] |= ~held
     prev, scale = None, 1.0
     for t, image in enumerate(frames):
         if t == 0:
             scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
-        grey = scaled_grey(image, scale)
-        if prev is not None:
+        grey = scaled_grey(image, scale) if wanted[t] else None
+        if t > 0 and not held[t - 1]:
             u[t - 1], q[t - 1] = step(prev, grey, points[t - 1], heights[t - 1], scale, config)
+            if memo is not None:
+                memo.put(t - 1, points[t - 1], float(heights[t - 1]), u[t - 1], q[t - 1])
         prev = grey
         if t == n - 1:
             break
@@ -147,7 +174,8 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
                 provenance: np.ndarray, boxes: np.ndarray,
                 config: FusionConfig | None = None, *, spread: np.ndarray | None = None,
                 frame_range: Callable[[int, int], Iterable[np.ndarray]] | None = None,
-                held: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                held: np.ndarray | None = None,
+                motions: MotionMemo | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Joints (N, J, 4) fused over time, and their smoothed sd (N, J) in px.
 
     frames: returns a fresh iterator over the video's frames (read ``iterations`` times).
@@ -166,6 +194,10 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     tracks from its anchors (``track.anchored``), forwards and backwards, each reweighted on
     its own: where the matcher and the tracks disagree, the one the neighbouring frames do
     not support loses.
+    motions: steps of the first measurement (at the joints as given) measured before, and
+    kept for the next call (``MotionMemo``; the cache's, so that an edit that changed a few
+    frames' joints tracks only those again). The later measurements, at the smoothed
+    joints, move wherever anything moved and are not kept.
     """
     config = config or FusionConfig()
     joints = np.asarray(joints, np.float64)
@@ -202,8 +234,8 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     rs = [np.repeat(r, 2, axis=1) for r in rs]
     fixed = [np.repeat(fixed_at, 2, axis=1)] + [None] * (len(ys) - 1)
     estimate = _filled(joints[:, :, :2], np.isfinite(r))
-    for _ in range(max(config.iterations, 1)):
-        u, q = joint_motions(frames(), estimate, heights, config)
+    for it in range(max(config.iterations, 1)):
+        u, q = joint_motions(frames(), estimate, heights, config, motions if it == 0 else None)
         mean, var, _ = robust_smooth_many(ys, rs, u.reshape(n - 1, 2 * n_j),
                                           np.repeat(q, 2, axis=1), fixed=fixed, groups=2)
         estimate = mean.reshape(n, n_j, 2)
