@@ -220,3 +220,25 @@ def test_the_frame_to_check_is_uncertain_or_jumpy_and_far_from_fixed_frames():
     joints[30, :, 3] = 0.1  # unsure
     assert suggest_frame(joints, boxes, {0, 99}) == 30
     assert suggest_frame(joints, boxes, set(range(0, n, GAP))) is None
+
+
+def test_a_frame_beside_a_fixed_one_is_suggested_once_a_joint_moved_far_from_it():
+    """In a fast stroke a correction does not reach the next frame: where a joint travelled
+    MOTION_GAP from every fixed frame, a frame within GAP of one is suggested, after every
+    frame further away; where the joints stood still, never."""
+    from kfstudio.track.suggest import GAP, MOTION_GAP, anchor_distances, suggest_frame
+
+    n = 40
+    joints = np.zeros((n, 14, 4))
+    joints[:, :, 1] = 100.0
+    joints[:, :, 2], joints[:, :, 3] = 1.0, 0.9
+    boxes = np.tile([0.0, 0.0, 100.0, 200.0], (n, 1))
+    fixed = set(range(0, n, GAP + 1))  # every frame within GAP of a fixed one
+    assert suggest_frame(joints, boxes, fixed) is None  # nothing moved
+    # one wrist sweeps 2 x MOTION_GAP x the height a frame over frames 20-24
+    joints[21:, 6, 0] = np.minimum(np.arange(1, n - 20), 4) * 2 * MOTION_GAP * 200
+    frames, moved = anchor_distances(joints, boxes, fixed)
+    assert frames.max() <= GAP and moved[22] >= MOTION_GAP and moved[30] == 0
+    joints[22, :, 3] = 0.3  # and the frame there is unsure
+    assert suggest_frame(joints, boxes, fixed) == 22
+    assert suggest_frame(joints, boxes, fixed | {21, 22, 23}) is None
