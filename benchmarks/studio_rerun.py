@@ -8,8 +8,9 @@ is made in the studio's session and "Run matcher" is timed until its track is sh
 ``kfstudio track`` (a fresh process, as a user runs it) with the studio's library after
 the edit (exported, its halves' settings pinned as the studio's) is timed on the copy.
 Edits: one upper-body key frame added (frame 120, the reference's joints), one of its
-joints moved by 8 px, and nothing (a second run). Prints each pair and the ratio studio /
-CLI (target of the speed issue: <= 1.2).
+joints moved by 8 px, and nothing (a second run). Prints each pair, the studio's time as
+a share of its cold run (targets of the speed issue: <= 1/6 for the added key frame,
+<= 1/20 for one joint) and the ratio studio / CLI (target <= 1.2).
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ def main() -> None:
         try:
             t0 = time.perf_counter()
             st.run_matcher().join()
-            print(f"studio, cold: {time.perf_counter() - t0:.1f} s")
+            cold = time.perf_counter() - t0
+            print(f"studio, cold: {cold:.1f} s")
             joints = [[float(x), float(y), float(v > 0)] for x, y, v in truth.joints[ADDED]]
             edits = [
                 ("one key frame added", "add_keyframe",
@@ -79,8 +81,8 @@ def main() -> None:
                 cli = cli_run(video, lib_path, before, args.workers,
                               tmp / f"track-{len(ratios)}.kft")
                 ratios.append(studio / cli)
-                print(f"{what}: studio {studio:.1f} s, CLI {cli:.1f} s, "
-                      f"ratio {studio / cli:.2f}", flush=True)
+                print(f"{what}: studio {studio:.1f} s ({studio / cold:.3f} of cold), CLI "
+                      f"{cli:.1f} s, ratio {studio / cli:.2f}", flush=True)
             print(f"ratio studio / CLI: {', '.join(f'{r:.2f}' for r in ratios)} "
                   f"(largest {max(ratios):.2f})")
         finally:
