@@ -9,7 +9,10 @@ random frame and times, in its own clock, from sending that update to receiving 
 message that carries the new frame's image: the server's handling, its redraw (decoding
 the frame, encoding the image, every overlay) and the transfer of the bytes. Printed
 beside it: the redraw alone (``Studio.redraw``), the image's encoding alone (the same
-call viser makes), the bytes of the image sent, and decoding the frame alone.
+call viser makes), the bytes of the image sent, and decoding the frame alone. The 1080p
+video twice: once the studio has read its display frames ahead (``studio.prefetch``, which
+it does after opening a video larger than the display size), and with nothing read ahead
+(the frames of a long video beyond the read-ahead budget, or before the reader got there).
 Target (the speed issue): redraw + transfer <= 50 ms per frame change. What the browser
 adds on top (its ~230 ms floor per scene update without a GPU) is measured by
 benchmarks/studio_latency.py.
@@ -68,17 +71,27 @@ def _frame_images(raw: bytes) -> list[int]:
     return found
 
 
-def measure(video: str, library: str, changes: int, work: Path) -> dict:
+def measure(video: str, library: str, changes: int, work: Path, read_ahead: bool) -> dict:
     from viser._scene_api import _encode_image_binary
 
     from kfstudio.io.video import open_video
+    from kfstudio.studio import prefetch
     from kfstudio.studio.drawing import SHARPEN_S
     from kfstudio.studio.serve import start, stop
 
-    server, st = start([video], library=library, project=work / "p", port=0, workers=2,
-                       level="transfer")
+    budget = prefetch.BUDGET
+    prefetch.BUDGET = budget if read_ahead else 0  # 0: nothing read ahead, every frame decoded
+    try:
+        server, st = start([video], library=library, project=work / "p", port=0, workers=2,
+                           level="transfer")
+    finally:
+        prefetch.BUDGET = budget
     try:
         st.run_matcher().join()
+        t0 = time.perf_counter()
+        if not st.prefetched.finished.wait(timeout=600):
+            raise SystemExit("the display frames were not read ahead within 10 min")
+        ahead = (len(st.prefetched), st.prefetched.bytes, time.perf_counter() - t0)
         parts = urlsplit(st.url)
         ws = connect(f"ws://127.0.0.1:{parts.port}/?{parts.query}",
                      subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
@@ -145,7 +158,7 @@ def measure(video: str, library: str, changes: int, work: Path) -> dict:
                 reader[t]
                 ms.append(1000 * (time.perf_counter() - t0))
             decode[mode] = float(np.median(ms))
-    return {"size": f"{w}x{h}", "sent": f"{shown_w}x{shown_h}", **out,
+    return {"size": f"{w}x{h}", "sent": f"{shown_w}x{shown_h}", **out, "ahead": ahead,
             "redraw": float(np.median(redraw_ms)), "encode": float(np.median(encode_ms)),
             "decode": decode}
 
@@ -172,10 +185,17 @@ def main() -> None:
                                      clip / "masks.npz", [("a", 20, "upper"), ("b", 60, "upper")])
             write_library(work / "lib.kfl", lib)
             cases.append(("1080p render", str(clip / "video.mp4"), str(work / "lib.kfl")))
-        for name, video, library in cases:
-            r = measure(video, library, args.changes, work / name.replace(" ", "_"))
-            print(f"{name} ({r['size']}, image sent first {r['sent']}, {r['kb']:.0f} KB JPEG)",
-                  flush=True)
+        # the sample is smaller than the display size: nothing is read ahead there
+        runs = [(c, ahead) for c in cases for ahead in ((False,) if c[0] == "sample"
+                                                        else (True, False))]
+        for (name, video, library), read_ahead in runs:
+            r = measure(video, library, args.changes,
+                        work / f"{name.replace(' ', '_')}-{read_ahead}", read_ahead)
+            kept, size, waited = r["ahead"]
+            ahead = (f"{kept} frames read ahead, {size / 2**20:.1f} MB, done {waited:.1f} s "
+                     "after the matcher" if read_ahead else "nothing read ahead")
+            print(f"{name} ({r['size']}, image sent first {r['sent']}, {r['kb']:.0f} KB JPEG; "
+                  f"{ahead})", flush=True)
             for mode, what in (("random", "a random frame"), ("next", "the next frame")):
                 print(f"  slider to {what}, update sent -> image received: median "
                       f"{r[mode][0]:.1f} ms, p90 {r[mode][1]:.1f} ms (target 50 ms); decoding "

@@ -6,6 +6,7 @@ import json
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -427,6 +428,76 @@ def test_a_large_frame_is_sent_at_display_size_then_sharpened_where_it_stays(tmp
         time.sleep(drawing.SHARPEN_S + 0.4)
         assert st.image_node.image.shape == (900, 1600, 3)
         assert abs(float(st.image_node.image.mean()) - float(st.reader[5].mean())) < 2
+    finally:
+        st.close()
+        server.stop()
+
+
+def test_display_frames_are_read_ahead_in_order_within_their_budget(tmp_path):
+    """``studio.prefetch``: every frame kept as first sent (lossy, close to the frame), none
+    read while the matcher is busy, and no more than the budget."""
+    import threading
+
+    from kfstudio.io import open_video, write_video
+    from kfstudio.studio.prefetch import DisplayFrames
+
+    clip = tmp_path / "clip.mp4"
+    rng = np.random.default_rng(0)
+    base = cv2.GaussianBlur(rng.integers(0, 255, (120, 160, 3)).astype(np.uint8), (9, 9), 3)
+    write_video(clip, [np.roll(base, 3 * i, axis=1) for i in range(12)], 25.0, (160, 120))
+    half = lambda im: cv2.resize(im, (80, 60), interpolation=cv2.INTER_AREA)  # noqa: E731
+    busy = threading.Event()
+    busy.set()
+    ahead = DisplayFrames(clip, half, busy=busy.is_set)
+    try:
+        time.sleep(0.4)
+        assert len(ahead) == 0 and not ahead.finished.is_set()  # waits for the matcher
+        busy.clear()
+        assert ahead.finished.wait(10) and ahead.error is None and len(ahead) == 12
+        with open_video(clip) as v:
+            for t in (0, 5, 11):
+                got = ahead.get(t)
+                assert got.shape == (60, 80, 3)
+                assert np.abs(got.astype(int) - half(v[t]).astype(int)).mean() < 4
+        assert ahead.get(12) is None
+    finally:
+        ahead.close()
+    one = len(cv2.imencode(".jpg", half(base))[1])
+    small = DisplayFrames(clip, half, budget=int(3.5 * one))
+    try:
+        assert small.finished.wait(10) and 1 <= len(small) <= 4 and small.bytes <= 3.5 * one
+        assert small.get(len(small)) is None  # the rest is decoded as before
+    finally:
+        small.close()
+
+
+def test_a_jump_to_a_frame_read_ahead_decodes_nothing_until_it_sharpens(tmp_path):
+    """The studio shows a frame read ahead without its reader; the exact frame follows once
+    the frame has stayed; an overlay that looks at the pixels reads the frame itself."""
+    pytest.importorskip("viser")
+    from kfstudio.io import write_video
+    from kfstudio.studio import drawing
+    from kfstudio.studio.serve import start
+
+    clip = tmp_path / "clip.mp4"
+    frames = [np.full((900, 1600, 3), 20 * i, np.uint8) for i in range(8)]
+    write_video(clip, frames, 25.0, (1600, 900))
+    server, st = start([str(clip)], project=tmp_path / "p", port=0, workers=1)
+    try:
+        assert st.prefetched.finished.wait(20) and len(st.prefetched) == 8
+        reads = []
+        real = type(st.reader).__getitem__
+        st.reader.__class__ = type("Counted", (type(st.reader),), {
+            "__getitem__": lambda self, t: reads.append(t) or real(self, t)})
+        st.go(6)
+        assert reads == [] and st.image_node.image.shape == (720, 1280, 3)
+        assert abs(float(st.image_node.image.mean()) - 120) < 3
+        time.sleep(drawing.SHARPEN_S + 0.4)
+        assert reads == [6] and st.image_node.image.shape == (900, 1600, 3)
+        st.gui.show_edges.value = True
+        reads.clear()
+        st.go(2)
+        assert 2 in reads
     finally:
         st.close()
         server.stop()

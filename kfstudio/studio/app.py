@@ -4,7 +4,8 @@ One Studio per server, made of the parts a change touches, each its own module:
 ``drawing`` (the frame, its overlays, the readout, the timeline), ``navigation`` (frames,
 key frames, detections, what to check next), ``editing`` (clicks, drags, rectangles, key
 frames), ``matcher_job`` (the background run), ``corrected`` (corrections fused into the
-track near them) and ``downloads`` (the Files tab). This module
+track near them), ``prefetch`` (display frames read ahead) and ``downloads`` (the Files
+tab). This module
 opens videos and their sessions, builds the scene and follows edits; ``panels`` wires the
 widgets, ``access`` decides who may connect, ``serve`` starts and stops it."""
 
@@ -25,11 +26,12 @@ from ..model import PROVENANCE, Skeleton
 from . import overlays
 from .corrected import CorrectionFusion
 from .downloads import Downloads
-from .drawing import Drawing
+from .drawing import DISPLAY_SIDE, Drawing
 from .editing import Editing
 from .matcher_job import MatcherJob
 from .navigation import Navigation
 from .panels import build_gui, guard
+from .prefetch import DisplayFrames
 from .session import Session, as_array, safe_stem
 from .view import FOV, SCALE, Z_JOINT, View
 
@@ -102,7 +104,13 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, CorrectionFusion, Downloa
             if getattr(self, "session", None):
                 self.session.close()
                 self.reader.close()
+                self.prefetched.close()
             self.reader, self.session = reader, session
+            # frames larger than the display size read ahead in order (a jump is then a
+            # look-up, not a decode from the key frame before it)
+            self.prefetched = DisplayFrames(path, self.display_image, busy=self._matcher_busy,
+                                            budget=None if max(reader.size) > DISPLAY_SIDE
+                                            else 0)
             self.session.listeners.append(self._on_edit)
             self.skeleton = self.session.skeleton
             w, h = self.reader.size
@@ -139,6 +147,9 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, CorrectionFusion, Downloa
         for c in clients:
             c.add_notification(title, body, color=color,
                                auto_close_seconds=None if stay else 8.0, with_close_button=True)
+
+    def _matcher_busy(self) -> bool:
+        return self.job is not None and self.job.is_alive()
 
     def image_of(self, t: int) -> np.ndarray:
         return self.reader[int(t)]
@@ -344,5 +355,6 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, CorrectionFusion, Downloa
         self._close_corrections()
         if self.job is not None:
             self.job.join(timeout=1.0)
+        self.prefetched.close()
         self.reader.close()
 

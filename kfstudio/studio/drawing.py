@@ -68,10 +68,13 @@ class Drawing:
         return cv2.resize(image, (round(w * scale), round(h * scale)),
                           interpolation=cv2.INTER_AREA)
 
-    def _show_image(self, t: int, image: np.ndarray) -> None:
-        """The frame's image node: the display-size image now, the full one once the frame
-        has stayed SHARPEN_S (a newer redraw or another frame cancels it)."""
-        shown = self.display_image(image)
+    def _show_image(self, t: int, image: np.ndarray | None,
+                    shown: np.ndarray | None = None) -> None:
+        """The frame's image node: the display-size image now (``shown``, read ahead, or
+        made from ``image``), the exact full one once the frame has stayed SHARPEN_S (a
+        newer redraw or another frame cancels it)."""
+        if shown is None:
+            shown = self.display_image(image)
         # viser flips RGB to BGR again to encode: a contiguous RGB copy is what it flips fast
         self.image_node.image = cv2.cvtColor(shown, cv2.COLOR_BGR2RGB)
         self._shown_id = shown_id = self._shown_id + 1
@@ -81,7 +84,7 @@ class Drawing:
         def sharpen() -> None:
             with self.lock:
                 if self._shown_id == shown_id and self.frame == t:
-                    self.image_node.image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+                    self.image_node.image = cv2.cvtColor(self.reader[t], cv2.COLOR_BGR2RGB)
                     self.server.flush()
 
         timer = threading.Timer(SHARPEN_S, sharpen)
@@ -92,11 +95,15 @@ class Drawing:
         t0 = time.perf_counter()
         with self.lock:
             t, v, sk = self.frame, self.view, self.session.skeleton
-            image = self.reader[t]
+            # the display image read ahead (``prefetch``); the frame itself only where it is
+            # not read yet or an overlay looks at its pixels
+            needs_pixels = self.gui.show_edges.value or self.gui.show_field.value
+            shown = None if needs_pixels else self.prefetched.get(t)
+            image = self.reader[t] if shown is None else None
             joints, prov = self.frame_joints(t)
             spec = self.current_keyframe()
             with self.server.atomic():
-                self._show_image(t, image)
+                self._show_image(t, image, shown)
                 conf = self.frame_confidence(t)
                 for j, node in enumerate(self.joint_nodes):
                     seen = joints[j, 2] > 0
@@ -163,6 +170,7 @@ class Drawing:
             return np.zeros((0, 3), np.float32)
         key = (t, tuple(np.round(box, 1)))
         if key not in self._edges_cache:
+            image = self.reader[t] if image is None else image  # ticked meanwhile
             if len(self._edges_cache) > 64:
                 self._edges_cache.clear()
             e = edges_from_image(image, box, region="whole", step=4)
@@ -188,6 +196,7 @@ class Drawing:
         if k < 0:
             return empty
         key = self.library.keyframes[k]
+        image = self.reader[t] if image is None else image  # ticked meanwhile
         matcher = PipelineOptions(prune=False).make_matcher()
         edges = frame_edges(image, self.analysis.boxes[t], key.half, key.step)
         m = matcher.match(matcher.prepare_many([key.edges])[0], edges)
