@@ -12,7 +12,7 @@ import numpy as np
 from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
 from ..shape import ChamferMatcher, NoMatch, OrderStructureMatcher, ShapeContextMatcher
 from ..shape.edges import edges_from_image
-from ..shape.histogram import pack_histogram, unpack_histogram
+from ..shape.histogram import TypeHistogram, pack_histogram, unpack_histogram
 from ..shape.match import OWN_INLIER
 from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
@@ -235,11 +235,18 @@ def match_edges(edges_by_half: dict[str, EdgeSet], box, prep: PreparedLibrary, q
     return dist, own, joints, counts, corr
 
 
+def _half_radius(prep: PreparedLibrary, half: str) -> float | None:
+    """The locality radius the half's key frames share (``shared_settings``; any prepared
+    one's: a key frame too small to match has none)."""
+    return next((p.radius for i in prep.groups[half]
+                 if isinstance(p := prep.prepared[i], TypeHistogram)), None)
+
+
 def _histogram_signature(prep: PreparedLibrary, edges: list[dict[str, EdgeSet]],
                          half: str) -> list:
     """What one half's histograms of a chunk of frames depend on: each frame's edges and the
     matcher's frame-side settings (the half's locality radius)."""
-    radius = getattr(prep.prepared[prep.groups[half][0]], "radius", None)
+    radius = _half_radius(prep, half)
     out: list = [HISTOGRAM_FORMAT, half, prep.matcher.frame_sampling(radius)]
     for by_half in edges:
         e = by_half[half]
@@ -255,7 +262,7 @@ def _kept_histograms(store, prep: PreparedLibrary, edges: list[dict[str, EdgeSet
     arrays = store.load(_histogram_signature(prep, edges, half))
     if arrays is None:
         return out
-    radius = getattr(prep.prepared[prep.groups[half][0]], "radius", None)
+    radius = _half_radius(prep, half)
     for j, by_half in enumerate(edges):
         fields = {name.split("_", 1)[1]: a for name, a in arrays.items()
                   if name.startswith(f"{j}_")}
