@@ -144,8 +144,11 @@ def _cmd_cache(args: argparse.Namespace) -> int:
         return 0
     info = cache_info(root)
     videos = f"{info['videos']} video{'' if info['videos'] == 1 else 's'}"
+    kept = (f" ({describe_size(info['histogram_bytes'])} of them the studio's frame "
+            "histograms, which a key frame added there is matched from)"
+            if info["histogram_bytes"] else "")
     print(f"{root}: {info['entries']} entries for {videos}, "
-          f"{describe_size(info['bytes'])} of a cap of {describe_size(info['cap'])}")
+          f"{describe_size(info['bytes'])} of a cap of {describe_size(info['cap'])}{kept}")
     return 0
 
 

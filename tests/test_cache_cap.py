@@ -100,10 +100,15 @@ def test_cli_cache_info_clear_and_cache_max(tmp_path, capsys):
     assert main(["cache", "info", "--cache", str(root)]) == 0
     out = capsys.readouterr().out
     assert "2 entries for 1 video," in out and "of a cap of 2.0 GB" in out
+    assert "frame histograms" not in out
+    C.HistogramStore(c).save(["a"], {"0_codes": np.zeros(4096, np.int64)})
+    assert main(["cache", "info", "--cache", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "3 entries" in out and "of them the studio's frame histograms" in out
     assert main(["cache", "info", "--cache", str(root), "--cache-max", "300M"]) == 0
     assert "of a cap of 300.0 MB" in capsys.readouterr().out
     assert main(["cache", "clear", "--cache", str(root)]) == 0
-    assert "removed 2 entries" in capsys.readouterr().out
+    assert "removed 3 entries" in capsys.readouterr().out
     assert C.cache_entries(root) == [] and (c.dir / "keep.txt").exists()
     with pytest.raises(SystemExit) as exc:
         main(["cache", "info", "--cache-max", "huge"])

@@ -182,10 +182,12 @@ def enforce_cap(root, cap: int, keep=()) -> tuple[int, int]:
 
 
 def cache_info(root) -> dict:
-    """What a cache folder holds: videos, entries, bytes, and the cap."""
+    """What a cache folder holds: videos, entries, bytes (of which the studio's frame
+    histograms), and the cap."""
     entries = cache_entries(root)
     return {"folder": str(root), "videos": len({p.parent for p, _, _ in entries}),
             "entries": len(entries), "bytes": sum(s for _, s, _ in entries),
+            "histogram_bytes": sum(s for p, s, _ in entries if p.name.startswith("hist-")),
             "cap": cache_max()}
 
 
