@@ -145,3 +145,28 @@ def test_the_store_keeps_one_video_under_its_share_of_the_cap(tmp_path):
     assert store.load(["a"])["0_codes"].shape == (1000,)
     assert not store.save(["b"], arrays) and store.load(["b"]) is None
     assert store.held() > 8000
+
+
+def test_a_histogram_never_displaces_a_result_but_takes_an_older_videos_place(tmp_path):
+    def store(root, name):
+        p = tmp_path / name
+        p.write_bytes(name.encode())
+        cache = C.ResultCache(tmp_path / root, p)
+        return cache, C.HistogramStore(cache)
+
+    _, old = store("cache", "old.mp4")
+    new_cache, new = store("cache", "new.mp4")
+    arrays = {"0_codes": np.arange(2000, dtype=np.int64)}  # 16 KB
+    result = np.arange(3000.0)  # 24 KB
+    C.set_cache_max(70_000)
+    assert old.save(["a"], arrays)
+    new_cache.save_arrays("kf", "0001", compress=False, result=result)
+    assert new.save(["b"], arrays) and old.held() > 0  # 57 KB: it fits
+    assert new.save(["c"], arrays) and old.held() == 0  # in the old video's histogram's place
+    assert new_cache.load_arrays("kf", "0001") is not None
+    # nothing but a result to make room with: the histogram is not kept, the result stays
+    lone_cache, lone = store("lone", "lone.mp4")
+    lone_cache.save_arrays("kf", "0001", compress=False, result=result)
+    C.set_cache_max(40_000)
+    assert not lone.save(["d"], arrays) and lone.held() == 0
+    assert lone_cache.load_arrays("kf", "0001") is not None

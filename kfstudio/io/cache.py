@@ -392,9 +392,26 @@ class HistogramStore:
         return self.cache.load_arrays("hist", digest(*signature))
 
     def save(self, signature: list, arrays: dict[str, np.ndarray]) -> bool:
-        """Keep one chunk's histograms; False where the video's share of the cap is full."""
+        """Keep one chunk's histograms; False where they were not kept: the video's share
+        of the cap is full, or the cap is, and older videos' histograms (the least recently
+        used first) do not make room. A histogram never displaces a result (they are
+        written in the worker processes, whose removals the run could not report)."""
         size = sum(a.nbytes for a in arrays.values())
-        if self.held() + size > HISTOGRAM_SHARE * cache_max():
+        cap = cache_max()
+        if self.held() + size > HISTOGRAM_SHARE * cap:
+            return False
+        entries = cache_entries(self.cache.root)
+        total = sum(s for _, s, _ in entries) + size
+        for path, s, _ in entries:  # least recently used first
+            if total <= cap:
+                break
+            if path.name.startswith("hist-") and path.parent != self.cache.dir:
+                try:
+                    path.unlink()
+                except FileNotFoundError:  # another process removed it first
+                    pass
+                total -= s
+        if total > cap:
             return False
         self.cache.save_arrays("hist", digest(*signature), compress=False, **arrays)
         return True
