@@ -50,8 +50,7 @@ def joint_travel(joints: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     seen = (joints[:-1, :, 2] > 0) & (joints[1:, :, 2] > 0)
     step = np.hypot(*(joints[1:, :, :2] - joints[:-1, :, :2]).transpose(2, 0, 1))
     h = np.maximum(boxes[:-1, 3] - boxes[:-1, 1], 1.0)
-    with np.errstate(invalid="ignore"):
-        fastest = np.nan_to_num(np.nanmax(np.where(seen, step, np.nan), axis=1), nan=0.0)
+    fastest = np.where(seen, np.nan_to_num(step, nan=0.0), 0.0).max(axis=1)  # 0: none seen
     out[1:] = np.cumsum(fastest / h)
     return out
 
