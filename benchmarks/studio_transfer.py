@@ -1,6 +1,6 @@
 """The server's share of a frame change: redraw and websocket transfer, apart from the browser.
 
-    .venv/bin/python benchmarks/studio_transfer.py [--changes 40] [--only sample|1080p]
+    .venv/bin/python benchmarks/studio_transfer.py [--changes 40] [--only sample|golf|1080p]
 
 On the shipped sample (480x360, its library) and on a rendered 1920x1080 clip (two key
 frames from its exact joints), each matched once so that every overlay is drawn, a raw
@@ -9,10 +9,11 @@ random frame and times, in its own clock, from sending that update to receiving 
 message that carries the new frame's image: the server's handling, its redraw (decoding
 the frame, encoding the image, every overlay) and the transfer of the bytes. Printed
 beside it: the redraw alone (``Studio.redraw``), the image's encoding alone (the same
-call viser makes), the bytes of the image sent, and decoding the frame alone. The 1080p
-video twice: once the studio has read its display frames ahead (``studio.prefetch``, which
-it does after opening a video larger than the display size), and with nothing read ahead
-(the frames of a long video beyond the read-ahead budget, or before the reader got there).
+call viser makes), the bytes of the image sent, and decoding the frame alone. Each video
+twice: once the studio has read its display frames ahead (``studio.prefetch``, which it
+does after opening a video), and with nothing read ahead (the frames of a long video
+beyond the read-ahead budget, or before the reader got there). With the shared data, a
+real golf swing (360x640, a phone's video: 55 ms to decode a frame at random) as well.
 Target (the speed issue): redraw + transfer <= 50 ms per frame change. What the browser
 adds on top (its ~230 ms floor per scene update without a GPU) is measured by
 benchmarks/studio_latency.py.
@@ -21,6 +22,7 @@ benchmarks/studio_latency.py.
 from __future__ import annotations
 
 import argparse
+import itertools
 import random
 import tempfile
 import time
@@ -166,7 +168,7 @@ def measure(video: str, library: str, changes: int, work: Path, read_ahead: bool
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--changes", type=int, default=40)
-    parser.add_argument("--only", choices=("sample", "1080p"), default=None)
+    parser.add_argument("--only", choices=("sample", "golf", "1080p"), default=None)
     args = parser.parse_args()
     from kfstudio.analysis import library_from_truth
     from kfstudio.cli import main as cli_main
@@ -177,6 +179,12 @@ def main() -> None:
         cases = []
         if args.only in (None, "sample"):
             cases.append(("sample", str(SAMPLE / "video.mp4"), str(SAMPLE / "library.kfl")))
+        swing = ROOT.parent / "shared" / "data" / "golf_swings" / "swing3.mp4"
+        if args.only in (None, "golf") and swing.exists():
+            from cross_person import golf_library  # benchmarks/: the golfer's own phases
+
+            write_library(work / "golf3.kfl", golf_library(3, work))
+            cases.append(("golf swing 3", str(swing), str(work / "golf3.kfl")))
         if args.only in (None, "1080p"):
             clip = work / "clip"
             cli_main(["synth", "--out", str(clip), "--seconds", "4", "--seed", "4", "--size",
@@ -185,10 +193,7 @@ def main() -> None:
                                      clip / "masks.npz", [("a", 20, "upper"), ("b", 60, "upper")])
             write_library(work / "lib.kfl", lib)
             cases.append(("1080p render", str(clip / "video.mp4"), str(work / "lib.kfl")))
-        # the sample is smaller than the display size: nothing is read ahead there
-        runs = [(c, ahead) for c in cases for ahead in ((False,) if c[0] == "sample"
-                                                        else (True, False))]
-        for (name, video, library), read_ahead in runs:
+        for (name, video, library), read_ahead in itertools.product(cases, (True, False)):
             r = measure(video, library, args.changes,
                         work / f"{name.replace(' ', '_')}-{read_ahead}", read_ahead)
             kept, size, waited = r["ahead"]

@@ -26,7 +26,7 @@ from ..model import PROVENANCE, Skeleton
 from . import overlays
 from .corrected import CorrectionFusion
 from .downloads import Downloads
-from .drawing import DISPLAY_SIDE, Drawing
+from .drawing import Drawing
 from .editing import Editing
 from .matcher_job import MatcherJob
 from .navigation import Navigation
@@ -106,11 +106,9 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, CorrectionFusion, Downloa
                 self.reader.close()
                 self.prefetched.close()
             self.reader, self.session = reader, session
-            # frames larger than the display size read ahead in order (a jump is then a
-            # look-up, not a decode from the key frame before it)
-            self.prefetched = DisplayFrames(path, self.display_image, busy=self._matcher_busy,
-                                            budget=None if max(reader.size) > DISPLAY_SIDE
-                                            else 0)
+            # the display frames read ahead in order (a jump is then a look-up, not a
+            # decode from the key frame before it)
+            self.prefetched = DisplayFrames(path, self.display_image, busy=self._matcher_busy)
             self.session.listeners.append(self._on_edit)
             self.skeleton = self.session.skeleton
             w, h = self.reader.size
