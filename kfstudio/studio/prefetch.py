@@ -3,10 +3,10 @@
 A frame of a compressed video read at random is decoded from the key frame before it: 34 ms
 median and up to 98 ms on a 1080p clip, 55 ms on a real 360x640 phone video with long gaps
 between key frames (docs/accuracy.md), most of a frame change. Read in order, a frame costs
-a few ms. So a background thread, with its own reader, reads the video
-once from the start and keeps each frame as the studio first sends it (at most
-``DISPLAY_SIDE`` long), JPEG-encoded: about 80 KB at 1280x720, 30 KB for the sample. It
-stops when ``BUDGET`` bytes are kept: a longer video's later frames are decoded as before.
+a few ms. So a background thread, with its own reader, reads the video once from the start
+and keeps each frame as the studio first sends it (at most ``DISPLAY_SIDE`` long),
+JPEG-encoded: about 80 KB at 1280x720, 30 KB for the sample. It stops when ``BUDGET`` bytes
+are kept: a longer video's later frames are decoded as before.
 It waits while ``busy()`` (the matcher runs: the CPUs are its) and never takes the studio's
 lock. What it keeps is lossy: the studio sends the exact frame once the frame has stayed
 (``drawing.SHARPEN_S``).
