@@ -398,9 +398,9 @@ class HistogramStore:
         written in the worker processes, whose removals the run could not report)."""
         size = sum(a.nbytes for a in arrays.values())
         cap = cache_max()
-        if self.held() + size > HISTOGRAM_SHARE * cap:
-            return False
         entries = cache_entries(self.cache.root)
+        if self._held(entries) + size > HISTOGRAM_SHARE * cap:
+            return False
         total = sum(s for _, s, _ in entries) + size
         for path, s, _ in entries:  # least recently used first
             if total <= cap:
@@ -418,14 +418,8 @@ class HistogramStore:
 
     def held(self) -> int:
         """Bytes of the histograms this video's folder holds."""
-        total = 0
-        try:
-            for f in os.scandir(self.cache.dir):
-                if f.name.startswith("hist-") and ENTRY.match(f.name):
-                    try:
-                        total += f.stat(follow_symlinks=False).st_size
-                    except FileNotFoundError:
-                        pass
-        except FileNotFoundError:
-            pass
-        return total
+        return self._held(cache_entries(self.cache.root))
+
+    def _held(self, entries) -> int:
+        return sum(s for p, s, _ in entries
+                   if p.parent == self.cache.dir and p.name.startswith("hist-"))

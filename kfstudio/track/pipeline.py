@@ -218,11 +218,11 @@ def match_edges(edges_by_half: dict[str, EdgeSet], box, prep: PreparedLibrary, q
         counts[0 if half != "lower" else 1] = len(edges)
         prepared = [prep.prepared[i] for i in idx]
         allowed = _allowed(prep, idx, edges, box, quads)
-        if histograms is not None and isinstance(prep.matcher, OrderStructureMatcher):
+        if histograms is None:
+            results = prep.matcher.match_many(prepared, edges, allowed)
+        else:  # an OrderStructureMatcher's (``_run_chunk``)
             results = prep.matcher.match_many(prepared, edges, allowed,
                                               histograms.setdefault(half, {}))
-        else:
-            results = prep.matcher.match_many(prepared, edges, allowed)
         ids = half_joints(lib.skeleton, half)
         for i, m in zip(idx, results, strict=True):
             if isinstance(m, NoMatch):
