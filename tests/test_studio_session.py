@@ -404,18 +404,24 @@ def test_the_timeline_plots_the_detected_strokes_key_frames_of_its_half(tmp_path
         server.stop()
 
 
-def test_a_large_frame_is_sent_at_display_size_then_sharpened_where_it_stays(tmp_path):
-    """A 1600x900 frame goes to the browser at DISPLAY_SIDE first (cheap while scrubbing),
-    the full frame once it has stayed SHARPEN_S; moving on cancels the sharpening."""
+def _flat_studio(tmp_path, n: int):
+    """A studio on ``n`` flat 1600x900 frames, frame i of grey level 20 i."""
     pytest.importorskip("viser")
     from kfstudio.io import write_video
-    from kfstudio.studio import drawing
     from kfstudio.studio.serve import start
 
     big = tmp_path / "big.mp4"
-    frames = [np.full((900, 1600, 3), 20 * i, np.uint8) for i in range(6)]
-    write_video(big, frames, 25.0, (1600, 900))
-    server, st = start([str(big)], project=tmp_path / "p", port=0, workers=1)
+    write_video(big, [np.full((900, 1600, 3), 20 * i, np.uint8) for i in range(n)], 25.0,
+                (1600, 900))
+    return start([str(big)], project=tmp_path / "p", port=0, workers=1)
+
+
+def test_a_large_frame_is_sent_at_display_size_then_sharpened_where_it_stays(tmp_path):
+    """A 1600x900 frame goes to the browser at DISPLAY_SIDE first (cheap while scrubbing),
+    the full frame once it has stayed SHARPEN_S; moving on cancels the sharpening."""
+    from kfstudio.studio import drawing
+
+    server, st = _flat_studio(tmp_path, 6)
     try:
         st.go(3)
         shown = st.image_node.image
@@ -474,15 +480,9 @@ def test_display_frames_are_read_ahead_in_order_within_their_budget(tmp_path):
 def test_a_jump_to_a_frame_read_ahead_decodes_nothing_until_it_sharpens(tmp_path):
     """The studio shows a frame read ahead without its reader; the exact frame follows once
     the frame has stayed; an overlay that looks at the pixels reads the frame itself."""
-    pytest.importorskip("viser")
-    from kfstudio.io import write_video
     from kfstudio.studio import drawing
-    from kfstudio.studio.serve import start
 
-    clip = tmp_path / "clip.mp4"
-    frames = [np.full((900, 1600, 3), 20 * i, np.uint8) for i in range(8)]
-    write_video(clip, frames, 25.0, (1600, 900))
-    server, st = start([str(clip)], project=tmp_path / "p", port=0, workers=1)
+    server, st = _flat_studio(tmp_path, 8)
     try:
         assert st.prefetched.finished.wait(20) and len(st.prefetched) == 8
         reads = []
