@@ -364,9 +364,63 @@ def test_detector_windows_do_not_depend_on_the_order_opencv_returns_them(monkeyp
     seen = []
     for seed in range(6):
         monkeypatch.setattr(region, "_HOG", [Shuffled(seed)])
-        seen.append((*region._windows(image, 0.0), *region.detect_people(image)))
+        seen.append(region._windows(image, 0.0))
     for other in seen[1:]:
         for a, b in zip(seen[0], other, strict=True):
             np.testing.assert_array_equal(a, b)
     corners = np.column_stack([rects[:, :2], rects[:, :2] + rects[:, 2:]])
     assert sorted(map(tuple, seen[0][0])) == sorted(map(tuple, corners.astype(float)))
+    monkeypatch.undo()
+
+    # the person finder's own scan: its levels' windows in any order give the same people
+    frame = _sample_frames((200,))[0]
+    found = region._scan(frame, region.GROW_THRESHOLD)
+    people = []
+    for seed in range(4):
+        p = np.random.default_rng(seed).permutation(len(found[1]))
+        monkeypatch.setattr(region, "_scan", lambda image, t, p=p: (found[0][p], found[1][p]))
+        people.append(region.detect_people(frame))
+    assert len(people[0][0])
+    for other in people[1:]:
+        for a, b in zip(people[0], other, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def _sample_frames(frames) -> list[np.ndarray]:
+    with open_video(SAMPLE / "video.mp4") as video:
+        return [video[f] for f in frames]
+
+
+def test_one_detector_scan_gives_both_passes_exactly_as_opencv():
+    # _window_passes scans once at the permissive threshold and groups twice; it must equal
+    # OpenCV's detectMultiScale at 0 and at GROW_THRESHOLD (the reference), on real frames,
+    # upscaled as the person finder upscales small ones, and with the person cut by the
+    # image's border (windows clipped after grouping)
+    from kfstudio.track import region
+
+    images = _sample_frames((0, 120, 240, 360, 480, 600))
+    images.append(images[1][40:300, 150:400])  # the player against the border
+    images.append(cv2.resize(images[2], None, fx=0.6, fy=0.6))
+    images.append(cv2.resize(images[3][:, 100:380], None, fx=1.4, fy=1.4))
+    found_any = 0
+    for image in images:
+        (boxes, scores), larger = region._window_passes(image)
+        ref_boxes, ref_scores = region._windows(image, 0.0)
+        np.testing.assert_array_equal(boxes, ref_boxes)
+        np.testing.assert_allclose(scores, ref_scores, rtol=1e-6)
+        want = region._windows(image, region.GROW_THRESHOLD)[0] if len(ref_boxes) else \
+            np.zeros((0, 4))
+        np.testing.assert_array_equal(larger, want)
+        found_any += len(ref_boxes) > 0
+    assert found_any >= 5  # the check saw people, not only empty frames
+
+
+def test_detector_pyramid_is_opencvs():
+    from kfstudio.track import region
+
+    assert region._pyramid((64, 128)) == [1.0]
+    assert region._pyramid((10, 10)) == [1.0]  # too small: one level, as OpenCV keeps
+    levels = region._pyramid((480, 360))
+    assert levels[0] == 1.0 and np.allclose(np.diff(np.log(levels)), np.log(1.05))
+    assert round(360 / levels[-1]) >= 128 > round(360 / (levels[-1] * 1.05))
+    assert len(region._pyramid((10**6, 10**6))) == region.HOG_LEVELS

@@ -236,18 +236,140 @@ GROW_INSIDE = 0.8  # ... and holds at least this share of its area
 
 
 def _windows(image: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's detectMultiScale at ``threshold``: grouped windows (M, 4) x0, y0, x1, y1 and
+    their scores, sorted. The reference of ``_window_passes``, which the person finder
+    uses."""
     rects, scores = _hog().detectMultiScale(image, hitThreshold=threshold, winStride=(8, 8),
                                             padding=(8, 8), scale=1.05)
+    return _sorted_windows(np.asarray(rects, np.float64).reshape(-1, 4),
+                           np.ravel(scores).astype(np.float64))
+
+
+def _sorted_windows(rects: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y, w, h) rectangles as boxes (M, 4), best score first."""
     if len(rects) == 0:
         return np.zeros((0, 4)), np.zeros(0)
-    r = np.asarray(rects, np.float64)
+    r = rects
     boxes = np.column_stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]])
-    scores = np.ravel(scores).astype(np.float64)
     # OpenCV searches the scales in parallel and returns the windows in the order its
     # threads finished: sorted here, so that ties (the tallest window, the best score) are
     # broken the same way on every run and a region never depends on thread timing
     order = np.lexsort((boxes[:, 3], boxes[:, 2], boxes[:, 1], boxes[:, 0], -scores))
     return boxes[order], scores[order]
+
+
+# -- both detector passes from one scan ----------------------------------------------------------
+# detectMultiScale scans an image pyramid, keeps every window scoring >= its threshold, groups
+# them and clips the groups to the image. The permissive pass's windows are a superset of the
+# first pass's with the same scores, so one scan at GROW_THRESHOLD gives both: its windows
+# grouped as they are and, those >= 0, grouped again (the region stage's HOG time 2 -> 1.1 s
+# on the sample's first 300 frames). Every step below is OpenCV 4's own (objdetect/hog.cpp:
+# the pyramid's levels, HOGInvoker's resize and window, HOGDescriptor::groupRectangles,
+# clipObjects), and ``tests/test_region.py`` checks the result equals detectMultiScale's on
+# real frames.
+HOG_WIN = (64, 128)
+HOG_SCALE = 1.05
+HOG_LEVELS = 64
+HOG_EPS = 0.2  # the grouping's similarity
+HOG_GROUP = 2  # a group needs more than this many windows
+_POOL: list = []
+
+
+def _pyramid(size: tuple[int, int]) -> list[float]:
+    """The scales detectMultiScale scans an image of ``size`` (w, h) at: powers of HOG_SCALE
+    while the scaled image still holds a window (at most HOG_LEVELS; at least 1)."""
+    out, scale = [], 1.0
+    for k in range(HOG_LEVELS):
+        out.append(scale)
+        if (_cv_round(size[0] / scale) < HOG_WIN[0]
+                or _cv_round(size[1] / scale) < HOG_WIN[1]):
+            return out[:max(k, 1)]
+        scale *= HOG_SCALE
+    return out
+
+
+def _cv_round(x):
+    return np.rint(x).astype(np.int64) if isinstance(x, np.ndarray) else int(np.rint(x))
+
+
+def _level(image: np.ndarray, scale: float, threshold: float):
+    """Windows (n, 4) x, y, w, h and scores of one pyramid level."""
+    h, w = image.shape[:2]
+    size = (_cv_round(w / scale), _cv_round(h / scale))
+    small = image if size == (w, h) else cv2.resize(image, size,
+                                                    interpolation=cv2.INTER_LINEAR_EXACT)
+    found, weights = _hog().detect(small, hitThreshold=threshold, winStride=(8, 8),
+                                   padding=(8, 8))
+    found = np.asarray(found, np.float64).reshape(-1, 2)
+    rects = np.column_stack([_cv_round(found * scale).reshape(-1, 2),
+                             np.full((len(found), 2), [_cv_round(HOG_WIN[0] * scale),
+                                                       _cv_round(HOG_WIN[1] * scale)])])
+    return rects.astype(np.float64).reshape(-1, 4), np.ravel(weights).astype(np.float64)
+
+
+def _scan(image: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every window of the pyramid scoring >= ``threshold`` (x, y, w, h; ungrouped); the
+    levels run in threads (OpenCV releases the GIL), as detectMultiScale runs them."""
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)))
+    found = list(_POOL[0].map(lambda s: _level(image, s, threshold),
+                              _pyramid((image.shape[1], image.shape[0]))))
+    return (np.vstack([r for r, _ in found]), np.concatenate([w for _, w in found]))
+
+
+def group_windows(rects: np.ndarray, scores: np.ndarray, size: tuple[int, int],
+                  group: int = HOG_GROUP, eps: float = HOG_EPS):
+    """OpenCV's grouping of detector windows (x, y, w, h) (n, 4): classes of windows joined
+    by similarity (each side within eps x their mean smaller size, transitively), each
+    class's mean window (rounded) with its best score, kept if more than ``group`` windows
+    made it and it does not lie inside a stronger class's window; clipped to the image of
+    ``size`` (w, h). Returns (x, y, w, h) (m, 4) and scores (m,)."""
+    from scipy.sparse.csgraph import connected_components
+
+    r = np.asarray(rects, np.float64).reshape(-1, 4)
+    if len(r) == 0:
+        return np.zeros((0, 4)), np.zeros(0)
+    x, y, w, h = r.T
+    delta = eps * (np.minimum.outer(w, w) + np.minimum.outer(h, h)) * 0.5
+    similar = ((np.abs(np.subtract.outer(x, x)) <= delta)
+               & (np.abs(np.subtract.outer(y, y)) <= delta)
+               & (np.abs(np.subtract.outer(x + w, x + w)) <= delta)
+               & (np.abs(np.subtract.outer(y + h, y + h)) <= delta))
+    n_cls, label = connected_components(similar, directed=False)
+    count = np.bincount(label, minlength=n_cls)
+    mean = np.column_stack([np.bincount(label, weights=r[:, i], minlength=n_cls)
+                            for i in range(4)]) / count[:, None]
+    g = _cv_round(mean).astype(np.float64)
+    best = np.full(n_cls, -np.inf)
+    np.maximum.at(best, label, np.asarray(scores, np.float64))
+    big = count > group
+    dx, dy = _cv_round(g[:, 2] * eps), _cv_round(g[:, 3] * eps)
+    # inside[i, j]: class i's window lies in class j's, which outweighs it
+    inside = ((g[:, None, 0] >= g[None, :, 0] - dx[None])
+              & (g[:, None, 1] >= g[None, :, 1] - dy[None])
+              & (g[:, None, 0] + g[:, None, 2] <= g[None, :, 0] + g[None, :, 2] + dx[None])
+              & (g[:, None, 1] + g[:, None, 3] <= g[None, :, 1] + g[None, :, 3] + dy[None])
+              & ((count[None, :] > np.maximum(3, count[:, None])) | (count[:, None] < 3)))
+    np.fill_diagonal(inside, False)
+    keep = big & ~(inside & big[None, :]).any(axis=1)
+    g, best = g[keep], best[keep]
+    x0, y0 = np.maximum(g[:, 0], 0), np.maximum(g[:, 1], 0)
+    x1 = np.minimum(g[:, 0] + g[:, 2], size[0])
+    y1 = np.minimum(g[:, 1] + g[:, 3], size[1])
+    seen = (x1 > x0) & (y1 > y0)
+    return (np.column_stack([x0, y0, x1 - x0, y1 - y0])[seen], best[seen])
+
+
+def _window_passes(image: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """The detector's windows and scores at threshold 0, and its permissive pass's windows
+    (GROW_THRESHOLD), from one scan: ``_windows`` at both thresholds."""
+    size = (image.shape[1], image.shape[0])
+    rects, scores = _scan(image, GROW_THRESHOLD)
+    sure = scores >= 0.0
+    first = _sorted_windows(*group_windows(rects[sure], scores[sure], size))
+    if len(first[0]) == 0:
+        return first, np.zeros((0, 4))
+    return first, _sorted_windows(*group_windows(rects, scores, size))[0]
 
 
 def grow_windows(windows: np.ndarray, larger: np.ndarray) -> np.ndarray:
@@ -284,11 +406,14 @@ def detect_people(image: np.ndarray, grow: bool = True) -> tuple[np.ndarray, np.
     h = image.shape[0]
     up = max(1.0, DETECT_HEIGHT / h)
     img = cv2.resize(image, None, fx=up, fy=up) if up > 1 else image
-    windows, scores = _windows(img, 0.0)
+    if grow:
+        (windows, scores), larger = _window_passes(img)
+    else:
+        windows, scores = _windows(img, 0.0)
     if len(windows) == 0:
         return np.zeros((0, 4)), np.zeros(0)
     if grow:
-        windows = grow_windows(windows, _windows(img, GROW_THRESHOLD)[0])
+        windows = grow_windows(windows, larger)
     return person_to_region(windows / up, WINDOW_TO_REGION), scores
 
 
