@@ -8,6 +8,15 @@ frame and upper-body PCK@0.2 per K, and the default the issue's rule picks: the 
 whose PCK@0.2 is within 0.005 of K = 1's on every clip and whose detection F1 is K = 1's.
 
     .venv/bin/python benchmarks/speed_curve.py [--every 1 2 3 4 8]   # ~25 min on 2 cores
+
+``--settings NAME=VALUE ...``: besides the steps, the full run (K = 1) with one setting of
+the method changed per entry, e.g. ``particles=100`` (the chain filter's particles per
+joint, ``LocaliseConfig``), ``body_particles=100`` (the head/body filter's),
+``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``); the rule is
+applied to them the same way (within 0.005 of the default on every clip, the sample's F1
+unchanged).
+
+    .venv/bin/python benchmarks/speed_curve.py --every 1 --settings particles=100 particles=75
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ import argparse
 import sys
 import tempfile
 import time
+from dataclasses import fields, replace
 from pathlib import Path
 
 from kfstudio.analysis import analyse, track
@@ -23,7 +33,9 @@ from kfstudio.detection import detect
 from kfstudio.evaluation.cases import Case, camera_motion_cases, sample_case
 from kfstudio.evaluation.recognition import key_stroke_starts, scored
 from kfstudio.preview import preview
+from kfstudio.track.config import LocaliseConfig
 from kfstudio.track.metrics import pck
+from kfstudio.track.region import RegionConfig
 
 
 def golf(work: Path) -> list[Case]:
@@ -33,12 +45,26 @@ def golf(work: Path) -> list[Case]:
     return golf_cases(work)
 
 
-def run(case: Case, every: int, workers: int, work: Path):
-    """(analysis, track, seconds) of the case at step ``every`` (1: the full run)."""
+def parse_setting(text: str) -> tuple[str, dict]:
+    """"name=value" -> (the label, the keyword arguments of ``run``: ``config`` or
+    ``region``)."""
+    name, _, value = text.partition("=")
+    for kind, base in (("config", LocaliseConfig()), ("region", RegionConfig())):
+        types = {f.name: type(getattr(base, f.name)) for f in fields(base)}
+        if name in types:
+            return text, {kind: replace(base, **{name: types[name](value)})}
+    raise SystemExit(f"unknown setting {name!r}: not a field of LocaliseConfig or RegionConfig")
+
+
+def run(case: Case, every: int, workers: int, work: Path, config: LocaliseConfig | None = None,
+        region: RegionConfig | None = None):
+    """(analysis, track, seconds) of the case at step ``every`` (1: the full run), with
+    ``config`` and ``region`` in place of the defaults."""
     t0 = time.perf_counter()
     if every == 1:
-        a = analyse(case.video, case.library, workers=workers, cache_dir=None)
-        t = track(a, case.library, workers=workers)
+        a = analyse(case.video, case.library, workers=workers, cache_dir=None, config=config,
+                    region=region)
+        t = track(a, case.library, workers=workers, config=config)
     else:
         a, t = preview(case.video, case.library, every, workers=workers)
     return a, t, time.perf_counter() - t0
@@ -48,8 +74,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--every", type=int, nargs="+", default=[1, 2, 3, 4, 8])
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--settings", nargs="*", default=[],
+                    help="full runs with one setting changed, e.g. particles=100")
     args = ap.parse_args()
-    steps = sorted(set(args.every) | {1})
+    settings = [parse_setting(s) for s in args.settings]
+    steps: list = sorted(set(args.every) | {1}) + [label for label, _ in settings]
+    changed = dict(settings)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         cases = [sample_case(work, False), *golf(work), *camera_motion_cases(work, False)]
@@ -61,11 +91,15 @@ def main() -> None:
             up = case.library.skeleton.upper
             cells = []
             for k in steps:
-                a, t, seconds = run(case, k, args.workers, work)
+                if k in changed:
+                    a, t, seconds = run(case, 1, args.workers, work, **changed[k])
+                else:
+                    a, t, seconds = run(case, k, args.workers, work)
                 score = pck(t.joints[f], case.truth.joints[f], case.truth.boxes[f], 0.2, up)
                 fine = pck(t.joints[f], case.truth.joints[f], case.truth.boxes[f], 0.1, up)
                 pcks.setdefault(case.name, {})[k] = score
-                cells.append(f"K={k}: {1000 * seconds / case.truth.n_frames:.0f} ms, "
+                label = k if k in changed else f"K={k}"
+                cells.append(f"{label}: {1000 * seconds / case.truth.n_frames:.0f} ms, "
                              f"{score:.3f} ({fine:.3f})")
                 if case.name == "sample":
                     found = [d["frame"] for d in detect(a, case.library)["detections"]]
@@ -76,8 +110,10 @@ def main() -> None:
             print(f"{case.name}: " + "; ".join(cells), flush=True)
         ok = [k for k in steps
               if all(p[k] >= p[1] - 0.005 for p in pcks.values()) and f1s.get(k) == f1s.get(1)]
-        print(f"the rule's default: K = {max(ok)} (steps that keep every clip within 0.005 "
-              f"and the sample's F1: {ok})")
+        fastest = max(k for k in ok if k not in changed)
+        print(f"the rule's default: K = {fastest} (steps that keep every clip within 0.005 "
+              f"and the sample's F1: {[k for k in ok if k not in changed]}); settings that "
+              f"keep them: {[k for k in ok if k in changed] or 'none'}")
 
 
 if __name__ == "__main__":

@@ -112,3 +112,21 @@ def test_a_correction_that_only_shifts_the_region_is_not_applied(monkeypatch):
     lib = _library(_figure())
     monkeypatch.setattr(region_fit, "best_correction", lambda *a: (1.0, -0.075, 0.075))
     assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == IDENTITY
+
+
+def test_frames_whose_best_look_is_at_the_search_edge_keep_the_regions(monkeypatch):
+    """Pose2Sim's camera 3 with camera 1's library: half the frames' best scale is the
+    largest searched, so the look's optimum lies beyond the search, or nowhere: no
+    correction. Fewer than half at the edge still correct."""
+    lib = _library(_figure())
+    top = region_fit.SCALES[-1]
+    edge = iter([region_fit.SCALES[-2]] * 3 + [top] * 3)
+    monkeypatch.setattr(region_fit, "best_correction", lambda *a: (next(edge), 0.0, 0.0))
+    assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == IDENTITY
+    low = iter([region_fit.SCALES[0]] * 4 + [region_fit.SCALES[1]] * 2)
+    monkeypatch.setattr(region_fit, "best_correction", lambda *a: (next(low), 0.0, 0.0))
+    assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == IDENTITY
+    inside = iter([region_fit.SCALES[-2]] * 4 + [top] * 2)
+    monkeypatch.setattr(region_fit, "best_correction", lambda *a: (next(inside), 0.0, 0.0))
+    assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == \
+        pytest.approx((region_fit.SCALES[-2], 0.0, 0.0))

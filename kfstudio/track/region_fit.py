@@ -14,8 +14,9 @@ of frames the region is scaled (SCALES) and shifted (SHIFTS_Y, SHIFTS_X, in regi
 to the box whose HOG descriptor is nearest any key frame's crop, and the video's regions
 all take the median of those frames' best scale and shifts: one correction for the video,
 since the conversion's error is the person's build and framing, while a per-frame search
-follows the look's noise. Where the frames' best scales disagree (AGREE_SCALE), or the
-best scale is 1.0 (a shift alone: SCALE_ONLY_SHIFTS), the regions stay as found. Measured
+follows the look's noise. Where the frames' best scales disagree (AGREE_SCALE), half of
+them lie at the search's edge (EDGE_SHARE), or the best scale is 1.0 (a shift alone:
+SCALE_ONLY_SHIFTS), the regions stay as found. Measured
 (``benchmarks/cross_person.py``, docs/cross-person.md), upper-body PCK@0.2 of the six
 foreign golf pairs 0.848 / 0.866 / 0.794 / 0.805 / 0.963 / 0.899 -> 0.934 / 0.866 / 0.962 /
 0.945 / 0.960 / 0.918 (with shifts alone applied, 0.824 and 0.721 on the two pairs they
@@ -53,8 +54,17 @@ IDENTITY = (1.0, 0.0, 0.0)
 # PCK@0.2 (0.866 -> 0.824, 0.963 -> 0.721), while the four pairs it scaled gained IoU
 # (0.527 -> 0.704, 0.757 -> 0.799, 0.650 -> 0.852, 0.527 -> 0.609). Set on those six pairs:
 # thin evidence, written down as such.
+# EDGE_SHARE: where this share of the frames or more find their best look at the largest
+# (or the smallest) scale searched, the look's optimum was not found inside the search (it
+# may lie beyond it, or nowhere): the regions stay as found. On Pose2Sim's camera 3 with
+# camera 1's library (the subject seen from the other side) half the frames' best scale
+# was the largest, x1.61, and the median correction x1.54 made the regions 1.3-1.8 times the
+# reference's height (IoU 0.81 -> 0.36-0.53): upper-body PCK@0.2 0.279 -> 0.230. Every
+# correction of the golf pairs was inside the search (x1.1, x1.21).
+EDGE_SHARE = 0.5
 # what a cached correction was found with (a cache key: another rule finds it again)
-RULE = repr((SCALES, SHIFTS_Y, SHIFTS_X, SAMPLES, AGREE_SCALE, "no shift alone"))
+RULE = repr((SCALES, SHIFTS_Y, SHIFTS_X, SAMPLES, AGREE_SCALE, "no shift alone",
+             EDGE_SHARE))
 
 
 def padded_crop(image: np.ndarray, box) -> np.ndarray:
@@ -102,7 +112,8 @@ def fit_correction(frame: Callable[[int], np.ndarray], boxes: np.ndarray,
                    ) -> tuple[float, float, float]:
     """The video's correction (scale, dy, dx): the median over ``samples`` evenly spread
     frames (``frame(t)`` reads one) of each one's ``best_correction``. IDENTITY where the
-    library has no crops, or where the frames' best scales disagree (AGREE_SCALE)."""
+    library has no crops, where the frames' best scales disagree (AGREE_SCALE), where half of
+    them are at the search's edge (EDGE_SHARE) and where the correction is a shift alone."""
     keys = keyframe_descriptors(library)
     keys = keys[np.isfinite(keys).all(axis=1)]
     n = len(boxes)
@@ -115,6 +126,9 @@ def fit_correction(frame: Callable[[int], np.ndarray], boxes: np.ndarray,
         if progress:
             progress(i + 1, len(frames))
     found = np.array(found)
+    for edge in (SCALES[0], SCALES[-1]):  # the optimum beyond the search (EDGE_SHARE)
+        if np.mean(np.isclose(found[:, 0], edge)) >= EDGE_SHARE:
+            return IDENTITY
     lo, hi = np.percentile(found[:, 0], [25, 75])
     if hi / lo > AGREE_SCALE:  # the frames disagree on the scale: the look does not say
         return IDENTITY
