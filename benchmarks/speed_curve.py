@@ -12,9 +12,9 @@ whose PCK@0.2 is within 0.005 of K = 1's on every clip and whose detection F1 is
 ``--settings NAME=VALUE ...``: besides the steps, the full run (K = 1) with one setting of
 the method changed per entry, e.g. ``particles=100`` (the chain filter's particles per
 joint, ``LocaliseConfig``), ``body_particles=100`` (the head/body filter's),
-``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``); the rule is
-applied to them the same way (within 0.005 of the default on every clip, the sample's F1
-unchanged).
+``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``), or several
+at once (``detect_stride=10,body_particles=100``); the rule is applied to them the same way
+(within 0.005 of the default on every clip, the sample's F1 unchanged).
 
     .venv/bin/python benchmarks/speed_curve.py --every 1 --settings particles=100 particles=75
 """
@@ -46,14 +46,20 @@ def golf(work: Path) -> list[Case]:
 
 
 def parse_setting(text: str) -> tuple[str, dict]:
-    """"name=value" -> (the label, the keyword arguments of ``run``: ``config`` or
-    ``region``)."""
-    name, _, value = text.partition("=")
-    for kind, base in (("config", LocaliseConfig()), ("region", RegionConfig())):
-        types = {f.name: type(getattr(base, f.name)) for f in fields(base)}
-        if name in types:
-            return text, {kind: replace(base, **{name: types[name](value)})}
-    raise SystemExit(f"unknown setting {name!r}: not a field of LocaliseConfig or RegionConfig")
+    """"name=value[,name=value...]" -> (the label, the keyword arguments of ``run``:
+    ``config`` and ``region``)."""
+    made = {"config": LocaliseConfig(), "region": RegionConfig()}
+    for part in text.split(","):
+        name, _, value = part.partition("=")
+        for kind, base in made.items():
+            types = {f.name: type(getattr(base, f.name)) for f in fields(base)}
+            if name in types:
+                made[kind] = replace(base, **{name: types[name](value)})
+                break
+        else:
+            raise SystemExit(f"unknown setting {name!r}: not a field of LocaliseConfig or "
+                             "RegionConfig")
+    return text, made
 
 
 def run(case: Case, every: int, workers: int, work: Path, config: LocaliseConfig | None = None,

@@ -187,11 +187,18 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
     assert {"penn strokes", "penn strokes panned"} <= set(tennis) if shared else True
     if not shared:
         assert "Penn Action stroke recognition" in res["skipped"]
-    for fig in tennis.values():
-        assert {"order aligned", "order single", "shape-context aligned",
-                "chamfer aligned", SEVERAL, ORACLE} == set(fig["methods"])
+    contact = {c for c in tennis if c.endswith(", contact")}
+    assert contact == ({"penn strokes, contact", "penn strokes panned, contact"} if shared
+                       else set())
+    for name, fig in tennis.items():
         for row in fig["methods"].values():
             assert 0 <= row["f1"] <= 1 and row["hits"] <= min(row["found"], row["truth"])
+        if name in contact:  # the stroke's contact: order structure only, and the oracle
+            assert fig["label"] == "forehand_contact" and fig["events"]
+            assert {"order aligned", "order single", ORACLE} == set(fig["methods"])
+            continue
+        assert {"order aligned", "order single", "shape-context aligned",
+                "chamfer aligned", SEVERAL, ORACLE} == set(fig["methods"])
         for stroke, row in fig["methods"][SEVERAL]["other_strokes"].items():
             assert stroke in ("backhand", "serve") and row["truth"] > 0
     assert "with backhand + serve libraries" in (out / "report.md").read_text()

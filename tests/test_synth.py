@@ -141,9 +141,34 @@ def test_penn_strokes_render(shared_data, tmp_path):
     assert main(["synth", "--out", str(tmp_path / "two"), "--motion",
                  f"penn:{ids[1]}+{serve}", "--size", "240x180"]) == 0
     truth = read_truth(tmp_path / "two" / "truth.json")
-    assert [lab for _, lab in truth.events] == ["forehand_start", "serve_start"]
+    assert [lab for _, lab in truth.events] == ["forehand_start", "forehand_contact",
+                                                "serve_start", "serve_contact"]
+    assert truth.events[0][0] < truth.events[1][0] < truth.events[2][0] < truth.events[3][0]
     assert truth.source["motion"] == f"penn:{ids[1]}+{serve}"
     assert main(["synth", "--out", str(tmp_path / "bad"), "--motion", "penn:1+x"]) == 2
+
+
+def test_contact_is_the_striking_wrists_speed_peak():
+    from kfstudio.io.shared import PENN_JOINTS
+    from kfstudio.synth.motion import contact_frame, retarget_penn
+
+    rng = np.random.default_rng(3)
+    xy = 200 + rng.normal(0, 0.05, (40, 13, 2))  # a still player with a little jitter
+    right, left = PENN_JOINTS.index("r_wrist"), PENN_JOINTS.index("l_wrist")
+    t = np.arange(40)
+    # the right wrist's swing is fastest on the step that ends at frame 22, the left
+    # wrist's (slower) at frame 10
+    xy[:, right, 0] += 60.0 / (1 + np.exp(-(t - 21.5) / 1.5))
+    xy[:, left, 1] += 25.0 / (1 + np.exp(-(t - 9.5) / 1.5))
+    assert contact_frame(xy) == 22
+    xy[5:8, right] = 0.0  # a missing label is interpolated, not read as a jump to (0, 0)
+    assert contact_frame(xy) == 22
+    m = retarget_penn(xy, label="forehand_start")
+    (start, a), (contact, b) = m.events
+    assert (a, b) == ("forehand_start", "forehand_contact")
+    assert contact == start + round(22 / 30 * 25)  # Penn's 30 fps resampled to 25
+    with pytest.raises(ValueError, match="shape"):
+        contact_frame(np.zeros((1, 13, 2)))
 
 
 def test_joined_motions_blend_from_one_to_the_next_and_keep_their_events():

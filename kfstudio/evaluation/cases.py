@@ -144,17 +144,38 @@ def rendered_recognition_cases(work: Path, quick: bool) -> list[Case]:
     return out
 
 
-def penn_key_library(work: Path) -> Library:
-    """Key frames from the key player's rendered stroke (four phases, upper and lower),
-    rendered once per work folder."""
+def _penn_key_render(work: Path) -> Path:
+    """The key player's stroke rendered once per work folder: its video."""
     if PENN_KEY_PLAYER not in set(penn_ids("tennis_forehand")):
         raise DataMissing(f"Penn Action sequence {PENN_KEY_PLAYER} (the key player) is absent")
-    folder = work / f"penn{PENN_KEY_PLAYER}"
-    video = folder / f"penn{PENN_KEY_PLAYER}.mp4"
+    video = work / f"penn{PENN_KEY_PLAYER}" / f"penn{PENN_KEY_PLAYER}.mp4"
     if not video.exists():
         video, _, _ = render(work, f"penn{PENN_KEY_PLAYER}", motion=f"penn:{PENN_KEY_PLAYER}",
                              seed=3)
-    return phase_library(video, folder / "truth.json", folder / "masks.npz")
+    return video
+
+
+def penn_key_library(work: Path) -> Library:
+    """Key frames from the key player's rendered stroke (four phases, upper and lower)."""
+    video = _penn_key_render(work)
+    return phase_library(video, video.parent / "truth.json", video.parent / "masks.npz")
+
+
+CONTACT_AFTER = 6  # frames (0.24 s at 25 fps): the contact library's second key frame
+
+
+def penn_contact_library(work: Path) -> Library:
+    """Key frames of the key player's stroke at its contact (the striking wrist's speed
+    peak, ``synth.motion.contact_frame``) and CONTACT_AFTER frames later, upper and lower:
+    ``detect`` with it reports contacts."""
+    video = _penn_key_render(work)
+    truth = read_truth(video.parent / "truth.json")
+    contact = int(truth.event_frames("forehand_contact")[0])
+    after = min(contact + CONTACT_AFTER, truth.n_frames - 1)
+    specs = [(f"{half}_{name}", f, half) for half in ("upper", "lower")
+             for name, f in (("contact", contact), ("after", after))]
+    return library_from_truth(video, video.parent / "truth.json", video.parent / "masks.npz",
+                              specs)
 
 
 def stroke_libraries(work: Path) -> dict[str, Library]:

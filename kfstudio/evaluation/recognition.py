@@ -30,10 +30,11 @@ SEVERAL = "order aligned, with backhand + serve libraries"
 
 
 def timed_analyses(case: Case, cache: str, workers: int,
-                   done: dict[str, tuple[Analysis, float]] | None = None) -> dict:
+                   done: dict[str, tuple[Analysis, float]] | None = None,
+                   matchers: tuple[str, ...] = MATCHERS) -> dict:
     """(Analysis, seconds) per matcher (default options: pruned); ``done`` are reused."""
     out = dict(done or {})
-    for matcher in MATCHERS:
+    for matcher in matchers:
         if matcher not in out:
             out[matcher] = timed_analysis(case, cache, workers, matcher)
     return out

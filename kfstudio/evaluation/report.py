@@ -94,13 +94,18 @@ def recognition_tables(recognition: dict) -> list[str]:
     lines = []
     tennis = recognition.get("tennis", {})
     if tennis:
-        lines += ["### Stroke starts in rendered tennis (forehand_start, +/- 3 frames)", "",
+        lines += ["### Strokes in rendered tennis (forehand_start or forehand_contact, +/- 3 "
+                  "frames)", "",
                   "The \"penn strokes\" sequences play real strokes of other players (Penn "
                   "Action forehands among serves) and are recognised with key frames from "
-                  "another player's stroke. The oracle row is no method: the same aligned rule "
-                  "on the distances of the exact joints to the key frames' joints (pose "
-                  "only); where it misses too, the key frames' stroke and the labelled starts "
-                  "disagree whatever the matcher.", ""]
+                  "another player's stroke. Penn's start label is each clip's first frame, an "
+                  "arbitrary phase; the rows \"..., contact\" find the stroke's contact instead "
+                  "(the striking wrist's speed peak in Penn's joints, a label that means the "
+                  "same for every player) with key frames at the key player's contact. The "
+                  "oracle row is no method: the same aligned rule on the distances of the "
+                  "exact joints to the key frames' joints (pose only); where it misses too, the "
+                  "key frames' stroke and the labelled events disagree whatever the matcher.",
+                  ""]
         rows = []
         for case, fig in tennis.items():
             for m, r in fig["methods"].items():

@@ -8,6 +8,7 @@ import platform
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from .. import __version__
@@ -75,9 +76,19 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         except DataMissing as exc:
             results["skipped"]["Penn Action strokes"] = str(exc)
         try:
+            contact_library = C.penn_contact_library(work)
             for case in C.penn_recognition_cases(work, quick):
                 log(f"recognition on {case.name} ({case.truth.n_frames} frames)")
                 recognised(case)
+                # the stroke's contact, a label that means the same for every player (the
+                # start label is each Penn clip's first frame): the contact key frames'
+                # stroke, order structure only
+                at_contact = replace(case, name=f"{case.name}, contact",
+                                     library=contact_library)
+                log(f"recognition on {at_contact.name}")
+                results["recognition"]["tennis"][at_contact.name] = detection_figures(
+                    at_contact, timed_analyses(at_contact, cache, workers, matchers=("order",)),
+                    label="forehand_contact")
         except DataMissing as exc:
             results["skipped"]["Penn Action stroke recognition"] = str(exc)
         tracked(C.pose2sim_case(work, quick))

@@ -93,7 +93,8 @@ class Motion:
 
     Attributes:
         joints: (T, 14, 2) float64 px, NaN where a joint is absent.
-        events: (frame, label) of the first frame of every stroke.
+        events: (frame, label) of the first frame of every stroke ("forehand_start"), and
+            for a Penn Action stroke its contact too ("forehand_contact", ``contact_frame``).
         racket: whether the right hand holds a racket.
     """
 
@@ -186,6 +187,35 @@ def _fill_gaps(track: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(t, t[ok], track[ok, c]) for c in (0, 1)])
 
 
+CONTACT_SMOOTH = 3  # frames: the wrists' speed is averaged over this many steps
+
+
+def contact_frame(xy: np.ndarray) -> int:
+    """The frame of a stroke's contact in Penn Action joints (T, 13, 2): the striking
+    wrist's speed peak. Penn's own start label is each clip's first frame (an arbitrary
+    phase), so a label that means the same for every player is taken from the motion: the
+    speed of each wrist (its step from frame to frame, averaged over CONTACT_SMOOTH steps),
+    the striking wrist the one whose peak is higher, contact the frame at that peak (the
+    step ending there). Missing entries ((0, 0) or not finite) are interpolated over time
+    first. Checked by eye on stick figures of five forehands (1985, 1991, 2000, 2030,
+    2060): the peak falls where the striking arm sweeps forward across the body."""
+    xy = np.array(xy, dtype=np.float64)
+    if xy.ndim != 3 or xy.shape[1:] != (13, 2) or len(xy) < 2:
+        raise ValueError(f"Penn Action joints must have shape (T >= 2, 13, 2), got {xy.shape}")
+    xy[np.all(xy == 0, axis=2)] = np.nan
+    best, frame = -np.inf, 0
+    for j in (PENN_JOINTS.index("l_wrist"), PENN_JOINTS.index("r_wrist")):
+        track = _fill_gaps(xy[:, j])
+        if not np.isfinite(track).all():
+            continue
+        step = np.hypot(*np.diff(track, axis=0).T)
+        speed = np.convolve(step, np.ones(CONTACT_SMOOTH) / CONTACT_SMOOTH, mode="same")
+        k = int(np.argmax(speed))
+        if speed[k] > best:
+            best, frame = float(speed[k]), k + 1
+    return frame
+
+
 def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0),
                   fps_in: float = PENN_FPS, hold: float = 0.6, label: str = "forehand_start"):
     """Penn Action joints (T, 13, 2) onto the renderer's skeleton, resampled to 25 fps.
@@ -198,6 +228,7 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     xy = np.array(xy, dtype=np.float64)
     if xy.ndim != 3 or xy.shape[1:] != (13, 2):
         raise ValueError(f"Penn Action joints must have shape (T, 13, 2), got {xy.shape}")
+    raw = xy.copy()
     xy[np.all(xy == 0, axis=2)] = np.nan
     xy = np.stack([_fill_gaps(xy[:, j]) for j in range(13)], axis=1)
     t_in = np.arange(len(xy)) / fps_in
@@ -222,7 +253,11 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
         out[:, J[child]] = out[:, J[parent]] + _bone(src[parent], src[child], length * height)
     n_hold = int(round(hold * FPS))
     out = np.concatenate([np.repeat(out[:1], n_hold, 0), out, np.repeat(out[-1:], n_hold, 0)])
-    return Motion(out, ((n_hold, label),))
+    events = ((n_hold, label),)
+    if label.endswith("_start"):  # the stroke's contact (``contact_frame``) at 25 fps
+        contact = n_hold + min(int(round(contact_frame(raw) / fps_in * FPS)), len(t_out) - 1)
+        events += ((contact, label[: -len("_start")] + "_contact"),)
+    return Motion(out, events)
 
 
 def join_motions(motions: list[Motion], blend: int = 10) -> Motion:
