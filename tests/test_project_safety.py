@@ -327,17 +327,29 @@ def test_a_bad_video_in_the_selector_leaves_the_open_one_working(two_video_studi
     assert st.reader[3].shape[2] == 3
 
 
-def test_stopping_during_a_matcher_run_saves_and_returns_within_2_s(two_video_studio):
-    st = two_video_studio[0]
+def test_stopping_during_a_matcher_run_saves_and_returns_within_2_s(tmp_path):
+    pytest.importorskip("viser")
+    from kfstudio.io import open_video, write_video
     from kfstudio.io.library import read_library
+    from kfstudio.studio.serve import start
 
-    st.session.import_library((SAMPLE / "library.kfl").read_bytes())
-    st.run_matcher()
-    time.sleep(3.0)  # the worker processes are started and busy
-    assert st.job.is_alive()
-    t = time.perf_counter()
-    st.close()
-    assert time.perf_counter() - t < 2.0
+    longer = tmp_path / "longer.mp4"  # a run long enough to be stopped halfway
+    with open_video(VIDEO) as v:
+        write_video(longer, (v[i] for i in range(300)), v.fps, v.size)
+    server, st = start([str(longer)], project=tmp_path / "projects", port=0, workers=2)
+    try:
+        st.session.import_library((SAMPLE / "library.kfl").read_bytes())
+        st.run_matcher()
+        time.sleep(3.0)  # the worker processes are started and busy
+        assert st.job.is_alive()
+        t = time.perf_counter()
+        st.close()
+        took = time.perf_counter() - t
+    finally:
+        if st.job is not None:
+            st.job.join(timeout=30)
+        server.stop()
+    assert took < 2.0
     assert (st.session.project / "project.json").exists()
     assert read_library(SAMPLE / "library.kfl")
 

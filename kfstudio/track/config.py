@@ -92,7 +92,7 @@ class LocaliseConfig:
     """
 
     seed: int = 0
-    body_particles: int = 200
+    body_particles: int = 100
     body_walk: tuple[float, float, float] = (0.03, 0.02, 0.04)
     body_reinit: float = 0.3
     body_temperature: float = 0.01

@@ -50,7 +50,13 @@ class RegionConfig:
     Attributes:
         detect: run the person finder: "always", "never" or "auto" (only when there is no
             anchor, i.e. no own key frame and no user box).
-        detect_stride: run it on every n-th frame.
+        detect_stride: run it on every n-th frame where anchors fix the region (own key
+            frames, a user's boxes): there it bridges the anchors, and every 10th frame
+            instead of every 5th kept upper-body PCK@0.2 within 0.005 on every clip of the
+            accuracy report's speed curve (docs/accuracy.md).
+        detect_stride_alone: ... where nothing anchors it (another person's video with a
+            library): the detector is then the region's only observation, and every 10th
+            frame lost up to 0.065 on the foreign golf pairs (docs/cross-person.md).
         detection_sd: spread of a detection's centre about the true region's.
         detection_scale_sd: spread of its log height.
         min_detection: detector scores below this are ignored.
@@ -69,7 +75,8 @@ class RegionConfig:
     """
 
     detect: str = "always"
-    detect_stride: int = 5
+    detect_stride: int = 10
+    detect_stride_alone: int = 5
     detection_sd: float = 0.08
     detection_scale_sd: float = 0.12
     min_detection: float = 0.3
@@ -85,8 +92,9 @@ class RegionConfig:
     def __post_init__(self) -> None:
         if self.detect not in ("always", "never", "auto"):
             raise ValueError(f"detect must be always, never or auto, got {self.detect!r}")
-        if self.detect_stride < 1:
-            raise ValueError(f"detect_stride must be >= 1, got {self.detect_stride}")
+        if self.detect_stride < 1 or self.detect_stride_alone < 1:
+            raise ValueError("detect_stride and detect_stride_alone must be >= 1, got "
+                             f"{self.detect_stride} and {self.detect_stride_alone}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -501,10 +509,11 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
     config = config or RegionConfig()
     scale = _work_scale(size)
     detect = config.detect == "always" or (config.detect == "auto" and not anchors)
+    stride = config.detect_stride if anchors else config.detect_stride_alone
     hold = reread is None or not n_frames or n_frames * _grey_bytes(size) <= GREY_BUDGET
     greys, found, n = [], {}, 0
     for t, image in enumerate(frames):
-        if detect and t % config.detect_stride == 0 and image.ndim == 3:
+        if detect and t % stride == 0 and image.ndim == 3:
             found[t] = detect_people(image, config.grow)
         if hold:
             greys.append(scaled_grey(image, scale))
