@@ -280,7 +280,6 @@ HOG_SCALE = 1.05
 HOG_LEVELS = 64
 HOG_EPS = 0.2  # the grouping's similarity
 HOG_GROUP = 2  # a group needs more than this many windows
-_POOL: list = []
 
 
 def _pyramid(size: tuple[int, int]) -> list[float]:
@@ -317,10 +316,10 @@ def _level(image: np.ndarray, scale: float, threshold: float):
 
 def _scan(image: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
     """Every window of the pyramid scoring >= ``threshold`` (x, y, w, h; ungrouped); the
-    levels run in threads (OpenCV releases the GIL), as detectMultiScale runs them."""
-    if not _POOL:
-        _POOL.append(ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)))
-    found = list(_POOL[0].map(lambda s: _level(image, s, threshold),
+    levels run in threads (OpenCV releases the GIL), as detectMultiScale runs them; the
+    threads are the call's own (a pool kept in the module would be dead in a forked child)."""
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        found = list(pool.map(lambda s: _level(image, s, threshold),
                               _pyramid((image.shape[1], image.shape[0]))))
     return (np.vstack([r for r, _ in found]), np.concatenate([w for _, w in found]))
 
