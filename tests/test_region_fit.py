@@ -130,3 +130,17 @@ def test_frames_whose_best_look_is_at_the_search_edge_keep_the_regions(monkeypat
     monkeypatch.setattr(region_fit, "best_correction", lambda *a: (next(inside), 0.0, 0.0))
     assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == \
         pytest.approx((region_fit.SCALES[-2], 0.0, 0.0))
+
+
+def test_frames_that_disagree_on_a_shift_keep_the_regions(monkeypatch):
+    """A rendered Penn player: the frames agree on the scale but their best sideways shifts
+    run from one edge of the search to the other: no correction. Shifts within one step
+    still correct (the golf pairs')."""
+    lib = _library(_figure())
+    spread = iter([(1.1, -0.15, -0.075)] * 3 + [(1.1, -0.075, 0.075)] * 3)
+    monkeypatch.setattr(region_fit, "best_correction", lambda *a: next(spread))
+    assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == IDENTITY
+    near = iter([(1.1, -0.075, 0.0)] * 3 + [(1.1, 0.0, 0.0)] * 3)
+    monkeypatch.setattr(region_fit, "best_correction", lambda *a: next(near))
+    assert fit_correction(lambda t: _figure(), np.array([TRUE_BOX] * 6), lib) == \
+        pytest.approx((1.1, -0.0375, 0.0))

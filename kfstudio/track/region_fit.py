@@ -14,9 +14,9 @@ of frames the region is scaled (SCALES) and shifted (SHIFTS_Y, SHIFTS_X, in regi
 to the box whose HOG descriptor is nearest any key frame's crop, and the video's regions
 all take the median of those frames' best scale and shifts: one correction for the video,
 since the conversion's error is the person's build and framing, while a per-frame search
-follows the look's noise. Where the frames' best scales disagree (AGREE_SCALE), half of
-them lie at the search's edge (EDGE_SHARE), or the best scale is 1.0 (a shift alone:
-SCALE_ONLY_SHIFTS), the regions stay as found. Measured
+follows the look's noise. Where the frames' best scales or shifts disagree (AGREE_SCALE,
+AGREE_SHIFT), half of them lie at the search's edge (EDGE_SHARE), or the best scale is 1.0
+(a shift alone: SCALE_ONLY_SHIFTS), the regions stay as found. Measured
 (``benchmarks/cross_person.py``, docs/cross-person.md), upper-body PCK@0.2 of the six
 foreign golf pairs 0.848 / 0.866 / 0.794 / 0.805 / 0.963 / 0.899 -> 0.934 / 0.866 / 0.962 /
 0.945 / 0.960 / 0.918 (with shifts alone applied, 0.824 and 0.721 on the two pairs they
@@ -62,9 +62,16 @@ IDENTITY = (1.0, 0.0, 0.0)
 # reference's height (IoU 0.81 -> 0.36-0.53): upper-body PCK@0.2 0.279 -> 0.230. Every
 # correction of the golf pairs was inside the search (x1.1, x1.21).
 EDGE_SHARE = 0.5
+# AGREE_SHIFT: the frames must agree on each shift as on the scale: its quartiles at most one
+# search step apart (x the region's height). On the rendered Penn player 2120 (held out) the
+# frames' best sideways shifts were the left edge on half of them and the right edge on a
+# third, the vertical -0.15 on half: the median correction (x1.1, up 0.11, left 0.04) took
+# that player's upper-body PCK@0.2 from 0.759 to 0.491. On the six foreign golf pairs every
+# shift's quartiles are within one step (docs/cross-person.md).
+AGREE_SHIFT = 0.075 + 1e-6
 # what a cached correction was found with (a cache key: another rule finds it again)
 RULE = repr((SCALES, SHIFTS_Y, SHIFTS_X, SAMPLES, AGREE_SCALE, "no shift alone",
-             EDGE_SHARE))
+             EDGE_SHARE, AGREE_SHIFT))
 
 
 def padded_crop(image: np.ndarray, box) -> np.ndarray:
@@ -112,8 +119,9 @@ def fit_correction(frame: Callable[[int], np.ndarray], boxes: np.ndarray,
                    ) -> tuple[float, float, float]:
     """The video's correction (scale, dy, dx): the median over ``samples`` evenly spread
     frames (``frame(t)`` reads one) of each one's ``best_correction``. IDENTITY where the
-    library has no crops, where the frames' best scales disagree (AGREE_SCALE), where half of
-    them are at the search's edge (EDGE_SHARE) and where the correction is a shift alone."""
+    library has no crops, where the frames' best scales or shifts disagree (AGREE_SCALE,
+    AGREE_SHIFT), where half of them are at the search's edge (EDGE_SHARE) and where the
+    correction is a shift alone."""
     keys = keyframe_descriptors(library)
     keys = keys[np.isfinite(keys).all(axis=1)]
     n = len(boxes)
@@ -131,6 +139,9 @@ def fit_correction(frame: Callable[[int], np.ndarray], boxes: np.ndarray,
             return IDENTITY
     lo, hi = np.percentile(found[:, 0], [25, 75])
     if hi / lo > AGREE_SCALE:  # the frames disagree on the scale: the look does not say
+        return IDENTITY
+    lo, hi = np.percentile(found[:, 1:], [25, 75], axis=0)
+    if np.any(hi - lo > AGREE_SHIFT):  # ... or on a shift (AGREE_SHIFT)
         return IDENTITY
     s, dy, dx = np.median(found, axis=0)
     if abs(s - 1.0) < 1e-6:  # a shift alone is not trusted (SCALE_ONLY_SHIFTS)
