@@ -254,7 +254,7 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     n_hold = int(round(hold * FPS))
     out = np.concatenate([np.repeat(out[:1], n_hold, 0), out, np.repeat(out[-1:], n_hold, 0)])
     events = ((n_hold, label),)
-    if label.endswith("_start"):  # the stroke's contact (``contact_frame``) at 25 fps
+    if label.endswith("_start") and len(raw) >= 2:  # its contact (``contact_frame``), 25 fps
         contact = n_hold + min(int(round(contact_frame(raw) / fps_in * FPS)), len(t_out) - 1)
         events += ((contact, label[: -len("_start")] + "_contact"),)
     return Motion(out, events)

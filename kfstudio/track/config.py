@@ -56,7 +56,8 @@ class LocaliseConfig:
 
     Attributes:
         seed: seeds every particle filter (per frame: seed + frame index).
-        body_particles: particles of each head/body quadrangle filter.
+        body_particles: particles of each head/body quadrangle filter (100: as accurate as
+            200 on every clip of the speed curve, docs/accuracy.md).
         body_walk: random-walk sd of the quadrangles per frame: translation (x box height),
             log scale, rotation (rad).
         body_reinit: share of the quadrangle particles drawn around the coarse localisation
