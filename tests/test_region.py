@@ -391,7 +391,7 @@ def _sample_frames(frames) -> list[np.ndarray]:
         return [video[f] for f in frames]
 
 
-def test_one_detector_scan_gives_both_passes_exactly_as_opencv():
+def test_one_detector_scan_gives_both_passes_exactly_as_opencv(monkeypatch):
     # _window_passes scans once at the permissive threshold and groups twice; it must equal
     # OpenCV's detectMultiScale at 0 and at GROW_THRESHOLD (the reference), on real frames,
     # upscaled as the person finder upscales small ones, and with the person cut by the
@@ -413,6 +413,15 @@ def test_one_detector_scan_gives_both_passes_exactly_as_opencv():
         np.testing.assert_array_equal(larger, want)
         found_any += len(ref_boxes) > 0
     assert found_any >= 5  # the check saw people, not only empty frames
+    # the windows are compared in blocks of rows (a 4K frame has thousands): any block size
+    # gives the same groups
+    monkeypatch.setattr(region, "GROUP_BLOCK", 7)
+    for image in images[:3]:
+        (boxes, scores), larger = region._window_passes(image)
+        np.testing.assert_array_equal(boxes, region._windows(image, 0.0)[0])
+        if len(boxes):
+            np.testing.assert_array_equal(larger, region._windows(image,
+                                                                  region.GROW_THRESHOLD)[0])
 
 
 def test_detector_pyramid_is_opencvs():

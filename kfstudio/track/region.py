@@ -270,8 +270,8 @@ def _sorted_windows(rects: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, 
 # detectMultiScale scans an image pyramid, keeps every window scoring >= its threshold, groups
 # them and clips the groups to the image. The permissive pass's windows are a superset of the
 # first pass's with the same scores, so one scan at GROW_THRESHOLD gives both: its windows
-# grouped as they are and, those >= 0, grouped again (the region stage's HOG time 2 -> 1.1 s
-# on the sample's first 300 frames). Every step below is OpenCV 4's own (objdetect/hog.cpp:
+# grouped as they are and, those >= 0, grouped again (the region stage 2.2 -> 1.4 s on the
+# sample's first 300 frames). Every step below is OpenCV 4's own (objdetect/hog.cpp:
 # the pyramid's levels, HOGInvoker's resize and window, HOGDescriptor::groupRectangles,
 # clipObjects), and ``tests/test_region.py`` checks the result equals detectMultiScale's on
 # real frames.
@@ -280,6 +280,7 @@ HOG_SCALE = 1.05
 HOG_LEVELS = 64
 HOG_EPS = 0.2  # the grouping's similarity
 HOG_GROUP = 2  # a group needs more than this many windows
+GROUP_BLOCK = 256  # windows compared with all others at once (memory: block x n x 8 bytes)
 
 
 def _pyramid(size: tuple[int, int]) -> list[float]:
@@ -331,18 +332,28 @@ def group_windows(rects: np.ndarray, scores: np.ndarray, size: tuple[int, int],
     class's mean window (rounded) with its best score, kept if more than ``group`` windows
     made it and it does not lie inside a stronger class's window; clipped to the image of
     ``size`` (w, h). Returns (x, y, w, h) (m, 4) and scores (m,)."""
+    from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     r = np.asarray(rects, np.float64).reshape(-1, 4)
-    if len(r) == 0:
+    n = len(r)
+    if n == 0:
         return np.zeros((0, 4)), np.zeros(0)
     x, y, w, h = r.T
-    delta = eps * (np.minimum.outer(w, w) + np.minimum.outer(h, h)) * 0.5
-    similar = ((np.abs(np.subtract.outer(x, x)) <= delta)
-               & (np.abs(np.subtract.outer(y, y)) <= delta)
-               & (np.abs(np.subtract.outer(x + w, x + w)) <= delta)
-               & (np.abs(np.subtract.outer(y + h, y + h)) <= delta))
-    n_cls, label = connected_components(similar, directed=False)
+    rows, cols = [], []
+    for a in range(0, n, GROUP_BLOCK):  # in blocks of rows: a 4K frame gives ~3,000 windows
+        b = slice(a, min(a + GROUP_BLOCK, n))
+        delta = eps * (np.minimum.outer(w[b], w) + np.minimum.outer(h[b], h)) * 0.5
+        similar = ((np.abs(np.subtract.outer(x[b], x)) <= delta)
+                   & (np.abs(np.subtract.outer(y[b], y)) <= delta)
+                   & (np.abs(np.subtract.outer(x[b] + w[b], x + w)) <= delta)
+                   & (np.abs(np.subtract.outer(y[b] + h[b], y + h)) <= delta))
+        i, j = np.nonzero(similar)
+        rows.append(i + a)
+        cols.append(j)
+    i, j = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(i), np.int8), (i, j)), shape=(n, n))
+    n_cls, label = connected_components(graph, directed=False)
     count = np.bincount(label, minlength=n_cls)
     mean = np.column_stack([np.bincount(label, weights=r[:, i], minlength=n_cls)
                             for i in range(4)]) / count[:, None]
