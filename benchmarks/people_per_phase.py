@@ -1,5 +1,6 @@
 """How many people per phase a library needs: rendered Penn Action forehands of the accuracy
-report's six target players, tracked with libraries of 1, 2, 4 and 6 other players.
+report's six target players, tracked with libraries of 1, 2, 4, 6 (or any number of) other
+players.
 
 Each key player's library is the report's: four phases of their rendered stroke, upper and
 lower (``cases.phase_library``); libraries of several players are merged (``kfstudio
@@ -9,7 +10,8 @@ first Penn forehands that are neither targets nor in the recognition renders, ea
 with its own seed (its own clothes and court). Prints upper-body PCK@0.2 (PCK@0.1) of the
 default track per target and library, the mean, and the library's fit verdict.
 
-    .venv/bin/python benchmarks/people_per_phase.py [--players 1 2 4 6]   # ~15 min, 2 cores
+    .venv/bin/python benchmarks/people_per_phase.py [--players 1 2 4 6]   # ~3 min, 2 cores
+    .venv/bin/python benchmarks/people_per_phase.py --players 1 2 4 6 8 12  # ~6 min
 
 Needs ../shared/data (Penn Action).
 """
@@ -61,11 +63,11 @@ def main() -> None:
             lib, _ = merge_libraries([libraries[p] for p in players[:n]])
             scores, fine, verdicts = [], [], []
             t0 = time.perf_counter()
+            up = lib.skeleton.upper
             for case in targets:
                 a = analyse(case.video, lib, workers=args.workers, cache_dir=None)
                 t = track(a, lib, workers=args.workers)
                 f = case.scored_frames()
-                up = lib.skeleton.upper
                 scores.append(pck(t.joints[f], case.truth.joints[f], case.truth.boxes[f], 0.2,
                                   up))
                 fine.append(pck(t.joints[f], case.truth.joints[f], case.truth.boxes[f], 0.1,

@@ -228,9 +228,10 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     xy = np.array(xy, dtype=np.float64)
     if xy.ndim != 3 or xy.shape[1:] != (13, 2):
         raise ValueError(f"Penn Action joints must have shape (T, 13, 2), got {xy.shape}")
-    raw = xy.copy()
     xy[np.all(xy == 0, axis=2)] = np.nan
     xy = np.stack([_fill_gaps(xy[:, j]) for j in range(13)], axis=1)
+    # the stroke's contact (``contact_frame``), on the gaps filled here, before resampling
+    hit = contact_frame(xy) if len(xy) >= 2 and label.endswith("_start") else None
     t_in = np.arange(len(xy)) / fps_in
     t_out = np.arange(0.0, t_in[-1] + 1e-9, 1.0 / FPS)
     xy = np.stack([[np.interp(t_out, t_in, xy[:, j, c]) for c in (0, 1)] for j in range(13)])
@@ -254,8 +255,8 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     n_hold = int(round(hold * FPS))
     out = np.concatenate([np.repeat(out[:1], n_hold, 0), out, np.repeat(out[-1:], n_hold, 0)])
     events = ((n_hold, label),)
-    if label.endswith("_start") and len(raw) >= 2:  # its contact (``contact_frame``), 25 fps
-        contact = n_hold + min(int(round(contact_frame(raw) / fps_in * FPS)), len(t_out) - 1)
+    if hit is not None:  # at 25 fps
+        contact = n_hold + min(int(round(hit / fps_in * FPS)), len(t_out) - 1)
         events += ((contact, label[: -len("_start")] + "_contact"),)
     return Motion(out, events)
 

@@ -257,8 +257,7 @@ def _sorted_windows(rects: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, 
     """(x, y, w, h) rectangles as boxes (M, 4), best score first."""
     if len(rects) == 0:
         return np.zeros((0, 4)), np.zeros(0)
-    r = rects
-    boxes = np.column_stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]])
+    boxes = np.column_stack([rects[:, :2], rects[:, :2] + rects[:, 2:]])
     # OpenCV searches the scales in parallel and returns the windows in the order its
     # threads finished: sorted here, so that ties (the tallest window, the best score) are
     # broken the same way on every run and a region never depends on thread timing
@@ -424,13 +423,10 @@ def detect_people(image: np.ndarray, grow: bool = True) -> tuple[np.ndarray, np.
     h = image.shape[0]
     up = max(1.0, DETECT_HEIGHT / h)
     img = cv2.resize(image, None, fx=up, fy=up) if up > 1 else image
-    if grow:
-        (windows, scores), larger = _window_passes(img)
-    else:
-        windows, scores = _windows(img, 0.0)
+    (windows, scores), larger = _window_passes(img) if grow else (_windows(img, 0.0), None)
     if len(windows) == 0:
         return np.zeros((0, 4)), np.zeros(0)
-    if grow:
+    if larger is not None:
         windows = grow_windows(windows, larger)
     return person_to_region(windows / up, WINDOW_TO_REGION), scores
 
