@@ -12,7 +12,9 @@ whose PCK@0.2 is within 0.005 of K = 1's on every clip and whose detection F1 is
 ``--settings NAME=VALUE ...``: besides the steps, the full run (K = 1) with one setting of
 the method changed per entry, e.g. ``particles=100`` (the chain filter's particles per
 joint, ``LocaliseConfig``), ``body_particles=100`` (the head/body filter's),
-``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``), or several
+``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``), ``rho=0.125``
+(the frame's subset sampling rate) or ``radius_fraction=0.15`` (the locality radius x the key
+frames' height; both ``PipelineOptions``, the order-structure matcher's), or several
 at once (``detect_stride=10,body_particles=100``); the rule is applied to them the same way
 (within 0.005 of the default on every clip, the sample's F1 unchanged).
 
@@ -35,6 +37,7 @@ from kfstudio.evaluation.recognition import key_stroke_starts, scored
 from kfstudio.preview import preview
 from kfstudio.track.config import LocaliseConfig
 from kfstudio.track.metrics import pck
+from kfstudio.track.pipeline import PipelineOptions
 from kfstudio.track.region import RegionConfig
 
 
@@ -47,8 +50,8 @@ def golf(work: Path) -> list[Case]:
 
 def parse_setting(text: str) -> tuple[str, dict]:
     """"name=value[,name=value...]" -> (the label, the keyword arguments of ``run``:
-    ``config`` and ``region``)."""
-    made = {"config": LocaliseConfig(), "region": RegionConfig()}
+    ``config``, ``region`` and ``options``)."""
+    made = {"config": LocaliseConfig(), "region": RegionConfig(), "options": PipelineOptions()}
     for part in text.split(","):
         name, _, value = part.partition("=")
         for kind, base in made.items():
@@ -57,19 +60,19 @@ def parse_setting(text: str) -> tuple[str, dict]:
                 made[kind] = replace(base, **{name: types[name](value)})
                 break
         else:
-            raise SystemExit(f"unknown setting {name!r}: not a field of LocaliseConfig or "
-                             "RegionConfig")
+            raise SystemExit(f"unknown setting {name!r}: not a field of LocaliseConfig, "
+                             "RegionConfig or PipelineOptions")
     return text, made
 
 
 def run(case: Case, every: int, workers: int, work: Path, config: LocaliseConfig | None = None,
-        region: RegionConfig | None = None):
+        region: RegionConfig | None = None, options: PipelineOptions | None = None):
     """(analysis, track, seconds) of the case at step ``every`` (1: the full run), with
-    ``config`` and ``region`` in place of the defaults."""
+    ``config``, ``region`` and ``options`` in place of the defaults."""
     t0 = time.perf_counter()
     if every == 1:
-        a = analyse(case.video, case.library, workers=workers, cache_dir=None, config=config,
-                    region=region)
+        a = analyse(case.video, case.library, options, workers=workers, cache_dir=None,
+                    config=config, region=region)
         t = track(a, case.library, workers=workers, config=config)
     else:
         a, t = preview(case.video, case.library, every, workers=workers)

@@ -18,6 +18,7 @@ from kfstudio.shape import (
     type_histogram,
     vote_matrix,
 )
+from kfstudio.shape.match import FAST_RADIUS_FRACTION, FAST_RHO
 from kfstudio.shape.reference import greedy_reference
 from kfstudio.synth.outline import correspondence_accuracy, pose_pair
 
@@ -188,3 +189,20 @@ def test_inlier_own_cost_counts_only_pairs_displaced_like_the_median():
     got = OrderStructureMatcher(inlier=0.1)
     assert got.match(got.prepare(a), b).own_cost == pytest.approx(want)
     assert want >= m.own_cost
+
+
+def test_pipeline_options_set_the_frame_sampling_and_the_locality_radius():
+    """The speed curve's settings (benchmarks/speed_curve.py) reach the matcher, and a
+    changed setting changes what keys a run's cached matches (the options' repr)."""
+    from kfstudio.track.pipeline import PipelineOptions
+
+    edges = random_edges(np.random.default_rng(3), 40)
+    default = PipelineOptions().make_matcher()
+    sparse = PipelineOptions(rho=0.125, radius_fraction=0.1).make_matcher()
+    assert sparse.frame_sampling(5.0)["rho"] == 0.125
+    assert default.frame_sampling(5.0)["rho"] == FAST_RHO
+    height = 100.0
+    assert sparse.shared_settings([edges], height)["radius"] == pytest.approx(10.0)
+    assert default.shared_settings([edges], height)["radius"] == pytest.approx(
+        FAST_RADIUS_FRACTION * height)
+    assert repr(PipelineOptions(rho=0.125)) != repr(PipelineOptions())

@@ -168,6 +168,7 @@ class OrderStructureMatcher:
     parts: tuple[str, ...] | None = None
     radius: float | None = None  # px; fast mode's default comes from the key frame's height
     rho: float | None = None  # frame-side sampling; fast mode's default FAST_RHO
+    radius_fraction: float = FAST_RADIUS_FRACTION  # fast mode's radius x the height
     seed: int = 0
     name: str = "order"
     # own cost counting only the pairs whose displacement lies within ``inlier`` x the key
@@ -181,7 +182,7 @@ class OrderStructureMatcher:
     def _radius_for(self, edges: EdgeSet) -> float | None:
         if self.radius is not None:
             return self.radius
-        return FAST_RADIUS_FRACTION * shape_height(edges) if self.mode == "fast" else None
+        return self.radius_fraction * shape_height(edges) if self.mode == "fast" else None
 
     def prepare(self, edges: EdgeSet, radius: float | None = None) -> TypeHistogram | NoMatch:
         if len(edges) < 4:
@@ -198,7 +199,7 @@ class OrderStructureMatcher:
             if height is None:
                 sizes = [shape_height(e) for e in edge_sets if len(e) >= 4]
                 height = float(np.median(sizes)) if sizes else None
-            radius = FAST_RADIUS_FRACTION * height if height else None
+            radius = self.radius_fraction * height if height else None
         return {"radius": radius}
 
     def prepare_many(self, edge_sets: list[EdgeSet], shared: dict | None = None) -> list:
@@ -279,7 +280,7 @@ def match(
     seed: int = 0,
 ) -> Match | NoMatch:
     """Match shape ``a`` (an EdgeSet or its precomputed histogram) to the edges ``b``."""
-    matcher = OrderStructureMatcher(
-        mode, assignment, normalise, distance, parts, radius, rho, seed
-    )
+    matcher = OrderStructureMatcher(mode=mode, assignment=assignment, normalise=normalise,
+                                    distance=distance, parts=parts, radius=radius, rho=rho,
+                                    seed=seed)
     return matcher.match(a, b)

@@ -13,7 +13,7 @@ from ..model import PROVENANCE, EdgeSet, Keyframe, Library, Track
 from ..shape import ChamferMatcher, NoMatch, OrderStructureMatcher, ShapeContextMatcher
 from ..shape.edges import edges_from_image
 from ..shape.histogram import TypeHistogram, pack_histogram, unpack_histogram
-from ..shape.match import OWN_INLIER
+from ..shape.match import FAST_RADIUS_FRACTION, FAST_RHO, OWN_INLIER
 from .bodytrack import allowed_pairs, prunable_sides
 from .choose import choose_lowest, choose_markov
 from .config import LocaliseConfig
@@ -64,6 +64,10 @@ class PipelineOptions:
     prune: bool = True  # prune V by the head/body quadrangles (paper 5.2)
     prune_tolerance: float = LocaliseConfig().prune_tolerance
     own_inlier: float | None = OWN_INLIER  # OrderStructureMatcher.inlier (None: all pairs)
+    # the frame's subset sampling rate and the locality radius (x the key frames' height) of
+    # the fast order-structure matcher (OrderStructureMatcher.rho, .radius_fraction)
+    rho: float = FAST_RHO
+    radius_fraction: float = FAST_RADIUS_FRACTION
 
     def __post_init__(self) -> None:
         if self.matcher not in MATCHERS:
@@ -73,7 +77,8 @@ class PipelineOptions:
 
     def make_matcher(self):
         if self.matcher == "order":
-            return OrderStructureMatcher(mode=self.mode, inlier=self.own_inlier)
+            return OrderStructureMatcher(mode=self.mode, inlier=self.own_inlier, rho=self.rho,
+                                         radius_fraction=self.radius_fraction)
         if self.matcher == "chamfer":
             return ChamferMatcher()
         return ShapeContextMatcher()
