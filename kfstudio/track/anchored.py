@@ -44,8 +44,7 @@ class AnchoredTrack:
 
 def anchored_tracks(frames: Callable[[int, int], Iterable[np.ndarray]], anchors: np.ndarray,
                     positions: np.ndarray, heights: np.ndarray, config,
-                    reach: int | None = None, still: float | None = None
-                    ) -> tuple[AnchoredTrack, AnchoredTrack]:
+                    reach: int | None = None) -> tuple[AnchoredTrack, AnchoredTrack]:
     """Forward and backward tracks of every joint from its anchors.
 
     frames(start, stop): an iterator over the video's frames start..stop-1.
@@ -55,9 +54,6 @@ def anchored_tracks(frames: Callable[[int, int], Iterable[np.ndarray]], anchors:
     config: the fusion's settings (``temporal.FusionConfig``: the ring, the round trip).
     reach: a track ends this many frames from its anchor, and only the frames within
         reach of an anchor are read (None: to the next anchor, the whole video).
-    still: with ``reach``, a track also goes on beyond it while the path it has travelled
-        since its anchor stays within this (x the region's height): a joint at rest; then
-        every frame is read.
     """
     anchors = np.asarray(anchors, bool)
     n, n_j = anchors.shape
@@ -68,13 +64,12 @@ def anchored_tracks(frames: Callable[[int, int], Iterable[np.ndarray]], anchors:
     for forward in (True, False):
         track = AnchoredTrack(np.full((n, n_j, 2), np.nan), np.full((n, n_j), np.inf),
                               np.full((n, n_j), np.inf))
-        read = reach if still is None else None
-        for start, stop in _windows(np.flatnonzero(anchors.any(axis=1)), n, read, forward):
+        for start, stop in _windows(np.flatnonzero(anchors.any(axis=1)), n, reach, forward):
             if forward:
                 images, order = frames(start, stop), range(start, stop)
             else:
                 images, order = _backward(frames, start, stop), range(stop - 1, start - 1, -1)
-            _one_way(images, order, anchors, positions, heights, config, reach, track, still)
+            _one_way(images, order, anchors, positions, heights, config, reach, track)
         out.append(track)
     return out[0], out[1]
 
@@ -101,8 +96,7 @@ def _backward(frames, start: int, stop: int) -> Iterator[np.ndarray]:
 
 
 def _one_way(images: Iterable[np.ndarray], order: range, anchors, positions, heights,
-             config, reach: int | None, out: AnchoredTrack, still: float | None = None
-             ) -> None:
+             config, reach: int | None, out: AnchoredTrack) -> None:
     """Track the joints along ``order`` (the frames ``images`` gives), into ``out``."""
     n_j = anchors.shape[1]
     p = np.zeros((n_j, 2))
@@ -122,12 +116,7 @@ def _one_way(images: Iterable[np.ndarray], order: range, anchors, positions, hei
             p = p + move
             s = s + np.hypot(*move.T) / max(heights[last], 1.0)
             g = g + 1
-            if reach is None:
-                alive = held
-            elif still is None:
-                alive = held & (g <= reach)
-            else:
-                alive = held & ((g <= reach) | (s <= still))
+            alive = held if reach is None else held & (g <= reach)
         at = anchors[t]
         p[at], g[at], s[at] = positions[t, at], 0, 0
         alive = alive | at

@@ -72,7 +72,6 @@ class FusionConfig:
     # sample and golf swing 2 (docs/accuracy.md, "The fusion's spreads")
     track_coefficients: tuple[float, float, float] | None = TRACK_COEFFICIENTS
     track_frames: int = 30
-    track_still: float | None = None
     matched_coefficients: tuple[float, ...] | None = None
 
 
@@ -227,7 +226,7 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     if config.track_coefficients is not None and anchor.any() and matched.any():
         ranged = frame_range or (lambda a, b: itertools.islice(frames(), a, b))
         for track in anchored_tracks(ranged, anchor, joints[:, :, :2], heights, config,
-                                     reach=config.track_frames, still=config.track_still):
+                                     reach=config.track_frames):
             s = track_spread(track, config.track_coefficients) * heights[:, None]
             ys.append(np.nan_to_num(track.points))
             rs.append(np.where(matched & np.isfinite(s), s**2, np.inf))
