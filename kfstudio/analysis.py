@@ -252,7 +252,8 @@ def analyse(video_path, library: Library, options: PipelineOptions | None = None
                            region_keyframes)
         quads = None
         if options.prune:
-            quad_key = digest("quads", regions.boxes.round(2), repr(config))
+            quad_key = digest("quads", regions.boxes.round(2), repr(config),
+                              _quads_reference(library))
             quads = cache.load_array("quads", quad_key) if cache else None
             if quads is None:
                 quads = track_quadrangles(_counted(video, "body", progress), regions.boxes,
@@ -284,6 +285,17 @@ def _look(video, boxes: np.ndarray, library: Library, cache, progress) -> np.nda
         if cache:
             cache.save_array("appearance", key, look)
     return look
+
+
+def _quads_reference(library: Library) -> str:
+    """What the head/body quadrangles take from the library: its reference key frame (box,
+    joints, crop; ``bodytrack.reference_keyframe``) and skeleton. Without it in their key,
+    a library with another reference on the same regions (a merged library's, whose first
+    key frame is another person's) got the quadrangles tracked from the other's colours."""
+    ref, _ = reference_keyframe(library.keyframes, library.skeleton)
+    if ref is None:
+        return ""
+    return digest(keyframe_digest(ref, ""), ref.crop, library.skeleton)
 
 
 def _crops_digest(library: Library) -> list:

@@ -473,3 +473,24 @@ def test_the_studio_summary_says_where_no_head_body_region_was_found():
     assert "scaled" not in run_summary(analysis, library, {}, 0)
     analysis.regions.fitted = (1.21, -0.075, 0.0)  # track.region_fit moved the regions
     assert "regions scaled x1.21" in run_summary(analysis, library, {}, 0)
+
+
+def test_cached_quadrangles_follow_the_library_reference(clip, analysed, tmp_path):
+    """Head and body quadrangles are tracked from the library's reference key frame: a
+    library with another reference on the same regions and cache (a merged library, then one
+    of its parts) gets its own, as a fresh run does."""
+    from kfstudio.model import Library
+    from kfstudio.track.bodytrack import reference_keyframe
+
+    library, first = analysed
+    other = Library(library.skeleton, tuple(reversed(library.keyframes)))
+    assert (reference_keyframe(other.keyframes, other.skeleton)[0].name
+            != reference_keyframe(library.keyframes, library.skeleton)[0].name)
+    cache = tmp_path / "cache"
+    a = analyse(clip / "video.mp4", library, PipelineOptions(), boxes=first.boxes,
+                cache_dir=cache)
+    b = analyse(clip / "video.mp4", other, PipelineOptions(), boxes=first.boxes,
+                cache_dir=cache)
+    fresh = analyse(clip / "video.mp4", other, PipelineOptions(), boxes=first.boxes)
+    np.testing.assert_array_equal(b.quads, fresh.quads)
+    assert not np.array_equal(a.quads, b.quads, equal_nan=True)
