@@ -12,9 +12,9 @@ import pytest
 from kfstudio.model import PROVENANCE, EdgeSet, Keyframe, Library, Skeleton
 from kfstudio.track.appearance import appearance_distances, descriptor, region_crop
 from kfstudio.track.fit import FIT_PAIRS, LOOK_FIT, LOOK_ZERO, library_fit, look_fit
-from kfstudio.track.pipeline import FrameResults, build_track, choose_keyframes
+from kfstudio.track.pipeline import PLACE_TAU, FrameResults, build_track, choose_keyframes
 from kfstudio.track.region import grow_windows
-from kfstudio.track.transfer import placed
+from kfstudio.track.transfer import placed, placed_blend
 
 SK = Skeleton.person()
 
@@ -37,6 +37,52 @@ def test_placed_is_the_similarity_between_the_regions():
     centre_k, centre = np.array([42.0, 70.0]), np.array([164.0, 200.0])
     np.testing.assert_allclose(out[:, :2] - centre, 2 * (k.joints[:, :2] - centre_k))
     np.testing.assert_array_equal(out[:, 2], k.joints[:, 2])
+
+
+def test_placed_blend_is_the_look_weighted_mean_of_the_nearest():
+    a, b, c = (_keyframe(n, (0, 0, 64, 100), seed=s) for n, s in (("a", 1), ("b", 2), ("c", 3)))
+    box = (10, 20, 42, 70)
+    pa, pb, pc = (placed(k, box) for k in (a, b, c))
+    # the nearest alone: itself
+    np.testing.assert_allclose(placed_blend([a, b, c], box, [0.3, 0.2, 0.5], 1, 0.05), pb)
+    # two at the same distance: their mean; a third beyond ``nearest`` counts for nothing
+    two = placed_blend([a, b, c], box, [0.1, 0.3, 0.1], 2, 0.05)
+    np.testing.assert_allclose(two[:, :2], (pa[:, :2] + pc[:, :2]) / 2)
+    # weights exp(-(d - d_min) / tau), by a plain loop
+    d = np.array([0.25, 0.20, np.inf])
+    w = np.exp(-(d[:2] - 0.20) / 0.05)
+    want = (w[0] * pa[:, :2] + w[1] * pb[:, :2]) / w.sum()
+    np.testing.assert_allclose(placed_blend([a, b, c], box, d, 8, 0.05)[:, :2], want)
+    # a joint one key frame does not show is the mean of those that show it
+    hidden = Keyframe(a.name, a.half, a.source, a.frame, a.box, a.edges,
+                      np.column_stack([a.joints[:, :2], np.r_[0.0, np.ones(len(SK.joints) - 1)]]),
+                      a.support)
+    out = placed_blend([hidden, b], box, [0.2, 0.2], 2, 0.05)
+    np.testing.assert_allclose(out[0, :2], pb[0, :2])
+    np.testing.assert_allclose(out[1, :2], (pa[1, :2] + pb[1, :2]) / 2)
+    assert out[0, 2] == 0  # the nearest's visibility
+    with pytest.raises(ValueError, match="finite"):
+        placed_blend([a], box, [np.inf], 2, 0.05)
+
+
+def test_build_track_blends_exemplars_only_without_own_key_frames():
+    """Where nothing agrees and the region looks like two key frames alike, the placed
+    skeleton is their mean; on the video the key frames were made on, the nearest alone."""
+    a, b = _keyframe("a", (0, 0, 64, 100), seed=1), _keyframe("b", (0, 0, 64, 100), seed=2)
+    lib = Library(SK, (a, b))
+    n, n_j = 2, len(SK.joints)
+    moved = np.zeros((n, 2, n_j, 4))
+    moved[:, :, :, 2:] = 1.0
+    results = FrameResults(np.ones((n, 2)), np.ones((n, 2)), moved, np.full((n, 2), 100))
+    boxes = np.array([a.box] * n, np.float64)
+    look = np.array([[0.20, 0.20 + PLACE_TAU * 50], [0.20, 0.20]])  # frame 1: alike
+    t = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look)
+    np.testing.assert_allclose(t.joints[0, :, :2], a.joints[:, :2], atol=1e-3)
+    np.testing.assert_allclose(t.joints[1, :, :2], (a.joints[:, :2] + b.joints[:, :2]) / 2,
+                               atol=1e-3)
+    own = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look,
+                      keyframe_frames={5: (a,)})
+    np.testing.assert_allclose(own.joints[1, :, :2], a.joints[:, :2], atol=1e-3)
 
 
 def test_grow_windows_takes_the_person_a_part_belongs_to():

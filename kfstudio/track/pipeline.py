@@ -20,7 +20,7 @@ from .config import LocaliseConfig
 from .fit import FIT_PAIRS, keyframe_pairs, look_fit
 from .keyframes import TORSO, half_joints
 from .pool import map_chunks
-from .transfer import placed, transfer_moves
+from .transfer import placed, placed_blend, transfer_moves
 
 MATCHERS = ("order", "shape-context", "chamfer")
 HALVES = ("upper", "lower", "whole")
@@ -31,6 +31,13 @@ SCORES = ("residual", "own", "combined")
 COMBINED_WEIGHT = 0.1
 TORSO_OFF = 0.15  # x the region's height: a transfer whose torso is off the placed key frame
 PLACED_CONFIDENCE = 0.5  # confidence of a key-frame joint placed on the region (no evidence)
+# On a video without its own key frames the placed skeleton is the look-weighted mean of the
+# PLACE_NEAREST key frames of the half its region looks most like (``transfer.placed_blend``,
+# weights exp(-(d - d_min) / PLACE_TAU)); measured in docs/cross-person.md, "Several
+# exemplars placed at once". With own key frames the nearest alone: the blend took golf
+# swing 2's own follow-through from 0.995 to 0.950.
+PLACE_NEAREST = 8
+PLACE_TAU = 0.05
 HISTOGRAM_FORMAT = "type-histogram-1"  # how kept frame histograms are packed (first in their key)
 
 
@@ -442,7 +449,9 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     """Assemble the track: per half, the chosen key frame's transferred joints.
 
     With ``boxes`` (N, 4), the frames' regions of interest, a frame's transferred joints are
-    blended with the chosen key frame's skeleton placed on the region (``transfer.placed``)
+    blended with the chosen key frame's skeleton placed on the region (``transfer.placed``;
+    on a video without its own key frames, with ``appearance``, the look-weighted mean of
+    the PLACE_NEAREST key frames it looks most like, ``transfer.placed_blend``)
     by the evidence behind them: weight min(1, agreeing pairs / FIT_PAIRS) on the
     transferred joints, the rest on the placed ones (PLACED_CONFIDENCE), and with
     ``appearance`` that rest scaled by how much the region looks like a key frame
@@ -465,6 +474,8 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     prov = np.zeros((n, n_j), np.uint8)
     halves = tuple(chosen)
     idx_of = {h: [i for i, k in enumerate(library.keyframes) if k.half == h] for h in chosen}
+    # several exemplars blended only where none is this video's own (see PLACE_NEAREST)
+    blend = appearance is not None and not keyframe_frames
     for half, ch in chosen.items():
         ids = list(half_joints(library.skeleton, half))
         torso = np.isin([library.skeleton.joints[j] for j in ids], TORSO)
@@ -472,10 +483,12 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
         if boxes is not None:
             weight = np.minimum(_chosen_pairs(results, library, ch) / FIT_PAIRS, 1.0)
             if appearance is not None:  # a region that looks like no key frame: no placing
-                looks = look_fit(np.asarray(appearance, np.float64)[:, idx_of[half]])
+                look_half = np.asarray(appearance, np.float64)[:, idx_of[half]]
+                looks = look_fit(look_half)
                 weight = 1.0 - (1.0 - weight) * looks
             else:
                 looks = np.ones(n)
+        half_keys = [library.keyframes[i] for i in idx_of[half]]
         for t in np.flatnonzero(ch >= 0):
             joints[t, ids] = results.joints[t, ch[t]][ids]
             # a joint the key frame could not transfer (no correspondence at all) is no
@@ -483,7 +496,11 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             seen = results.joints[t, ch[t]][ids, 2] > 0
             if boxes is not None:
                 k = library.keyframes[ch[t]]
-                put = placed(k, boxes[t])[ids]
+                if blend and np.isfinite(look_half[t]).any():
+                    put = placed_blend(half_keys, boxes[t], look_half[t], PLACE_NEAREST,
+                                       PLACE_TAU)[ids]
+                else:
+                    put = placed(k, boxes[t])[ids]
                 if looks[t] >= 0.5 and _torso_off(joints[t, ids], put, seen, torso,
                                                   boxes[t][3] - boxes[t][1]):
                     weight[t] = min(weight[t], 1.0 - looks[t])

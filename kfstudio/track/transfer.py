@@ -67,6 +67,31 @@ def placed(keyframe: Keyframe, box) -> np.ndarray:
     return out
 
 
+def placed_blend(keyframes, box, distances, nearest: int, tau: float) -> np.ndarray:
+    """The ``nearest`` key frames the region looks most like (``distances``: their appearance
+    distances, inf where none), each ``placed`` on ``box``, averaged joint by joint with
+    weights exp(-(d - d_min) / tau) over those that show the joint (J, 3; visibility the
+    nearest key frame's). Several people's exemplars of a phase each miss the person in their
+    own way; their look-weighted mean misses less (docs/cross-person.md)."""
+    d = np.asarray(distances, np.float64)
+    order = [int(i) for i in np.argsort(np.where(np.isfinite(d), d, np.inf))[:max(nearest, 1)]
+             if np.isfinite(d[i])]
+    if not order:
+        raise ValueError("placed_blend needs at least one key frame with a finite distance")
+    out = placed(keyframes[order[0]], box)
+    weight = np.exp(-(d[order] - d[order[0]]) / tau)
+    total = np.zeros((len(out), 2))
+    mass = np.zeros(len(out))
+    for w, i in zip(weight, order, strict=True):
+        p = out if i == order[0] else placed(keyframes[i], box)
+        shown = p[:, 2] > 0
+        total[shown] += w * p[shown, :2]
+        mass[shown] += w
+    some = mass > 0
+    out[some, :2] = total[some] / mass[some, None]
+    return out
+
+
 def pair_of_point(keyframe: Keyframe, pairs: np.ndarray) -> np.ndarray:
     """(n,) index into ``pairs`` of each key-frame edge point's correspondence, -1 if none."""
     return _where(keyframe, pairs[:, 0])
