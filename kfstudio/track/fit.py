@@ -70,15 +70,15 @@ class Fit:
         if self.verdict == "fits" and self.agreeing < FITS_SHARE:
             return (f"the library fits this video by look ({pct} of frames look like its key "
                     f"frames, {100 * self.agreeing:.0f}% agree with them): the skeleton is the "
-                    "nearest key frame placed on the person; check a few frames")
+                    "key frames it looks most like, placed on the person; check a few frames")
         if self.verdict == "fits":
             return (f"the library fits this video ({pct} of frames agree with its key frames "
                     "or look like them)")
         if self.verdict == "fits in part" and self.share >= FITS_SHARE:
             return (f"the library fits this video by look only ({pct} of frames look like its "
                     f"key frames, {100 * self.agreeing:.0f}% agree with them): the skeleton is "
-                    "the nearest key frame placed on the person; check it, or mark a key "
-                    "frame on this video")
+                    "the key frames it looks most like, placed on the person; check it, or "
+                    "mark a key frame on this video")
         if self.verdict == "fits in part":
             return (f"the library fits this video in part ({pct} of frames): check the track "
                     "where the timeline's fit is low, or mark a key frame there")
