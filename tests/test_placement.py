@@ -65,9 +65,9 @@ def test_placed_blend_is_the_look_weighted_mean_of_the_nearest():
         placed_blend([a], box, [np.inf], 2, 0.05)
 
 
-def test_build_track_blends_exemplars_only_without_own_key_frames():
+def test_build_track_blends_exemplars_where_the_nearest_is_not_own():
     """Where nothing agrees and the region looks like two key frames alike, the placed
-    skeleton is their mean; on the video the key frames were made on, the nearest alone."""
+    skeleton is their mean; where the nearest is a key frame of this video, it alone."""
     a, b = _keyframe("a", (0, 0, 64, 100), seed=1), _keyframe("b", (0, 0, 64, 100), seed=2)
     lib = Library(SK, (a, b))
     n, n_j = 2, len(SK.joints)
@@ -80,9 +80,16 @@ def test_build_track_blends_exemplars_only_without_own_key_frames():
     np.testing.assert_allclose(t.joints[0, :, :2], a.joints[:, :2], atol=1e-3)
     np.testing.assert_allclose(t.joints[1, :, :2], (a.joints[:, :2] + b.joints[:, :2]) / 2,
                                atol=1e-3)
-    own = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look,
+    nearest = np.array([[0.20, 0.20 + PLACE_TAU * 50], [0.20, 0.21]])  # frame 1: a nearer
+    own = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=nearest,
                       keyframe_frames={5: (a,)})
     np.testing.assert_allclose(own.joints[1, :, :2], a.joints[:, :2], atol=1e-3)
+    # b nearer: b is another video's, so the blend (a counts, an own key frame or not)
+    other = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes,
+                        appearance=nearest[:, ::-1], keyframe_frames={5: (a,)})
+    w = np.exp(-0.01 / PLACE_TAU)
+    want = (b.joints[:, :2] + w * a.joints[:, :2]) / (1 + w)
+    np.testing.assert_allclose(other.joints[1, :, :2], want, atol=1e-3)
 
 
 def test_grow_windows_takes_the_person_a_part_belongs_to():

@@ -34,8 +34,8 @@ PLACED_CONFIDENCE = 0.5  # confidence of a key-frame joint placed on the region 
 # On a video without its own key frames the placed skeleton is the look-weighted mean of the
 # PLACE_NEAREST key frames of the half its region looks most like (``transfer.placed_blend``,
 # weights exp(-(d - d_min) / PLACE_TAU)); measured in docs/cross-person.md, "Several
-# exemplars placed at once". With own key frames the nearest alone: the blend took golf
-# swing 2's own follow-through from 0.995 to 0.950.
+# exemplars placed at once". Where the nearest is one of this video's own key frames, it
+# alone: blending took golf swing 2's own follow-through from 0.995 to 0.950.
 PLACE_NEAREST = 8
 PLACE_TAU = 0.05
 HISTOGRAM_FORMAT = "type-histogram-1"  # how kept frame histograms are packed (first in their key)
@@ -450,8 +450,9 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
 
     With ``boxes`` (N, 4), the frames' regions of interest, a frame's transferred joints are
     blended with the chosen key frame's skeleton placed on the region (``transfer.placed``;
-    on a video without its own key frames, with ``appearance``, the look-weighted mean of
-    the PLACE_NEAREST key frames it looks most like, ``transfer.placed_blend``)
+    with ``appearance``, where the key frame the region looks most like is not one of this
+    video's own, the look-weighted mean of the PLACE_NEAREST key frames it looks most like,
+    ``transfer.placed_blend``)
     by the evidence behind them: weight min(1, agreeing pairs / FIT_PAIRS) on the
     transferred joints, the rest on the placed ones (PLACED_CONFIDENCE), and with
     ``appearance`` that rest scaled by how much the region looks like a key frame
@@ -474,8 +475,8 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     prov = np.zeros((n, n_j), np.uint8)
     halves = tuple(chosen)
     idx_of = {h: [i for i, k in enumerate(library.keyframes) if k.half == h] for h in chosen}
-    # several exemplars blended only where none is this video's own (see PLACE_NEAREST)
-    blend = appearance is not None and not keyframe_frames
+    # several exemplars blended where the nearest is another video's (see PLACE_NEAREST)
+    own = {id(k) for ks in (keyframe_frames or {}).values() for k in ks}
     for half, ch in chosen.items():
         ids = list(half_joints(library.skeleton, half))
         torso = np.isin([library.skeleton.joints[j] for j in ids], TORSO)
@@ -489,6 +490,7 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             else:
                 looks = np.ones(n)
         half_keys = [library.keyframes[i] for i in idx_of[half]]
+        own_half = np.array([id(k) in own for k in half_keys], bool)
         for t in np.flatnonzero(ch >= 0):
             joints[t, ids] = results.joints[t, ch[t]][ids]
             # a joint the key frame could not transfer (no correspondence at all) is no
@@ -496,7 +498,9 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             seen = results.joints[t, ch[t]][ids, 2] > 0
             if boxes is not None:
                 k = library.keyframes[ch[t]]
-                if blend and np.isfinite(look_half[t]).any():
+                if appearance is not None and np.isfinite(look_half[t]).any() and not \
+                        own_half[np.argmin(np.where(np.isfinite(look_half[t]), look_half[t],
+                                                    np.inf))]:
                     put = placed_blend(half_keys, boxes[t], look_half[t], PLACE_NEAREST,
                                        PLACE_TAU)[ids]
                 else:
