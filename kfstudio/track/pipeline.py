@@ -31,11 +31,12 @@ SCORES = ("residual", "own", "combined")
 COMBINED_WEIGHT = 0.1
 TORSO_OFF = 0.15  # x the region's height: a transfer whose torso is off the placed key frame
 PLACED_CONFIDENCE = 0.5  # confidence of a key-frame joint placed on the region (no evidence)
-# On a video without its own key frames the placed skeleton is the look-weighted mean of the
-# PLACE_NEAREST key frames of the half its region looks most like (``transfer.placed_blend``,
-# weights exp(-(d - d_min) / PLACE_TAU)); measured in docs/cross-person.md, "Several
-# exemplars placed at once". Where the nearest is one of this video's own key frames, it
-# alone: blending took golf swing 2's own follow-through from 0.995 to 0.950.
+# Where the key frame a region looks most like is another video's, the placed skeleton is
+# the look-weighted mean of the PLACE_NEAREST key frames of the half it looks most like
+# (``transfer.placed_blend``, weights exp(-(d - d_min) / PLACE_TAU)); measured in
+# docs/cross-person.md, "Several exemplars placed at once". Where the nearest is one of this
+# video's own key frames, it alone: blending took golf swing 2's own follow-through from
+# 0.995 to 0.950.
 PLACE_NEAREST = 8
 PLACE_TAU = 0.05
 HISTOGRAM_FORMAT = "type-histogram-1"  # how kept frame histograms are packed (first in their key)
@@ -490,7 +491,11 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             else:
                 looks = np.ones(n)
         half_keys = [library.keyframes[i] for i in idx_of[half]]
-        own_half = np.array([id(k) in own for k in half_keys], bool)
+        blend = np.zeros(n, bool)
+        if boxes is not None and appearance is not None:
+            own_half = np.array([id(k) in own for k in half_keys], bool)
+            finite = np.where(np.isfinite(look_half), look_half, np.inf)
+            blend = np.isfinite(finite).any(axis=1) & ~own_half[np.argmin(finite, axis=1)]
         for t in np.flatnonzero(ch >= 0):
             joints[t, ids] = results.joints[t, ch[t]][ids]
             # a joint the key frame could not transfer (no correspondence at all) is no
@@ -498,9 +503,7 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             seen = results.joints[t, ch[t]][ids, 2] > 0
             if boxes is not None:
                 k = library.keyframes[ch[t]]
-                if appearance is not None and np.isfinite(look_half[t]).any() and not \
-                        own_half[np.argmin(np.where(np.isfinite(look_half[t]), look_half[t],
-                                                    np.inf))]:
+                if blend[t]:
                     put = placed_blend(half_keys, boxes[t], look_half[t], PLACE_NEAREST,
                                        PLACE_TAU)[ids]
                 else:
