@@ -205,7 +205,7 @@ def main() -> None:
             for target in golfers:
                 pair = [g for g in golfers if g != target][:2]
                 lib, _ = merge_libraries([golf_library(g, work) for g in pair])
-                row = run_pair(-1, target, lib, str(work / "cache"), args.workers)
+                row = run_pair(-1, target, lib, args.cache or str(work / "cache"), args.workers)
                 row["library"] = "+".join(map(str, pair))
                 rows.append(row)
                 print(f"library golfers {row['library']} -> golfer {target}: upper PCK@0.2 "
@@ -215,7 +215,7 @@ def main() -> None:
         for lib_no in args.libraries:
             lib = golf_library(lib_no, work)
             for target in args.targets:
-                row = run_pair(lib_no, target, lib, str(work / "cache"), args.workers)
+                row = run_pair(lib_no, target, lib, args.cache or str(work / "cache"), args.workers)
                 rows.append(row)
                 print(f"library golfer {lib_no} -> golfer {target}: upper PCK@0.2 "
                       f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
