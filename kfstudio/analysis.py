@@ -481,10 +481,7 @@ def _match_keys(library: Library, options: PipelineOptions, config: LocaliseConf
     the run has head/body quadrangles)."""
     # pruned matches depend on the quadrangles' reference key frame and parameters beyond
     # the per-frame quadrangles that the cache compares
-    quad_digest = ""
-    if quads:
-        ref, _ = reference_keyframe(library.keyframes, library.skeleton)
-        quad_digest = digest(keyframe_digest(ref, "") if ref else "", repr(config))
+    quad_digest = digest(_quads_reference(library), repr(config)) if quads else ""
     shared = group_settings(library, options)  # a key frame matches as its half's group does
     sides = [_prune_sides(k, library, options) for k in library.keyframes]
     # only pruned key frames depend on the quadrangles
