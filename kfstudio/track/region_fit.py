@@ -68,7 +68,7 @@ EDGE_SHARE = 0.5
 # third, the vertical -0.15 on half: the median correction (x1.1, up 0.11, left 0.04) took
 # that player's upper-body PCK@0.2 from 0.759 to 0.491. On the six foreign golf pairs every
 # shift's quartiles are within one step (docs/cross-person.md).
-AGREE_SHIFT = 0.075 + 1e-6  # the step of SHIFTS_Y and SHIFTS_X
+AGREE_SHIFT = float(max(np.diff(SHIFTS_Y).max(), np.diff(SHIFTS_X).max())) + 1e-6  # a step
 # what a cached correction was found with (a cache key: another rule finds it again)
 RULE = repr((SCALES, SHIFTS_Y, SHIFTS_X, SAMPLES, AGREE_SCALE, "no shift alone",
              EDGE_SHARE, AGREE_SHIFT))
