@@ -534,8 +534,10 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
 
     ``place`` (default): where a frame's key frames do not agree with it (another person's
     video), its key frame is the one its region looks like (``analysis.appearance``) and
-    its joints that key frame's skeleton placed on the region (``pipeline.build_track``);
-    the fit counts the look too (``track.fit``). Off: the matcher's choice and transfer
+    its joints that key frame's skeleton placed on the region (``pipeline.build_track``;
+    several key frames blended where the nearest is another video's, and moved onto the
+    tracked body quadrangle where the head/body tracker found it); the fit counts the look
+    too (``track.fit``). Off: the matcher's choice and transfer
     alone, as before (docs/cross-person.md compares the two)."""
     check_level(level)
     place = place and analysis.matcher == "order"  # agreeing pairs mean nothing elsewhere
@@ -543,7 +545,8 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     t = build_track(analysis.results, library, fps=analysis.fps, video=analysis.video,
                     markov=markov, keyframe_frames=own_keyframes(library, analysis.video),
                     score=score, boxes=analysis.boxes if place else None,
-                    appearance=analysis.appearance if place else None)
+                    appearance=analysis.appearance if place else None,
+                    quads=analysis.quads if place else None)
     cache = ResultCache(analysis.cache_dir, analysis.video) if analysis.cache_dir else None
     if level in ("chain", "full"):
         tick = (lambda done, total: progress("chain", done, total)) if progress else None

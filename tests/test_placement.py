@@ -12,7 +12,16 @@ import pytest
 from kfstudio.model import PROVENANCE, EdgeSet, Keyframe, Library, Skeleton
 from kfstudio.track.appearance import appearance_distances, descriptor, region_crop
 from kfstudio.track.fit import FIT_PAIRS, LOOK_FIT, LOOK_ZERO, library_fit, look_fit
-from kfstudio.track.pipeline import PLACE_TAU, FrameResults, build_track, choose_keyframes
+from kfstudio.track.pipeline import (
+    BODY_CORNERS,
+    MIN_BODY_ASPECT,
+    PLACE_TAU,
+    FrameResults,
+    body_aspect,
+    build_track,
+    choose_keyframes,
+    on_body,
+)
 from kfstudio.track.region import grow_windows
 from kfstudio.track.transfer import placed, placed_blend
 
@@ -295,3 +304,66 @@ def test_no_place_reaches_track_and_batch(monkeypatch, tmp_path):
     (tmp_path / "in" / "a.mp4").write_bytes(b"x")
     batch.run_batch(tmp_path / "in", "l.kfl", tmp_path / "out", None, place=False)
     assert seen == [False]
+
+
+def _torso_keyframe(name: str, seed: int, crop: bool = True, width: float = 24.0) -> Keyframe:
+    """A key frame with a torso of the given shoulder width (40 px tall) and random limbs."""
+    k = _keyframe(name, (0, 0, 64, 100), seed=seed,
+                  crop=np.full((100, 64, 3), 120, np.uint8) if crop else None)
+    joints = k.joints.copy()
+    for joint, xy in (("neck", (32, 28)), ("head", (32, 12)),
+                      ("r_shoulder", (32 - width / 2, 30)), ("l_shoulder", (32 + width / 2, 30)),
+                      ("r_hip", (24, 70)), ("l_hip", (40, 70))):
+        joints[SK.index(joint), :2] = xy
+    return Keyframe(k.name, k.half, k.source, k.frame, k.box, k.edges, joints, k.support,
+                    crop=k.crop)
+
+
+def test_on_body_moves_the_placed_skeleton_onto_the_body_quadrangle():
+    k = _torso_keyframe("a", 1)
+    put = placed(k, (10, 20, 74, 120))
+    corners = put[[SK.index(n) for n in BODY_CORNERS], :2]
+    out = on_body(put, corners + (5.0, -3.0), SK)
+    np.testing.assert_allclose(out[:, :2], put[:, :2] + (5.0, -3.0))
+    np.testing.assert_array_equal(out[:, 2], put[:, 2])
+    # not found (NaN): as it was
+    np.testing.assert_allclose(on_body(put, np.full((4, 2), np.nan), SK), put)
+    # a corner the skeleton does not show does not count
+    hidden = put.copy()
+    hidden[SK.index("l_hip"), 2] = 0
+    quad = corners + (5.0, -3.0)
+    quad[2] += (40.0, 40.0)  # the hidden corner's own offset is ignored
+    np.testing.assert_allclose(on_body(hidden, quad, SK)[:, :2], put[:, :2] + (5.0, -3.0))
+
+
+def test_build_track_puts_blended_skeletons_on_the_tracked_body():
+    """Where the skeleton is placed from other videos' key frames, it follows the tracked body
+    quadrangle; not where the nearest key frame is this video's own, and not when the
+    reference's body quadrangle is a strip (MIN_BODY_ASPECT)."""
+    a, b = _torso_keyframe("a", 1), _torso_keyframe("b", 2)
+    lib = Library(SK, (a, b))
+    n, n_j = 2, len(SK.joints)
+    moved = np.zeros((n, 2, n_j, 4))
+    moved[:, :, :, 2:] = 1.0
+    results = FrameResults(np.ones((n, 2)), np.ones((n, 2)), moved, np.full((n, 2), 100))
+    boxes = np.array([a.box] * n, np.float64)
+    look = np.array([[0.20, 0.20], [0.20, 0.20]])
+    plain = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look)
+    corners = [SK.index(c) for c in BODY_CORNERS]
+    quads = np.full((n, 2, 4, 2), np.nan)
+    quads[0, 1] = plain.joints[0, corners, :2] + np.array([6.0, 4.0])  # frame 1: not found
+    t = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look,
+                    quads=quads)
+    np.testing.assert_allclose(t.joints[0, :, :2], plain.joints[0, :, :2] + (6.0, 4.0),
+                               atol=1e-3)
+    np.testing.assert_allclose(t.joints[1], plain.joints[1])
+    own = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes,
+                      appearance=np.array([[0.20, 0.30]] * n), quads=quads,
+                      keyframe_frames={5: (a,)})
+    np.testing.assert_allclose(own.joints[0, :, :2], a.joints[:, :2], atol=1e-3)
+    strip = Library(SK, (_torso_keyframe("a", 1, width=4.0), _torso_keyframe("b", 2, width=4.0)))
+    assert body_aspect(strip) < MIN_BODY_ASPECT <= body_aspect(lib)
+    narrow = build_track(results, strip, fps=25, video="v.mp4", boxes=boxes, appearance=look,
+                         quads=quads)
+    flat = build_track(results, strip, fps=25, video="v.mp4", boxes=boxes, appearance=look)
+    np.testing.assert_allclose(narrow.joints, flat.joints)

@@ -14,13 +14,29 @@ from ..shape import ChamferMatcher, NoMatch, OrderStructureMatcher, ShapeContext
 from ..shape.edges import edges_from_image
 from ..shape.histogram import TypeHistogram, pack_histogram, unpack_histogram
 from ..shape.match import FAST_RADIUS_FRACTION, FAST_RHO, OWN_INLIER
-from .bodytrack import allowed_pairs, prunable_sides
+from .bodytrack import allowed_pairs, prunable_sides, reference_keyframe
 from .choose import choose_lowest, choose_markov
 from .config import LocaliseConfig
 from .fit import FIT_PAIRS, keyframe_pairs, look_fit
 from .keyframes import TORSO, half_joints
 from .pool import map_chunks
 from .transfer import placed, placed_blend, transfer_moves
+
+# There (blended frames) the placed skeleton is moved so that its shoulders and hips sit on
+# the head/body tracker's body quadrangle (``on_body``), where that was found: the region
+# is the person detector's box converted by fixed ratios, and on Pose2Sim's camera 2 with
+# camera 1's library it sat 0.04 x its height right of and below the reference's
+# torso-anchored box, while the tracked torso, which follows the reference key frame's
+# colours, lay on the person (upper-body PCK@0.2 0.828 -> 0.908, docs/cross-person.md).
+BODY_CORNERS = ("r_shoulder", "l_shoulder", "l_hip", "r_hip")  # bodytrack.quadrangles' order
+# Only where the reference key frame's body quadrangle is at least this wide for its height
+# (``body_aspect``): golf seen down the line has a torso 0.06 as wide as tall at address (a
+# strip a few pixels wide), and golfer 3's strip fitted the dark trees beside golfers 1 and
+# 2 well enough to be "found" there (colour SSD 0.002, the limit 0.01), 0.1-0.25 x the
+# region's height off the person: 0.988 -> 0.604 and 0.904 -> 0.231. The references
+# measured are 0.06 (the three golfers) or 0.46-0.64 (Pose2Sim, the Penn key player, the
+# sample), so the threshold sits in a wide gap, not on a tuned edge.
+MIN_BODY_ASPECT = 0.25
 
 MATCHERS = ("order", "shape-context", "chamfer")
 HALVES = ("upper", "lower", "whole")
@@ -442,11 +458,41 @@ def _torso_off(moved: np.ndarray, put: np.ndarray, seen: np.ndarray, torso: np.n
     return float(np.median(off)) > TORSO_OFF * max(height, 1e-9)
 
 
+def body_aspect(library: Library) -> float:
+    """Width over height of the body quadrangle of the head/body tracker's reference key
+    frame (``bodytrack.reference_keyframe``; 0 without one)."""
+    _, q = reference_keyframe(library.keyframes, library.skeleton)
+    if q is None:
+        return 0.0
+    b = q[1]  # r_shoulder, l_shoulder, l_hip, r_hip
+    width = np.hypot(*(b[0] - b[1])) + np.hypot(*(b[3] - b[2]))
+    height = np.hypot(*(b[0] - b[3])) + np.hypot(*(b[1] - b[2]))
+    return float(width / max(height, 1e-9))
+
+
+def on_body(put: np.ndarray, body: np.ndarray, skeleton) -> np.ndarray:
+    """The placed joints (J, 3) moved so that their shoulders and hips sit, on average, on the
+    tracked body quadrangle's corners (4, 2: r_shoulder, l_shoulder, l_hip, r_hip;
+    ``bodytrack.quadrangles``); as they were where the quadrangle was not found."""
+    if not np.isfinite(body).all():
+        return put
+    idx = [skeleton.index(n) for n in BODY_CORNERS if n in skeleton.joints]
+    if len(idx) != len(BODY_CORNERS):
+        return put
+    seen = put[idx, 2] > 0
+    if not seen.any():
+        return put
+    out = np.array(put, np.float64)
+    out[:, :2] += (body[seen] - out[idx][seen, :2]).mean(axis=0)
+    return out
+
+
 def build_track(results: FrameResults, library: Library, *, fps: float, video: str,
                 markov: bool = False,
                 keyframe_frames: dict[int, tuple[Keyframe, ...]] | None = None,
                 score: str = "residual", boxes: np.ndarray | None = None,
-                appearance: np.ndarray | None = None) -> Track:
+                appearance: np.ndarray | None = None,
+                quads: np.ndarray | None = None) -> Track:
     """Assemble the track: per half, the chosen key frame's transferred joints.
 
     With ``boxes`` (N, 4), the frames' regions of interest, a frame's transferred joints are
@@ -465,6 +511,10 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     the key frames (0.31-0.40) and whose transfers are good with about one agreeing pair:
     PCK@0.2 0.839 -> 0.628; with it 0.744, at 0.863 against 0.875 on the real golfers.)
 
+    With ``quads`` (N, 2, 4, 2), the head/body tracker's quadrangles, a blended skeleton is
+    moved onto the frame's body quadrangle where it was found (``on_body``; not where the
+    reference's body quadrangle is narrower than MIN_BODY_ASPECT).
+
     ``keyframe_frames`` maps frame indices of this video to the key frames made from them
     (an upper and a lower one may share a frame):
     there the key frame's own joints are used, with provenance "keyframe".
@@ -478,6 +528,8 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     idx_of = {h: [i for i, k in enumerate(library.keyframes) if k.half == h] for h in chosen}
     # several exemplars blended where the nearest is another video's (see PLACE_NEAREST)
     own = {id(k) for ks in (keyframe_frames or {}).values() for k in ks}
+    if quads is not None and body_aspect(library) < MIN_BODY_ASPECT:
+        quads = None  # a strip of a template locates nothing (see MIN_BODY_ASPECT)
     for half, ch in chosen.items():
         ids = list(half_joints(library.skeleton, half))
         torso = np.isin([library.skeleton.joints[j] for j in ids], TORSO)
@@ -505,9 +557,12 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
                 k = library.keyframes[ch[t]]
                 if blend[t]:
                     put = placed_blend(half_keys, boxes[t], look_half[t], PLACE_NEAREST,
-                                       PLACE_TAU)[ids]
+                                       PLACE_TAU)
                 else:
-                    put = placed(k, boxes[t])[ids]
+                    put = placed(k, boxes[t])
+                if quads is not None and blend[t]:
+                    put = on_body(put, quads[t][1], library.skeleton)
+                put = put[ids]
                 if looks[t] >= 0.5 and _torso_off(joints[t, ids], put, seen, torso,
                                                   boxes[t][3] - boxes[t][1]):
                     weight[t] = min(weight[t], 1.0 - looks[t])
