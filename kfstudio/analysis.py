@@ -48,7 +48,7 @@ from .track.region import (
 from .track.region_fit import IDENTITY, adjusted, fit_correction
 from .track.region_fit import RULE as FIT_RULE
 from .track.spread import matched_features, matched_spread
-from .track.temporal import FusionConfig, fuse_joints
+from .track.temporal import FusionConfig, confidence_spread, fuse_joints
 from .track.transfer import transfer_moves
 
 
@@ -565,6 +565,10 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
     if fuse:
         fusion = fusion or FusionConfig()
         spread = _matched_spread(analysis, library, t, fusion)
+        if t.placed_spread is not None:  # blended exemplars that disagree: a guess, said so
+            base = spread if spread is not None else confidence_spread(t.joints, fusion)
+            extra = np.nan_to_num(t.placed_spread)
+            spread = np.sqrt(base**2 + extra**2)
         key = digest("fuse", t.joints, t.provenance, analysis.boxes, repr(fusion), spread)
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:

@@ -243,6 +243,10 @@ class Track:
         fusion_input: what the temporal fusion was given (``track.corrections.FusionInput``),
             kept in memory so that a correction fuses only the frames near it again; never
             saved, and None for a track read from a file or not fused.
+        placed_spread: (N, J) float32 or None: where the joints are several other videos'
+            key frames blended (``transfer.placed_blend_spread``), how far those lie from
+            their mean, x the region's height (NaN elsewhere); in memory only, like
+            ``fusion_input`` (the fusion widens those joints' spreads by it).
     """
 
     skeleton: Skeleton
@@ -256,6 +260,7 @@ class Track:
     provenance: np.ndarray
     meta: dict = field(default_factory=dict)
     fusion_input: object | None = field(default=None, repr=False)
+    placed_spread: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_frames(self) -> int:

@@ -23,7 +23,7 @@ from kfstudio.track.pipeline import (
     on_body,
 )
 from kfstudio.track.region import grow_windows
-from kfstudio.track.transfer import placed, placed_blend
+from kfstudio.track.transfer import placed, placed_blend, placed_blend_spread
 
 SK = Skeleton.person()
 
@@ -237,6 +237,13 @@ def test_another_golfers_library_tracks_a_golfer(shared_data, tmp_path):
     assert a.regions.fitted is not None and a.regions.fitted[0] > 1.05
     assert t.meta["region_fit"] == pytest.approx(list(a.regions.fitted), abs=1e-4)
     assert t.meta["fit"]["verdict"] == "fits" and "by look" in t.meta["fit"]["message"]
+    # the blended exemplars' disagreement widens those joints' spreads in the fusion
+    from kfstudio.track.temporal import confidence_spread
+
+    given = t.fusion_input
+    base = confidence_spread(given.joints, given.config)
+    assert given.spread is not None and given.spread.shape == base.shape
+    assert np.all(given.spread >= base - 1e-9) and (given.spread > base + 1e-9).mean() > 0.5
     tennis = read_library(SAMPLE / "library.kfl")
     a = analyse(target.video, tennis, workers=2, cache_dir=str(tmp_path / "cache"))
     assert track(a, tennis, workers=2).meta["fit"]["verdict"] == "does not fit"
@@ -367,3 +374,43 @@ def test_build_track_puts_blended_skeletons_on_the_tracked_body():
                          quads=quads)
     flat = build_track(results, strip, fps=25, video="v.mp4", boxes=boxes, appearance=look)
     np.testing.assert_allclose(narrow.joints, flat.joints)
+
+
+def test_placed_blend_spread_is_the_exemplars_weighted_distance_from_their_mean():
+    a, b, c = (_keyframe(n, (0, 0, 64, 100), seed=s) for n, s in (("a", 1), ("b", 2), ("c", 3)))
+    box = (10, 20, 42, 70)
+    d = np.array([0.20, 0.23, 0.26])
+    joints, spread = placed_blend_spread([a, b, c], box, d, 8, 0.05)
+    np.testing.assert_allclose(joints, placed_blend([a, b, c], box, d, 8, 0.05))
+    each = [placed(k, box) for k in (a, b, c)]
+    w = np.exp(-(d - d.min()) / 0.05)
+    for j in range(len(SK.joints)):  # a plain loop
+        mean = sum(wi * p[j, :2] for wi, p in zip(w, each, strict=True)) / w.sum()
+        sq = sum(wi * np.sum((p[j, :2] - mean) ** 2) for wi, p in zip(w, each, strict=True))
+        assert spread[j] == pytest.approx(np.sqrt(sq / w.sum()))
+    # the nearest alone, or a joint only one shows: no spread; shown by none: NaN
+    assert np.all(placed_blend_spread([a, b, c], box, d, 1, 0.05)[1] == 0)
+    hide = np.column_stack([a.joints[:, :2], np.r_[0.0, 0.0, np.ones(len(SK.joints) - 2)]])
+    only_b = Keyframe(a.name, a.half, a.source, a.frame, a.box, a.edges, hide, a.support)
+    hide_b = np.column_stack([b.joints[:, :2], np.r_[0.0, 1.0, np.ones(len(SK.joints) - 2)]])
+    other = Keyframe(b.name, b.half, b.source, b.frame, b.box, b.edges, hide_b, b.support)
+    _, sp = placed_blend_spread([only_b, other], box, [0.2, 0.2], 2, 0.05)
+    assert np.isnan(sp[0]) and sp[1] == 0 and np.all(sp[2:] > 0)
+
+
+def test_build_track_keeps_the_blended_exemplars_spread():
+    a, b = _keyframe("a", (0, 0, 64, 100), seed=1), _keyframe("b", (0, 0, 64, 100), seed=2)
+    lib = Library(SK, (a, b))
+    n, n_j = 2, len(SK.joints)
+    moved = np.zeros((n, 2, n_j, 4))
+    moved[:, :, :, 2:] = 1.0
+    results = FrameResults(np.ones((n, 2)), np.ones((n, 2)), moved, np.full((n, 2), 100))
+    boxes = np.array([a.box] * n, np.float64)
+    look = np.array([[0.20, 0.20], [0.20, 0.20]])
+    t = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look)
+    half = np.linalg.norm(a.joints[:, :2] - b.joints[:, :2], axis=1) / 2  # two alike: d / 2
+    np.testing.assert_allclose(t.placed_spread[0], half / 100, rtol=1e-5)
+    # where the nearest is the video's own key frame, nothing is blended: no spread
+    own = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes,
+                      appearance=np.array([[0.20, 0.30]] * n), keyframe_frames={5: (a,)})
+    assert own.placed_spread is None

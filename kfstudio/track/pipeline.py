@@ -20,7 +20,7 @@ from .config import LocaliseConfig
 from .fit import FIT_PAIRS, keyframe_pairs, look_fit
 from .keyframes import TORSO, half_joints
 from .pool import map_chunks
-from .transfer import placed, placed_blend, transfer_moves
+from .transfer import placed, placed_blend_spread, transfer_moves
 
 # There (blended frames) the placed skeleton is moved so that its shoulders and hips sit on
 # the head/body tracker's body quadrangle (``on_body``), where that was found: the region
@@ -523,6 +523,8 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
     n = len(results.distances)
     n_j = len(library.skeleton.joints)
     joints = np.zeros((n, n_j, 4), np.float32)
+    # how far the blended exemplars lie from their mean, x the region's height (NaN: not blended)
+    spread = np.full((n, n_j), np.nan, np.float32)
     prov = np.zeros((n, n_j), np.uint8)
     halves = tuple(chosen)
     idx_of = {h: [i for i, k in enumerate(library.keyframes) if k.half == h] for h in chosen}
@@ -555,9 +557,11 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             seen = results.joints[t, ch[t]][ids, 2] > 0
             if boxes is not None:
                 k = library.keyframes[ch[t]]
+                apart = None
                 if blend[t]:
-                    put = placed_blend(half_keys, boxes[t], look_half[t], PLACE_NEAREST,
-                                       PLACE_TAU)
+                    put, apart = placed_blend_spread(half_keys, boxes[t], look_half[t],
+                                                     PLACE_NEAREST, PLACE_TAU)
+                    apart = apart[ids] / max(boxes[t][3] - boxes[t][1], 1e-9)
                 else:
                     put = placed(k, boxes[t])
                 if quads is not None and blend[t]:
@@ -571,6 +575,8 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
                 joints[t, ids, :2] = w * joints[t, ids, :2] + (1 - w) * put[:, :2]
                 joints[t, ids, 3] = (w[:, 0] * joints[t, ids, 3]
                                      + (1 - w[:, 0]) * PLACED_CONFIDENCE)
+                if apart is not None:
+                    spread[t, ids] = (1 - w[:, 0]) * np.nan_to_num(apart)
                 seen = k.joints[ids, 2] > 0
                 joints[t, ids, 2] = seen
             prov[t, ids] = np.where(seen, PROVENANCE.index("matched"), 0)
@@ -582,4 +588,5 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
             prov[t, ids] = PROVENANCE.index("keyframe")
     chosen_arr = np.stack([chosen[h] for h in halves], axis=1).astype(np.int32)
     return Track(library.skeleton, float(fps), str(video), tuple(library.names()), halves,
-                 chosen_arr, results.distances.astype(np.float32), joints, prov)
+                 chosen_arr, results.distances.astype(np.float32), joints, prov,
+                 placed_spread=spread if np.isfinite(spread).any() else None)

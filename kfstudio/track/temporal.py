@@ -170,6 +170,12 @@ def _step_reference(prev, grey, points, height, scale, config):
     return u, q
 
 
+def confidence_spread(joints: np.ndarray, config: FusionConfig) -> np.ndarray:
+    """(N, J) a matched joint's spread x the region's height from its confidence alone:
+    ``obs_sd`` / sqrt(confidence), the confidence clipped to [0.1, 1]."""
+    return config.obs_sd / np.sqrt(np.clip(np.asarray(joints)[:, :, 3], 0.1, 1.0))
+
+
 def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
                 provenance: np.ndarray, boxes: np.ndarray,
                 config: FusionConfig | None = None, *, spread: np.ndarray | None = None,
@@ -217,7 +223,7 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     fixed_at = anchor | held
     matched = (provenance == PROVENANCE.index("matched")) & ~held
     if spread is None:
-        spread = config.obs_sd / np.sqrt(np.clip(joints[:, :, 3], 0.1, 1.0))
+        spread = confidence_spread(joints, config)
     sd = np.where(fixed_at, config.anchor_sd, spread * heights[:, None])
     r = np.where(fixed_at | matched, sd**2, np.inf)
     if not np.isfinite(r).any():

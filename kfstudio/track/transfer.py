@@ -73,6 +73,15 @@ def placed_blend(keyframes, box, distances, nearest: int, tau: float) -> np.ndar
     weights exp(-(d - d_min) / tau) over those that show the joint (J, 3; visibility the
     nearest key frame's). Several people's exemplars of a phase each miss the person in their
     own way; their look-weighted mean misses less (docs/cross-person.md)."""
+    return placed_blend_spread(keyframes, box, distances, nearest, tau)[0]
+
+
+def placed_blend_spread(keyframes, box, distances, nearest: int,
+                        tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """``placed_blend``'s joints (J, 3) and how far the exemplars lie from them (J,) px: per
+    joint the weighted root mean square distance of the placed key frames that show it from
+    their mean (0 where one shows it, NaN where none does). Where the exemplars disagree on a
+    joint, their mean is a guess, and the track should say so."""
     d = np.asarray(distances, np.float64)
     order = [int(i) for i in np.argsort(np.where(np.isfinite(d), d, np.inf))[:max(nearest, 1)]
              if np.isfinite(d[i])]
@@ -80,16 +89,15 @@ def placed_blend(keyframes, box, distances, nearest: int, tau: float) -> np.ndar
         raise ValueError("placed_blend needs at least one key frame with a finite distance")
     out = placed(keyframes[order[0]], box)
     weight = np.exp(-(d[order] - d[order[0]]) / tau)
-    total = np.zeros((len(out), 2))
-    mass = np.zeros(len(out))
-    for w, i in zip(weight, order, strict=True):
-        p = out if i == order[0] else placed(keyframes[i], box)
-        shown = p[:, 2] > 0
-        total[shown] += w * p[shown, :2]
-        mass[shown] += w
+    each = np.stack([out] + [placed(keyframes[i], box) for i in order[1:]])  # (m, J, 3)
+    w = weight[:, None] * (each[:, :, 2] > 0)  # (m, J)
+    mass = w.sum(axis=0)
     some = mass > 0
-    out[some, :2] = total[some] / mass[some, None]
-    return out
+    mean = (w[:, :, None] * each[:, :, :2]).sum(axis=0) / np.where(some, mass, 1.0)[:, None]
+    out[some, :2] = mean[some]
+    sq = (w * ((each[:, :, :2] - mean[None]) ** 2).sum(axis=2)).sum(axis=0)
+    spread = np.where(some, np.sqrt(sq / np.where(some, mass, 1.0)), np.nan)
+    return out, spread
 
 
 def pair_of_point(keyframe: Keyframe, pairs: np.ndarray) -> np.ndarray:
