@@ -22,22 +22,6 @@ from .keyframes import TORSO, half_joints
 from .pool import map_chunks
 from .transfer import placed, placed_blend_spread, transfer_moves
 
-# There (blended frames) the placed skeleton is moved so that its shoulders and hips sit on
-# the head/body tracker's body quadrangle (``on_body``), where that was found: the region
-# is the person detector's box converted by fixed ratios, and on Pose2Sim's camera 2 with
-# camera 1's library it sat 0.04 x its height right of and below the reference's
-# torso-anchored box, while the tracked torso, which follows the reference key frame's
-# colours, lay on the person (upper-body PCK@0.2 0.828 -> 0.908, docs/cross-person.md).
-BODY_CORNERS = ("r_shoulder", "l_shoulder", "l_hip", "r_hip")  # bodytrack.quadrangles' order
-# Only where the reference key frame's body quadrangle is at least this wide for its height
-# (``body_aspect``): golf seen down the line has a torso 0.06 as wide as tall at address (a
-# strip a few pixels wide), and golfer 3's strip fitted the dark trees beside golfers 1 and
-# 2 well enough to be "found" there (colour SSD 0.002, the limit 0.01), 0.1-0.25 x the
-# region's height off the person: 0.988 -> 0.604 and 0.904 -> 0.231. The references
-# measured are 0.06 (the three golfers) or 0.46-0.64 (Pose2Sim, the Penn key player, the
-# sample), so the threshold sits in a wide gap, not on a tuned edge.
-MIN_BODY_ASPECT = 0.25
-
 MATCHERS = ("order", "shape-context", "chamfer")
 HALVES = ("upper", "lower", "whole")
 SCORES = ("residual", "own", "combined")
@@ -52,9 +36,26 @@ PLACED_CONFIDENCE = 0.5  # confidence of a key-frame joint placed on the region 
 # (``transfer.placed_blend``, weights exp(-(d - d_min) / PLACE_TAU)); measured in
 # docs/cross-person.md, "Several exemplars placed at once". Where the nearest is one of this
 # video's own key frames, it alone: blending took golf swing 2's own follow-through from
-# 0.995 to 0.950.
+# 0.995 to 0.950. How far the exemplars lie from their mean widens the joints' spread in the
+# fusion (``Track.placed_spread``; without it a wrong blend looked as sure as a right one,
+# and the correction loop from another golfer's library needed up to 4 x the clicks).
 PLACE_NEAREST = 8
 PLACE_TAU = 0.05
+# There the placed skeleton is moved so that its shoulders and hips sit on
+# the head/body tracker's body quadrangle (``on_body``), where that was found: the region
+# is the person detector's box converted by fixed ratios, and on Pose2Sim's camera 2 with
+# camera 1's library it sat 0.04 x its height right of and below the reference's
+# torso-anchored box, while the tracked torso, which follows the reference key frame's
+# colours, lay on the person (upper-body PCK@0.2 0.828 -> 0.908, docs/cross-person.md).
+BODY_CORNERS = ("r_shoulder", "l_shoulder", "l_hip", "r_hip")  # bodytrack.quadrangles' order
+# Only where the reference key frame's body quadrangle is at least this wide for its height
+# (``body_aspect``): golf seen down the line has a torso 0.06 as wide as tall at address (a
+# strip a few pixels wide), and golfer 3's strip fitted the dark trees beside golfers 1 and
+# 2 well enough to be "found" there (colour SSD 0.002, the limit 0.01), 0.1-0.25 x the
+# region's height off the person: 0.988 -> 0.604 and 0.904 -> 0.231. The references
+# measured are 0.06 (the three golfers) or 0.46-0.64 (Pose2Sim, the Penn key player, the
+# sample), so the threshold sits in a wide gap, not on a tuned edge.
+MIN_BODY_ASPECT = 0.25
 HISTOGRAM_FORMAT = "type-histogram-1"  # how kept frame histograms are packed (first in their key)
 
 
