@@ -35,6 +35,8 @@ from .prefetch import DisplayFrames
 from .session import Session, as_array, safe_stem
 from .view import FOV, SCALE, Z_JOINT, View
 
+DRAIN_SECONDS = 5.0  # the longest a stop waits for the drags already received (close)
+
 
 def _on_event_loop() -> bool:
     """Whether this runs on an asyncio loop (viser's, for an async callback)."""
@@ -340,12 +342,13 @@ class Studio(Drawing, Navigation, Editing, MatcherJob, CorrectionFusion, Downloa
         self.cancel.set()
         with self.lock:
             self._shown_id = -1  # no frame is sharpened after this (drawing._show_image)
-        # the drags already received are applied first (briefly): what a client was told it
-        # did is in the project
+        # the drags already received are applied first: what a client was told it did is in
+        # the project. The wait lasts as long as the queue, capped at DRAIN_SECONDS: 0.7 s
+        # applied only 180 of 300 queued clicks on a loaded 2-core machine
         try:
             last = self._dragger.submit(lambda: None)
             self._dragger.shutdown(wait=False)
-            last.result(timeout=0.7)
+            last.result(timeout=DRAIN_SECONDS)
         except Exception:  # TimeoutError, or closed already
             pass
         self.session.close()
