@@ -74,16 +74,24 @@ def test_placed_blend_is_the_look_weighted_mean_of_the_nearest():
         placed_blend([a], box, [np.inf], 2, 0.05)
 
 
+def _nothing_agrees(lib: Library, box, n: int) -> tuple[FrameResults, np.ndarray]:
+    """Results of n frames where no key frame of ``lib`` agrees (own cost 1: no agreeing
+    pairs; every joint transferred to (0, 0)), and the frames' regions, all ``box``."""
+    n_j = len(lib.skeleton.joints)
+    moved = np.zeros((n, len(lib.keyframes), n_j, 4))
+    moved[:, :, :, 2:] = 1.0
+    k = len(lib.keyframes)
+    results = FrameResults(np.ones((n, k)), np.ones((n, k)), moved, np.full((n, 2), 100))
+    return results, np.array([box] * n, np.float64)
+
+
 def test_build_track_blends_exemplars_where_the_nearest_is_not_own():
     """Where nothing agrees and the region looks like two key frames alike, the placed
     skeleton is their mean; where the nearest is a key frame of this video, it alone."""
     a, b = _keyframe("a", (0, 0, 64, 100), seed=1), _keyframe("b", (0, 0, 64, 100), seed=2)
     lib = Library(SK, (a, b))
-    n, n_j = 2, len(SK.joints)
-    moved = np.zeros((n, 2, n_j, 4))
-    moved[:, :, :, 2:] = 1.0
-    results = FrameResults(np.ones((n, 2)), np.ones((n, 2)), moved, np.full((n, 2), 100))
-    boxes = np.array([a.box] * n, np.float64)
+    n = 2
+    results, boxes = _nothing_agrees(lib, a.box, n)
     look = np.array([[0.20, 0.20 + PLACE_TAU * 50], [0.20, 0.20]])  # frame 1: alike
     t = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look)
     np.testing.assert_allclose(t.joints[0, :, :2], a.joints[:, :2], atol=1e-3)
@@ -349,11 +357,8 @@ def test_build_track_puts_blended_skeletons_on_the_tracked_body():
     reference's body quadrangle is a strip (MIN_BODY_ASPECT)."""
     a, b = _torso_keyframe("a", 1), _torso_keyframe("b", 2)
     lib = Library(SK, (a, b))
-    n, n_j = 2, len(SK.joints)
-    moved = np.zeros((n, 2, n_j, 4))
-    moved[:, :, :, 2:] = 1.0
-    results = FrameResults(np.ones((n, 2)), np.ones((n, 2)), moved, np.full((n, 2), 100))
-    boxes = np.array([a.box] * n, np.float64)
+    n = 2
+    results, boxes = _nothing_agrees(lib, a.box, n)
     look = np.array([[0.20, 0.20], [0.20, 0.20]])
     plain = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look)
     corners = [SK.index(c) for c in BODY_CORNERS]
@@ -401,11 +406,8 @@ def test_placed_blend_spread_is_the_exemplars_weighted_distance_from_their_mean(
 def test_build_track_keeps_the_blended_exemplars_spread():
     a, b = _keyframe("a", (0, 0, 64, 100), seed=1), _keyframe("b", (0, 0, 64, 100), seed=2)
     lib = Library(SK, (a, b))
-    n, n_j = 2, len(SK.joints)
-    moved = np.zeros((n, 2, n_j, 4))
-    moved[:, :, :, 2:] = 1.0
-    results = FrameResults(np.ones((n, 2)), np.ones((n, 2)), moved, np.full((n, 2), 100))
-    boxes = np.array([a.box] * n, np.float64)
+    n = 2
+    results, boxes = _nothing_agrees(lib, a.box, n)
     look = np.array([[0.20, 0.20], [0.20, 0.20]])
     t = build_track(results, lib, fps=25, video="v.mp4", boxes=boxes, appearance=look)
     half = np.linalg.norm(a.joints[:, :2] - b.joints[:, :2], axis=1) / 2  # two alike: d / 2
