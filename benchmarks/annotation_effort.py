@@ -30,7 +30,10 @@ interpolation baseline's) and ``post-start clicks ratio kfstudio/anchored = A``,
 ratios of all clicks, and saves PCK-versus-clicks plots. Targets (the point-tracking issue):
 R <= 0.33 on average, and kfstudio's clicks <= the best baseline's on every sequence.
 --quick (short clips, the transfer level, two sequences) is a smoke check; --only NAME runs
-the sequences whose name contains NAME.
+the sequences whose name contains NAME; --settings NAME=VALUE[,NAME=VALUE...] runs kfstudio
+with settings of the method changed (``speed_curve.parse_setting``'s names: the fields of
+LocaliseConfig, RegionConfig and PipelineOptions, e.g. ``detect_stride=5``), to see how far
+the clicks move with a setting (docs/studio.md).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 from cross_person import golf_library  # benchmarks/: the golfers' phase libraries
+from speed_curve import parse_setting
 
 from kfstudio.analysis import analyse, track
 from kfstudio.evaluation.cases import POSE2SIM, trimmed
@@ -167,11 +171,14 @@ def middle_of_longest_gap(pred, keys):
     return (a + b) // 2
 
 
-def runner(video: Path, v, level: str, workers: int, cache: Path, base: Library | None):
+def runner(video: Path, v, level: str, workers: int, cache: Path, base: Library | None,
+           setting: dict | None = None):
     """run(keys) -> (kfstudio's track, the analysis's regions) from the key frames ``keys``
     (frame -> joints; upper and lower key frames are made of each) added to ``base``'s
     (another person's library, or none), with the cache; the halves' settings pinned at
-    the first run, as the studio does."""
+    the first run, as the studio does. ``setting``: ``parse_setting``'s ``config``,
+    ``region`` and ``options`` in place of the defaults."""
+    made = setting or {}
     sk = Skeleton.person() if base is None else base.skeleton
     start = () if base is None else base.keyframes
     settings = {} if base is None or base.settings is None else {"pinned": base.settings}
@@ -189,20 +196,21 @@ def runner(video: Path, v, level: str, workers: int, cache: Path, base: Library 
         if "pinned" not in settings:  # as the studio does at a project's first run
             lib = pinned(lib)
             settings["pinned"] = lib.settings
-        a = analyse(video, lib, workers=workers, cache_dir=cache)
-        return track(a, lib, level=level, workers=workers), a.boxes
+        a = analyse(video, lib, made.get("options"), workers=workers, cache_dir=cache,
+                    config=made.get("config"), region=made.get("region"))
+        return track(a, lib, level=level, workers=workers, config=made.get("config")), a.boxes
     return run
 
 
 def kfstudio_loop(video: Path, truth, rounds: int, level: str, workers: int, cache: Path,
-                  base: Library | None = None) -> Run:
+                  base: Library | None = None, setting: dict | None = None) -> Run:
     """kfstudio in the annotator's rounds: every key frame (upper and lower) re-runs analyse
     and track with the cache; the next frame is ``suggest_frame``'s. With ``base`` (another
     person's library) the rounds start from it instead of the 2 shared key frames, and the
     annotator's key frames join it."""
     boxes = {}
     with open_video(video) as v:
-        run = runner(video, v, level, workers, cache, base)
+        run = runner(video, v, level, workers, cache, base, setting)
 
         def predict(keys):
             t, boxes["now"] = run(keys)
@@ -214,7 +222,7 @@ def kfstudio_loop(video: Path, truth, rounds: int, level: str, workers: int, cac
 
 
 def corrections_loop(video: Path, truth, rounds: int, level: str, workers: int, cache: Path,
-                     base: Library | None = None) -> Run:
+                     base: Library | None = None, setting: dict | None = None) -> Run:
     """kfstudio's annotator who corrects and never promotes: one run from the start (the 2
     shared key frames, or ``base``), then each round at ``suggest_frame``'s frame every joint
     off is dragged (one click each, nothing more) and the frames near it follow
@@ -224,7 +232,7 @@ def corrections_loop(video: Path, truth, rounds: int, level: str, workers: int, 
     clicks = sum(int((truth.joints[f, :, 2] > 0).sum()) for f in keys)
     out = Run()
     with open_video(video) as v:
-        first, boxes = runner(video, v, level, workers, cache, base)(keys)
+        first, boxes = runner(video, v, level, workers, cache, base, setting)(keys)
 
         def frames(a, b):
             return (v[i] for i in range(a, min(b, len(v))))
@@ -316,7 +324,11 @@ def main() -> None:
     parser.add_argument("--corrections", action="store_true",
                         help="kfstudio's annotator corrects joints and never makes a key "
                              "frame: one run, the frames near each correction fused again")
+    parser.add_argument("--settings", default=None, metavar="NAME=VALUE[,...]",
+                        help="kfstudio's runs with settings of the method changed, e.g. "
+                             "detect_stride=5 (the baselines are unchanged)")
     args = parser.parse_args()
+    setting = parse_setting(args.settings)[1] if args.settings else None
     rounds = args.rounds or (4 if args.quick else 40)
     level = "transfer" if args.quick else "full"
     rows, foreign = [], []
@@ -327,7 +339,7 @@ def main() -> None:
             truth = read_truth(video.parent / "truth.json")
             loop = corrections_loop if args.corrections else kfstudio_loop
             kf = loop(video, truth, rounds, level, args.workers,
-                      work / f"cache-{len(rows) + len(foreign)}", base)
+                      work / f"cache-{len(rows) + len(foreign)}", base, setting)
             if base is not None:  # the baselines have no library: theirs from the 2 key frames
                 _, interp, uniform, lk = baselines[video]
                 foreign.append((name, kf, interp, uniform, lk))

@@ -12,9 +12,11 @@ whose PCK@0.2 is within 0.005 of K = 1's on every clip and whose detection F1 is
 ``--settings NAME=VALUE ...``: besides the steps, the full run (K = 1) with one setting of
 the method changed per entry, e.g. ``particles=100`` (the chain filter's particles per
 joint, ``LocaliseConfig``), ``body_particles=100`` (the head/body filter's),
-``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``), ``rho=0.125``
-(the frame's subset sampling rate) or ``radius_fraction=0.15`` (the locality radius x the key
-frames' height; both ``PipelineOptions``, the order-structure matcher's), or several
+``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``),
+``options.rho=0.125`` (the frame's subset sampling rate; plain ``rho`` is refused, since
+``LocaliseConfig.rho`` is the chain filter's outlier share) or ``radius_fraction=0.15``
+(the locality radius x the key frames' height; both ``PipelineOptions``, the
+order-structure matcher's), or several
 at once (``detect_stride=10,body_particles=100``); the rule is applied to them the same way
 (within 0.005 of the default on every clip, the sample's F1 unchanged).
 
@@ -48,20 +50,32 @@ def golf(work: Path) -> list[Case]:
     return golf_cases(work)
 
 
+KINDS = {"config": LocaliseConfig, "region": RegionConfig, "options": PipelineOptions}
+
+
 def parse_setting(text: str) -> tuple[str, dict]:
     """"name=value[,name=value...]" -> (the label, the keyword arguments of ``run``:
-    ``config``, ``region`` and ``options``)."""
-    made = {"config": LocaliseConfig(), "region": RegionConfig(), "options": PipelineOptions()}
+    ``config``, ``region`` and ``options``). A name that is a field of more than one of
+    them (``rho``: the chain filter's outlier share and the matcher's subset sampling;
+    ``prune_tolerance``) must say which: ``options.rho``, ``config.rho``."""
+    made = {kind: cls() for kind, cls in KINDS.items()}
     for part in text.split(","):
         name, _, value = part.partition("=")
-        for kind, base in made.items():
-            types = {f.name: type(getattr(base, f.name)) for f in fields(base)}
-            if name in types:
-                made[kind] = replace(base, **{name: types[name](value)})
-                break
-        else:
+        kind, dot, field = name.rpartition(".")
+        owners = [k for k, base in made.items() if field in {f.name for f in fields(base)}
+                  and (not dot or k == kind)]
+        if dot and kind not in made:
+            raise SystemExit(f"unknown setting {name!r}: {kind!r} is not one of "
+                             f"{', '.join(made)}")
+        if not owners:
             raise SystemExit(f"unknown setting {name!r}: not a field of LocaliseConfig, "
                              "RegionConfig or PipelineOptions")
+        if len(owners) > 1:
+            raise SystemExit(f"ambiguous setting {name!r}: a field of "
+                             f"{' and '.join(KINDS[k].__name__ for k in owners)}; write "
+                             f"{' or '.join(f'{k}.{field}' for k in owners)}")
+        base = made[owners[0]]
+        made[owners[0]] = replace(base, **{field: type(getattr(base, field))(value)})
     return text, made
 
 

@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import pytest
@@ -49,3 +50,43 @@ def test_annotation_effort_quick_with_corrections_only(tmp_path):
     got = re.search(r"kfstudio (\d+) clicks.*? PCK ([0-9.]+);", line)
     assert got and int(got.group(1)) >= 28 and 0.5 < float(got.group(2)) <= 1.0, line
     assert re.search(r"post-start clicks ratio kfstudio/interpolation = [0-9.]+", out.stdout)
+
+
+def test_annotation_effort_refuses_an_unknown_setting(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "annotation_effort.py"),
+                          "--quick", "--only", "sample", "--settings", "stride=5"],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert out.returncode != 0
+    assert "unknown setting 'stride'" in out.stderr
+
+
+def test_annotation_effort_runs_kfstudio_with_the_changed_settings(monkeypatch):
+    """``--settings`` reaches kfstudio's analysis and track (the baselines have none)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import annotation_effort as effort
+    from speed_curve import parse_setting
+
+    from kfstudio.io import open_video, read_truth
+
+    sample = ROOT / "sample_data" / "forehand"
+    truth = read_truth(sample / "truth.json")
+    seen = {}
+
+    def analyse(video, library, options=None, **kwargs):
+        seen["analyse"] = (options, kwargs)
+        return types.SimpleNamespace(boxes="regions")
+
+    def track(analysis, library, **kwargs):
+        seen["track"] = kwargs
+        return "track"
+
+    monkeypatch.setattr(effort, "analyse", analyse)
+    monkeypatch.setattr(effort, "track", track)
+    made = parse_setting("detect_stride=1,body_particles=50,options.rho=0.5")[1]
+    with open_video(sample / "video.mp4") as v:
+        run = effort.runner(sample / "video.mp4", v, "full", 1, None, None, made)
+        assert run(effort.start_keys(truth)) == ("track", "regions")
+    options, kwargs = seen["analyse"]
+    assert options.rho == 0.5 and kwargs["region"].detect_stride == 1
+    assert kwargs["config"].body_particles == 50
+    assert seen["track"]["config"].body_particles == 50
