@@ -28,11 +28,12 @@ from .corrected import CorrectionFusion
 from .downloads import Downloads
 from .drawing import Drawing
 from .editing import Editing
+from .edits import as_array
 from .matcher_job import MatcherJob
 from .navigation import Navigation
 from .panels import build_gui, guard
 from .prefetch import DisplayFrames
-from .session import Session, as_array, safe_stem
+from .session import Session, safe_stem
 from .view import FOV, SCALE, Z_JOINT, View
 
 DRAIN_SECONDS = 5.0  # the longest a stop waits for the drags already received (close)
