@@ -62,7 +62,7 @@ def test_annotation_effort_refuses_an_unknown_setting(tmp_path):
 
 def test_annotation_effort_runs_kfstudio_with_the_changed_settings(monkeypatch):
     """``--settings`` reaches kfstudio's analysis and track (the baselines have none)."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     import annotation_effort as effort
     from speed_curve import parse_setting
 
@@ -90,3 +90,25 @@ def test_annotation_effort_runs_kfstudio_with_the_changed_settings(monkeypatch):
     assert options.rho == 0.5 and kwargs["region"].detect_stride == 1
     assert kwargs["config"].body_particles == 50
     assert seen["track"]["config"].body_particles == 50
+
+
+def test_a_setting_two_configurations_share_must_say_which(monkeypatch):
+    """``rho`` is the chain filter's outlier share and the matcher's subset sampling: the
+    plain name is refused (it once set the first silently), the qualified one reaches its
+    own configuration only."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    from speed_curve import parse_setting
+
+    from kfstudio.track.config import LocaliseConfig
+    from kfstudio.track.pipeline import PipelineOptions
+
+    with pytest.raises(SystemExit, match=r"ambiguous setting 'rho'.*config\.rho or options\.rho"):
+        parse_setting("rho=0.125")
+    made = parse_setting("options.rho=0.125")[1]
+    assert made["options"].rho == 0.125 and made["config"].rho == LocaliseConfig().rho
+    made = parse_setting("config.rho=0.1,detect_stride=5")[1]
+    assert made["config"].rho == 0.1 and made["options"].rho == PipelineOptions().rho
+    assert made["region"].detect_stride == 5
+    for bad in ("region.rho=1", "chain.rho=1", "nothing=1"):
+        with pytest.raises(SystemExit, match="unknown setting"):
+            parse_setting(bad)
