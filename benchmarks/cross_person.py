@@ -26,15 +26,22 @@ from pathlib import Path
 import numpy as np
 
 from kfstudio.analysis import analyse, library_from_truth, track
-from kfstudio.detection import detect
+from kfstudio.detection import detect, detect_by_motion
 from kfstudio.io import write_truth
-from kfstudio.io.shared import GOLF_PHASES, read_golf_swing
+from kfstudio.io.shared import GOLF_PHASES, read_golf_swing, shared_data_dir
 from kfstudio.model import Library
 from kfstudio.track.fit import library_fit
 from kfstudio.track.metrics import pck
 
 TOP = "Downswing"  # the top of the backswing: where the downswing starts
 TOLERANCE = 4  # frames either side of a labelled event
+# The top of the backswing (the downswing's first frame: the hands at their highest, the
+# next frames lower) marked by eye on the swings the data has no labels for, frame by frame
+# on crops of the hands: swing6 (a fast swing, 30 fps) at 64 (the hands are highest at
+# 62-64 and lower from 65); the unlabelled swing (slowed down) at 180, less sure: the hands
+# stay at the top from about 164, the club starts back towards vertical at about 174 and
+# the hands are visibly lower from about 182
+EYE_TOPS = {"swing6.mp4": 64, "unlabelled_golf_swing.mp4": 180}
 
 
 def golf_library(number: int, work: Path) -> Library:
@@ -82,8 +89,33 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
                             abs(int(e["frame"]) - swing.phases[TOP]) <= TOLERANCE)
                            for e in events + out["rejected"]],
             "top_f1": round(f1(found, [swing.phases[TOP]]), 3), "seconds": round(seconds, 1),
+            **_by_motion(a, lib, t, swing.phases[TOP]),
             "frame_fit": np.round(fit.per_frame, 3).tolist(),
             "frame_ok": (_frame_pck(t.joints, swing.truth, sk.upper) >= 0.5).tolist()}
+
+
+def _by_motion(a, lib: Library, t, top: int) -> dict:
+    """The top searched by the tracked joints' motion (``detect_by_motion``)."""
+    out = detect_by_motion(a, lib, t, "upper_top")
+    found = [int(e["frame"]) for e in out["detections"]]
+    return {"top_motion_found": found, "top_motion_f1": round(f1(found, [top]), 3),
+            "top_motion_progress": [e["progress"] for e in out["detections"]]}
+
+
+def held_out(workers: int, cache: str, work: Path) -> None:
+    """Every golfer's library on the swings without labels, against EYE_TOPS."""
+    folder = shared_data_dir() / "golf_swings"
+    for name, top in EYE_TOPS.items():
+        for lib_no in (1, 2, 3):
+            lib = golf_library(lib_no, work)
+            a = analyse(folder / name, lib, workers=workers, cache_dir=cache)
+            t = track(a, lib, workers=workers)
+            found = [int(e["frame"]) for e in detect(a, lib, "upper_top")["detections"]]
+            m = _by_motion(a, lib, t, top)
+            fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
+            print(f"library golfer {lib_no} -> {name} (top {top}, by eye): fit {fit.share:.2f} "
+                  f"({fit.verdict})  detect {found} F1 {f1(found, [top]):.2f}  by motion "
+                  f"{m['top_motion_found']} F1 {m['top_motion_f1']:.2f}", flush=True)
 
 
 def adapted_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -> dict:
@@ -172,12 +204,19 @@ def main() -> None:
                              "tracking cameras 2-4 (the same person from other viewpoints)")
     parser.add_argument("--merged", action="store_true",
                         help="also: a library of two golfers (library merge) on the third")
+    parser.add_argument("--held-out", action="store_true",
+                        help="instead: every library on the two swings without labels, "
+                             "against the tops marked by eye")
     parser.add_argument("--adapt", action="store_true",
                         help="instead: each foreign pair adapted to the target (library "
                              "adapt), as it is and with its key frames corrected")
     args = parser.parse_args()
     if args.pose2sim:
         return pose2sim_cameras(args.workers)
+    if args.held_out:
+        with tempfile.TemporaryDirectory() as tmp:
+            held_out(args.workers, args.cache or str(Path(tmp) / "cache"), Path(tmp))
+        return None
     if args.adapt:
         with tempfile.TemporaryDirectory() as tmp:
             work = Path(tmp)
@@ -210,7 +249,8 @@ def main() -> None:
                 rows.append(row)
                 print(f"library golfers {row['library']} -> golfer {target}: upper PCK@0.2 "
                       f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
-                      f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f}  "
+                      f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f}, "
+                      f"by motion {row['top_motion_found']} F1 {row['top_motion_f1']:.2f}  "
                       f"({row['seconds']} s)", flush=True)
         for lib_no in args.libraries:
             lib = golf_library(lib_no, work)
@@ -220,7 +260,8 @@ def main() -> None:
                 print(f"library golfer {lib_no} -> golfer {target}: upper PCK@0.2 "
                       f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
                       f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f} "
-                      f"(left out {len(row['top_left_out'])})  "
+                      f"(left out {len(row['top_left_out'])}), by motion "
+                      f"{row['top_motion_found']} F1 {row['top_motion_f1']:.2f}  "
                       f"({row['seconds']} s)", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows))

@@ -306,14 +306,25 @@ def _cmd_detect(args) -> int:
 
     if len(args.library) > 1 and args.keyframe:
         raise CliError("--keyframe names one library's key frame; give one --library with it")
+    if args.by == "match" and args.at != "onset":
+        raise CliError("--at says where in a movement --by motion reports it; "
+                       "give --by motion with it")
     per_library = {}
     for path in args.library:
         library, analysis = _analyse(args, read_library(path))
+        if args.by == "motion":
+            out = _detect_by_motion(args, analysis, library)
+            per_library[str(path)] = out
+            continue
         out = detect(analysis, library, args.keyframe, score=args.score, single=args.single,
                      speeds=_speeds(args.speeds), prominence=args.prominence)
         per_library[str(path)] = out
         print(f"{len(out['detections'])} detections of {out['keyframe']} ({path}): "
               + ", ".join(_detection(d) for d in out["detections"]))
+        if not out["detections"] and out["rejected"]:
+            print("  no key frame of the stroke agrees with this video's frames (another "
+                  "person or view?): --by motion finds the stroke in the tracked joints' "
+                  "motion instead")
         if out["rejected"]:
             print(f"  {len(out['rejected'])} more minima left out: the key frames do not agree "
                   "with the frames there (fewer than "
@@ -327,6 +338,35 @@ def _cmd_detect(args) -> int:
     write_text_atomic(args.out, json.dumps(result))
     print(f"{len(events)} events -> {args.out}")
     return 0
+
+
+def _detect_by_motion(args, analysis, library) -> dict:
+    """``detect --by motion``: the video tracked (cached as ``track`` is), then the stroke
+    read off the tracked joints (``detection.detect_by_motion``)."""
+    from .analysis import track
+    from .detection import detect_by_motion
+
+    update, close = _stages(Path(args.video).name)
+    try:
+        result = track(analysis, library, workers=args.workers, progress=update,
+                       config=_config(args))
+    finally:
+        close()
+    try:
+        out = detect_by_motion(analysis, library, result, args.keyframe, at=args.at)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    print(f"{len(out['detections'])} detections of {out['keyframe']} by the motion towards "
+          f"{out['next']} (at its {out['at']}): "
+          + ", ".join(f"{d['frame']} (progress {d['progress']:.2f})"
+                      for d in out["detections"]))
+    if out["rejected"]:
+        print(f"  {len(out['rejected'])} smaller movements left out (frames "
+              + ", ".join(str(d["frame"]) for d in out["rejected"][:12])
+              + (" ..." if len(out["rejected"]) > 12 else "") + ")")
+    if result.meta["fit"]["verdict"] != "fits":
+        print("warning: " + result.meta["fit"]["message"])
+    return out
 
 
 def _positive_float(text: str) -> float:
@@ -607,6 +647,16 @@ def add_pipeline_commands(sub) -> None:
                           "tennis, and loses back-to-back cycles)")
     det.add_argument("--single", action="store_true",
                      help="minima of that key frame's curve alone (the paper's rule)")
+    det.add_argument("--by", default="match", choices=["match", "motion"],
+                     help="match: minima of the key frames' distance curves (default); "
+                          "motion: track the video and find each movement of the skeleton "
+                          "from the key frame's pose towards the stroke's next key frame's "
+                          "(for a library made on another person, whose key frames' edges "
+                          "do not recur in this video)")
+    det.add_argument("--at", default="onset", choices=["onset", "peak"],
+                     help="with --by motion: report a movement at its onset (a phase that "
+                          "starts from rest, e.g. the top of a golf backswing; default) or "
+                          "at its fastest frame (a contact, an impact)")
     det.add_argument("--out", required=True, type=output_file)
     _add_run_options(det)
     det.set_defaults(func=_cmd_detect)

@@ -10,6 +10,8 @@ import numpy as np
 from .io.video import open_video
 from .model import Library
 from .track.fit import FIT_PAIRS, keyframe_pairs
+from .track.keyframes import half_joints
+from .track.kinematics import motion_events, progress
 from .track.pipeline import PipelineOptions, score_table
 from .track.recognise import (
     PROMINENCE,
@@ -26,6 +28,7 @@ from .track.recognise import (
 
 if TYPE_CHECKING:
     from .analysis import Analysis
+    from .model import Track
 
 
 def stroke_keyframes(library: Library, name: str) -> tuple[list[int], list[int]]:
@@ -167,6 +170,39 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
             "span": int(max(offsets, default=0)), "detections": found,
             "rejected": rejected, "curves": curves,
             "stroke_score": [round(float(v), 4) for v in c], "depth": round(depth, 4)}
+
+
+def detect_by_motion(analysis: Analysis, library: Library, track: Track,
+                     keyframe: str | None = None, *, at: str = "onset") -> dict:
+    """Detections of the stroke that ``keyframe`` (default: the first) begins, read off the
+    tracked joints (``track.kinematics``): each movement of the skeleton from that key
+    frame's pose towards the stroke's next key frame's, reported at its onset (``at``
+    "onset": a phase that starts from rest, such as the top of a backswing) or at its
+    fastest frame ("peak": a contact, an impact). For a library made on another person,
+    whose key frames' edge points do not recur in this video (``detect`` then keeps
+    nothing); the result has ``detect``'s shape, with ``progress`` the curve it read."""
+    names = library.names()
+    name = keyframe or next((k.name for k in library.keyframes if not k.mirrored), names[0])
+    first = library.get(name)
+    idx, offsets = stroke_keyframes(library, name)
+    if len(idx) < 2:
+        raise ValueError(f"key frame {name} starts a stroke of one key frame: the motion "
+                         "towards the stroke's next key frame (its half's, from the same "
+                         "video, later) is what --by motion reads")
+    second = library.keyframes[idx[1]]
+    if track.n_frames != len(analysis.boxes):
+        raise ValueError(f"the track has {track.n_frames} frames, the video "
+                         f"{len(analysis.boxes)}")
+    ids = [j for j in half_joints(library.skeleton, first.half)
+           if first.joints[j, 2] > 0 and second.joints[j, 2] > 0]
+    s = progress(track.joints, analysis.boxes[:, 3] - analysis.boxes[:, 1], first, second,
+                 ids)
+    found, left = motion_events(s, at)
+    for d in found + left:
+        d["keyframe"] = name
+    return {"keyframe": name, "next": second.name, "by": "motion", "at": at,
+            "mirrored": bool(first.mirrored), "span": int(offsets[1]), "detections": found,
+            "rejected": left, "progress": [round(float(v), 4) for v in s]}
 
 
 def merge_events(per_library: dict[str, dict]) -> list[dict]:

@@ -494,3 +494,37 @@ def test_cached_quadrangles_follow_the_library_reference(clip, analysed, tmp_pat
     fresh = analyse(clip / "video.mp4", other, PipelineOptions(), boxes=first.boxes)
     np.testing.assert_array_equal(b.quads, fresh.quads)
     assert not np.array_equal(a.quads, b.quads, equal_nan=True)
+
+
+def test_detect_by_motion_finds_the_forehands_in_the_tracked_joints(clip, analysed, tmp_path,
+                                                                     capsys):
+    """The stroke read off the track (detection.detect_by_motion): each movement from the
+    start key frame's pose towards the backswing's, at its onset, is a forehand's start
+    (the backhand's swing passes that way too: one false start, as measured). The CLI's
+    --by motion writes the same."""
+    from kfstudio.detection import detect_by_motion
+
+    library, result = analysed
+    truth = read_truth(clip / "truth.json")
+    t = track(result, library)
+    out = detect_by_motion(result, library, t, "forehand_start")
+    assert out["by"] == "motion" and out["next"] == "forehand_backswing"
+    assert len(out["progress"]) == truth.n_frames
+    found = [d["frame"] for d in out["detections"]]
+    score = score_detections(found, truth.event_frames("forehand_start"))
+    assert score["recall"] == 1.0 and score["precision"] >= 0.5, (found, score)
+    peaks = detect_by_motion(result, library, t, "forehand_start", at="peak")["detections"]
+    assert [d["onset"] for d in peaks] == found
+    assert all(p["frame"] >= d["frame"] for p, d in zip(peaks, out["detections"], strict=True))
+    with pytest.raises(ValueError, match="stroke of one key frame"):
+        detect_by_motion(result, library, t, "forehand_follow")
+    args = ["--library", str(clip / "lib.kfl"), "--cache", str(clip / "cache")]
+    det = tmp_path / "m.json"
+    assert main(["detect", str(clip / "video.mp4"), *args, "--by", "motion",
+                 "--out", str(det)]) == 0
+    assert "by the motion towards forehand_backswing (at its onset)" in capsys.readouterr().out
+    written = json.loads(det.read_text())
+    assert [e["frame"] for e in written["events"]] == found
+    assert main(["detect", str(clip / "video.mp4"), *args, "--at", "peak",
+                 "--out", str(det)]) == 2
+    assert "give --by motion with it" in capsys.readouterr().err

@@ -1,0 +1,110 @@
+"""A stroke found in the tracked joints' motion instead of the distance curves: where the
+skeleton starts moving (or moves fastest) from one key frame's pose towards the stroke's
+next key frame's.
+
+The distance curves' minima find a stroke where a key frame's edge points recur in the
+frame, and across people they do not (docs/cross-person.md, "The top of the backswing":
+F1 0 on every golfer tracked with another golfer's library), while the track carries (upper
+PCK@0.2 0.89-0.99 there). So the stroke is read off the track: each frame's progress from
+key frame A's pose towards key frame B's,
+
+    s(t) = (x(t) - a) . (b - a) / |b - a|^2,
+
+with x(t) the frame's joints over the video's median region height and a, b the key frames'
+joints over their own region heights (so people of other sizes compare), summed over the
+joints both key frames show. A movement is a maximal run of frames where s rises (its
+3-frame mean step is > 0); its peak is its fastest step, its onset the first frame of the
+climb to that peak (walking back from the peak while the step stays >= ONSET_SHARE of it).
+A movement counts where it covers at least MIN_PROGRESS of the way from A to B and at least
+RELATIVE of the video's largest movement: the rest (a hand's jitter at address, a waggle)
+are left out and listed.
+
+``at="onset"`` reports the onset: the start of a phase that begins from rest, such as the
+top of a golf backswing (the downswing's start after a still top). ``at="peak"`` reports
+the fastest frame: an event in the middle of a motion, such as a contact or an impact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import Keyframe
+
+AT = ("onset", "peak")
+# Set on the three labelled golf swings' reference joints (the pose estimator's, not the
+# tracks): the onset lands within 4 frames of the labelled top of the backswing on all nine
+# library/golfer pairs at 0.05 and at 0.1 (docs/cross-person.md)
+ONSET_SHARE = 0.1
+MIN_PROGRESS = 0.1  # of the way from key frame A's pose to B's
+RELATIVE = 0.5  # x the video's largest movement
+
+
+def progress(joints: np.ndarray, heights: np.ndarray, first: Keyframe, second: Keyframe,
+             ids) -> np.ndarray:
+    """(n,) each frame's progress from ``first``'s pose towards ``second``'s (0 at A's pose,
+    1 at B's, in the direction between them); ``joints`` (n, J, >=2) px, ``heights`` (n,)
+    the frames' region heights (their median scales the video), ``ids`` the joints used."""
+    ids = list(ids)
+    if not ids:
+        raise ValueError(f"key frames {first.name} and {second.name} show no joint in common")
+    heights = np.asarray(heights, np.float64)
+    heights = heights[np.isfinite(heights) & (heights > 0)]
+    if len(heights) == 0:
+        raise ValueError("the video has no region to scale its joints by")
+    # a key frame's box is never empty (Keyframe checks it)
+    a = first.joints[ids, :2] / float(first.box[3] - first.box[1])
+    b = second.joints[ids, :2] / float(second.box[3] - second.box[1])
+    d = (b - a).ravel()
+    if not d @ d > 0:
+        raise ValueError(f"key frames {first.name} and {second.name} have the same pose: "
+                         "no motion leads from one to the other")
+    x = np.asarray(joints, np.float64)[:, ids, :2] / float(np.median(heights))
+    return ((x - a[None]).reshape(len(x), -1) @ d) / float(d @ d)
+
+
+def steps(s: np.ndarray) -> np.ndarray:
+    """The progress's step per frame, a 3-frame mean of its central difference."""
+    s = np.asarray(s, np.float64)
+    if len(s) < 2:
+        return np.zeros(len(s))
+    return np.convolve(np.gradient(s), np.ones(3) / 3, mode="same")
+
+
+def movements(s: np.ndarray, onset_share: float = ONSET_SHARE) -> list[dict]:
+    """Every maximal run of rising progress: its first and last frame, peak (fastest step),
+    onset and the progress it covers from the onset to the run's end."""
+    v = steps(s)
+    out, t, n = [], 0, len(v)
+    while t < n:
+        if not v[t] > 0:
+            t += 1
+            continue
+        first = t
+        while t < n and v[t] > 0:
+            t += 1
+        last = t - 1
+        peak = first + int(np.argmax(v[first:last + 1]))
+        onset = peak
+        while onset > first and v[onset - 1] >= onset_share * v[peak]:
+            onset -= 1
+        out.append({"onset": onset, "peak": peak, "first": first, "last": last,
+                    "progress": float(s[last] - s[onset])})
+    return out
+
+
+def motion_events(s: np.ndarray, at: str = "onset", *, onset_share: float = ONSET_SHARE,
+                  min_progress: float = MIN_PROGRESS,
+                  relative: float = RELATIVE) -> tuple[list[dict], list[dict]]:
+    """(kept, left out): the movements of progress curve ``s`` as events, each with its
+    ``frame`` (the onset or the peak, by ``at``), ``onset``, ``peak`` and ``progress``."""
+    if at not in AT:
+        raise ValueError(f"at must be one of {AT}, got {at!r}")
+    runs = movements(s, onset_share)
+    best = max((r["progress"] for r in runs), default=0.0)
+    kept, left = [], []
+    for r in runs:
+        event = {"frame": int(r[at]), "onset": int(r["onset"]), "peak": int(r["peak"]),
+                 "progress": round(r["progress"], 3)}
+        ok = r["progress"] >= min_progress and r["progress"] >= relative * best
+        (kept if ok else left).append(event)
+    return kept, left
