@@ -111,3 +111,4 @@ def test_bad_input_is_named():
                  list(SK.upper))
     with pytest.raises(ValueError, match="at must be"):
         motion_events(np.zeros(5), "middle")
+

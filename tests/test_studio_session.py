@@ -501,3 +501,35 @@ def test_a_jump_to_a_frame_read_ahead_decodes_nothing_until_it_sharpens(tmp_path
     finally:
         st.close()
         server.stop()
+
+
+def test_the_studio_reads_the_stroke_off_the_track_only_where_no_key_frame_agrees(
+        monkeypatch):
+    """studio.matcher_job.strokes_found: the curves' detections where they stand; the
+    track's motion where every minimum was refused (no key frame agrees: another person's
+    library) and the library fits by look; never on a first pass or where it does not fit."""
+    from types import SimpleNamespace
+
+    from kfstudio.studio import matcher_job
+
+    curves = {"keyframe": "top", "detections": [], "rejected": [{"frame": 3}]}
+    motion = {"keyframe": "top", "by": "motion", "detections": [{"frame": 5}]}
+    monkeypatch.setattr(matcher_job, "detect", lambda a, lib: dict(curves))
+    monkeypatch.setattr(matcher_job, "detect_by_motion", lambda a, lib, t, k: motion)
+
+    def run(verdict, **meta):
+        result = SimpleNamespace(meta={"fit": {"verdict": verdict}, **meta})
+        return matcher_job.strokes_found(None, result, None)
+
+    assert run("fits") is motion and run("fits in part") is motion
+    assert run("does not fit")["detections"] == []
+    assert run("fits", preview={"every": 16})["detections"] == []
+    curves["detections"] = [{"frame": 3}]
+    assert run("fits")["detections"] == [{"frame": 3}]
+
+    def one_key_frame(*args):
+        raise ValueError("a stroke of one key frame")
+
+    curves["detections"] = []
+    monkeypatch.setattr(matcher_job, "detect_by_motion", one_key_frame)
+    assert run("fits")["rejected"] == [{"frame": 3}]

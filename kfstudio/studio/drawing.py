@@ -240,6 +240,10 @@ class Drawing:
         if d is not None:
             extra = (f", score {d['score']:.2f} (the stroke's mean normalised distance; lower "
                      f"is closer), speed x{d['speed']:.2f}" if "speed" in d else "")
+            if "progress" in d:  # read off the track (detection.detect_by_motion)
+                extra = (f", by the tracked joints' motion (its {self.stroke.get('at')}; "
+                         f"{d['progress']:.2f} of the way to {self.stroke.get('next')}): no "
+                         "key frame agrees with this video's frames")
             lines.append(f"detected **{d['keyframe']}**{extra}")
         if t in self.session.regions():  # drawn here since the run: what the next one uses
             lines.append("region: **yours** (drawn here; the next run anchors the region on it)")

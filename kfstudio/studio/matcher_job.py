@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from ..analysis import analyse, cached_keyframes, own_keyframes, track
-from ..detection import detect
+from ..detection import detect, detect_by_motion
 from ..io.cache import evicted, eviction_note, results_cache_dir
 from ..preview import preview
 from ..track.pipeline import PipelineOptions
@@ -54,6 +54,25 @@ def run_summary(analysis, library, redone: dict[str, int], n_detections: int,
 
 
 
+def strokes_found(analysis, result, library) -> dict:
+    """The detections the timeline shows: the distance curves' (``detect``), or where no key
+    frame of the stroke agrees with the video's frames (a library made on another person)
+    while the library fits it by look, the stroke read off the track
+    (``detect_by_motion``; not on a first pass, whose frames between are interpolated)."""
+    try:
+        found = detect(analysis, library)
+    except ValueError:
+        return {"detections": []}
+    verdict = result.meta.get("fit", {}).get("verdict")
+    if (found["detections"] or not found["rejected"] or verdict == "does not fit"
+            or "preview" in result.meta):
+        return found
+    try:
+        return detect_by_motion(analysis, library, result, found["keyframe"])
+    except ValueError:  # a stroke of one key frame: nothing to move towards
+        return found
+
+
 class MatcherJob:
     """Methods of the Studio (``studio.app``) for the matcher run in the background."""
 
@@ -72,10 +91,7 @@ class MatcherJob:
 
     def _show(self, analysis, result, library) -> list[int]:
         """Show a run's (or a first pass's) track, curves and detections; their frames."""
-        try:
-            found = detect(analysis, library)
-        except ValueError:
-            found = {"detections": []}
+        found = strokes_found(analysis, result, library)
         det = found["detections"]
         with self.lock:
             self.analysis = analysis
