@@ -30,7 +30,9 @@ interpolation baseline's) and ``post-start clicks ratio kfstudio/anchored = A``,
 ratios of all clicks, and saves PCK-versus-clicks plots. Targets (the point-tracking issue):
 R <= 0.33 on average, and kfstudio's clicks <= the best baseline's on every sequence.
 --quick (short clips, the transfer level, two sequences) is a smoke check; --only NAME runs
-the sequences whose name contains NAME; --settings NAME=VALUE[,NAME=VALUE...] runs kfstudio
+the sequences whose name contains NAME; --drag 0.04 is an annotator who drags a joint more
+than 0.04 x the box off (default 0.05): another path through the rounds, a second sample of
+the clicks; --settings NAME=VALUE[,NAME=VALUE...] runs kfstudio
 with settings of the method changed (``speed_curve.parse_setting``'s names: the fields of
 LocaliseConfig, RegionConfig and PipelineOptions, e.g. ``detect_stride=5``), to see how far
 the clicks move with a setting (docs/studio.md).
@@ -95,6 +97,12 @@ def good(pred, truth, size) -> tuple[bool, float]:
     ok = np.isfinite(err)
     overall = float(((err <= PCK_ALPHA * size[:, None]) & ok).sum() / max(ok.sum(), 1))
     return overall >= PCK_ALL and per.min() >= PCK_FRAME, overall
+
+
+def _annotator(drag: float) -> None:
+    """The annotator of this run (``--drag``)."""
+    global DRAG
+    DRAG = drag
 
 
 def correct(pred_f, truth_f, size_f) -> tuple[np.ndarray, int]:
@@ -324,10 +332,17 @@ def main() -> None:
     parser.add_argument("--corrections", action="store_true",
                         help="kfstudio's annotator corrects joints and never makes a key "
                              "frame: one run, the frames near each correction fused again")
+    parser.add_argument("--drag", type=float, default=DRAG, metavar="FRACTION",
+                        help=f"the annotator drags a joint further off than this x the box "
+                             f"(default {DRAG}); another value is another annotator, whose "
+                             "path through the rounds differs: a second sample of the clicks")
     parser.add_argument("--settings", default=None, metavar="NAME=VALUE[,...]",
                         help="kfstudio's runs with settings of the method changed, e.g. "
                              "detect_stride=5 (the baselines are unchanged)")
     args = parser.parse_args()
+    if not 0 < args.drag < 1:
+        parser.error(f"--drag needs a fraction in (0, 1), got {args.drag}")
+    _annotator(args.drag)
     setting = parse_setting(args.settings)[1] if args.settings else None
     rounds = args.rounds or (4 if args.quick else 40)
     level = "transfer" if args.quick else "full"

@@ -112,3 +112,27 @@ def test_a_setting_two_configurations_share_must_say_which(monkeypatch):
     for bad in ("region.rho=1", "chain.rho=1", "nothing=1"):
         with pytest.raises(SystemExit, match="unknown setting"):
             parse_setting(bad)
+
+
+def test_another_annotator_drags_at_another_tolerance(monkeypatch, tmp_path):
+    """``--drag``: the annotator drags the joints further off than that x the box, so a
+    looser one drags fewer; a value outside (0, 1) is refused."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import annotation_effort as effort
+    import numpy as np
+
+    truth = np.array([[10.0, 10.0, 2], [50.0, 50.0, 2], [90.0, 90.0, 0]])
+    pred = truth.copy()
+    pred[0, 0] += 4.5  # 0.045 x a box of 100
+    pred[1, 0] += 6.0  # 0.06 x
+    monkeypatch.setattr(effort, "DRAG", effort.DRAG)  # restored after the test
+    clicks = {}
+    for drag in (0.04, 0.05, 0.07):
+        effort._annotator(drag)
+        fixed, clicks[drag] = effort.correct(pred, truth, 100.0)
+        assert np.allclose(fixed[:2, :2], truth[:2, :2]) == (clicks[drag] == 2)
+    assert clicks == {0.04: 2, 0.05: 1, 0.07: 0}
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "annotation_effort.py"),
+                          "--quick", "--drag", "1.5"], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=120)
+    assert out.returncode == 2 and "--drag needs a fraction" in out.stderr
