@@ -309,6 +309,13 @@ def _cmd_detect(args) -> int:
     if args.by == "match" and args.at != "onset":
         raise CliError("--at says where in a movement --by motion reports it; "
                        "give --by motion with it")
+    curves_only = [flag for flag, given in (("--single", args.single),
+                                            ("--speeds", args.speeds),
+                                            ("--prominence", args.prominence is not None),
+                                            ("--score", args.score != "own")) if given]
+    if args.by == "motion" and curves_only:
+        raise CliError(f"{', '.join(curves_only)} set the distance curves' rule, which "
+                       "--by motion does not read")
     per_library = {}
     for path in args.library:
         library, analysis = _analyse(args, read_library(path))

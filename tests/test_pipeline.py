@@ -528,3 +528,6 @@ def test_detect_by_motion_finds_the_forehands_in_the_tracked_joints(clip, analys
     assert main(["detect", str(clip / "video.mp4"), *args, "--at", "peak",
                  "--out", str(det)]) == 2
     assert "give --by motion with it" in capsys.readouterr().err
+    assert main(["detect", str(clip / "video.mp4"), *args, "--by", "motion", "--single",
+                 "--out", str(det)]) == 2
+    assert "--single set the distance curves' rule" in capsys.readouterr().err
