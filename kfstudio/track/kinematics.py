@@ -12,9 +12,11 @@ key frame A's pose towards key frame B's,
 
 with x(t) the frame's joints over the video's median region height and a, b the key frames'
 joints over their own region heights (so people of other sizes compare), summed over the
-joints both key frames show. A movement is a maximal run of frames where s rises (its
-3-frame mean step is > 0); its peak is its fastest step, its onset the first frame of the
-climb to that peak (walking back from the peak while the step stays >= ONSET_SHARE of it).
+joints both key frames show; the joints are not centred, so only the changes of s count
+(the body's own travel, e.g. a golfer's sway, counts with the limbs). A movement is a
+maximal run of frames where s rises (its 3-frame mean step is > 0); its peak is its
+fastest step, its onset the first frame of the climb to that peak (walking back from the
+peak while the step stays >= ONSET_SHARE of it).
 A movement counts where it covers at least MIN_PROGRESS of the way from A to B and at least
 RELATIVE of the video's largest movement: the rest (a hand's jitter at address, a waggle)
 are left out and listed.
@@ -41,9 +43,11 @@ RELATIVE = 0.5  # x the video's largest movement
 
 def progress(joints: np.ndarray, heights: np.ndarray, first: Keyframe, second: Keyframe,
              ids) -> np.ndarray:
-    """(n,) each frame's progress from ``first``'s pose towards ``second``'s (0 at A's pose,
-    1 at B's, in the direction between them); ``joints`` (n, J, >=2) px, ``heights`` (n,)
-    the frames' region heights (their median scales the video), ``ids`` the joints used."""
+    """(n,) each frame's progress from ``first``'s pose towards ``second``'s, in units of
+    the way between them (0 at A's pose and 1 at B's where the person stands where the key
+    frames' did; elsewhere an offset, which nothing here reads: only its changes count);
+    ``joints`` (n, J, >=2) px, ``heights`` (n,) the frames' region heights (their median
+    scales the video), ``ids`` the joints used."""
     ids = list(ids)
     if not ids:
         raise ValueError(f"key frames {first.name} and {second.name} show no joint in common")
