@@ -195,8 +195,9 @@ def detect_by_motion(analysis: Analysis, library: Library, track: Track,
                          f"{len(analysis.boxes)}")
     ids = [j for j in half_joints(library.skeleton, first.half)
            if first.joints[j, 2] > 0 and second.joints[j, 2] > 0]
+    seen = (track.provenance[:, ids] > 0).all(axis=1)  # every joint used estimated there
     s = progress(track.joints, analysis.boxes[:, 3] - analysis.boxes[:, 1], first, second,
-                 ids)
+                 ids, seen)
     found, left = motion_events(s, at)
     for d in found + left:
         d["keyframe"] = name

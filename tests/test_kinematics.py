@@ -97,6 +97,27 @@ def test_nothing_moving_is_no_stroke():
     assert motion_events(s)[0] == []
 
 
+def test_a_frame_without_joints_is_no_movement():
+    """A track's frame with no estimate (its joints at 0, provenance none) would read as a
+    jump: its progress is interpolated from the frames around it."""
+    rng = np.random.default_rng(5)
+    a, b = _poses(rng)
+    joints = _swing(a, b, 80, 40, 10)
+    holes = joints.copy()
+    holes[[15, 16, 60]] = 0.0
+    seen = np.ones(80, bool)
+    seen[[15, 16, 60]] = False
+    ka, kb = _keyframe("top", a), _keyframe("follow", b)
+    ids = list(SK.upper)
+    s = progress(joints, np.full(80, 100.0), ka, kb, ids)
+    filled = progress(holes, np.full(80, 100.0), ka, kb, ids, seen)
+    assert np.allclose(filled, s)
+    assert motion_events(filled) == motion_events(s)
+    assert len(motion_events(progress(holes, np.full(80, 100.0), ka, kb, ids))[0]) > 1
+    with pytest.raises(ValueError, match="no frame of the track"):
+        progress(joints, np.full(80, 100.0), ka, kb, ids, np.zeros(80, bool))
+
+
 def test_bad_input_is_named():
     rng = np.random.default_rng(4)
     a, b = _poses(rng)

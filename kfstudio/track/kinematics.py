@@ -42,12 +42,14 @@ RELATIVE = 0.5  # x the video's largest movement
 
 
 def progress(joints: np.ndarray, heights: np.ndarray, first: Keyframe, second: Keyframe,
-             ids) -> np.ndarray:
+             ids, seen: np.ndarray | None = None) -> np.ndarray:
     """(n,) each frame's progress from ``first``'s pose towards ``second``'s, in units of
     the way between them (0 at A's pose and 1 at B's where the person stands where the key
     frames' did; elsewhere an offset, which nothing here reads: only its changes count);
     ``joints`` (n, J, >=2) px, ``heights`` (n,) the frames' region heights (their median
-    scales the video), ``ids`` the joints used."""
+    scales the video), ``ids`` the joints used; ``seen`` (n,) bool, the frames whose
+    joints were estimated (None: all): the others' progress is interpolated from the
+    nearest estimated frames, so that a frame without joints is no movement."""
     ids = list(ids)
     if not ids:
         raise ValueError(f"key frames {first.name} and {second.name} show no joint in common")
@@ -63,7 +65,14 @@ def progress(joints: np.ndarray, heights: np.ndarray, first: Keyframe, second: K
         raise ValueError(f"key frames {first.name} and {second.name} have the same pose: "
                          "no motion leads from one to the other")
     x = np.asarray(joints, np.float64)[:, ids, :2] / float(np.median(heights))
-    return ((x - a[None]).reshape(len(x), -1) @ d) / float(d @ d)
+    s = ((x - a[None]).reshape(len(x), -1) @ d) / float(d @ d)
+    if seen is None:
+        return s
+    seen = np.asarray(seen, bool)
+    if not seen.any():
+        raise ValueError("no frame of the track has joints")
+    t = np.arange(len(s))
+    return np.interp(t, t[seen], s[seen])
 
 
 def steps(s: np.ndarray) -> np.ndarray:
