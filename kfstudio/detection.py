@@ -195,7 +195,11 @@ def detect_by_motion(analysis: Analysis, library: Library, track: Track,
                          f"{len(analysis.boxes)}")
     ids = [j for j in half_joints(library.skeleton, first.half)
            if first.joints[j, 2] > 0 and second.joints[j, 2] > 0]
-    seen = (track.provenance[:, ids] > 0).all(axis=1)  # every joint used estimated there
+    # a frame where some joint used has no estimate (not finite, or left at the image's
+    # corner, as a track without joints there holds it; a joint a key frame marks hidden
+    # still has its estimate, and counts)
+    xy = track.joints[:, ids, :2]
+    seen = (np.isfinite(xy).all(axis=2) & (xy != 0).any(axis=2)).all(axis=1)
     s = progress(track.joints, analysis.boxes[:, 3] - analysis.boxes[:, 1], first, second,
                  ids, seen)
     found, left = motion_events(s, at)

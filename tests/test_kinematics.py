@@ -98,8 +98,8 @@ def test_nothing_moving_is_no_stroke():
 
 
 def test_a_frame_without_joints_is_no_movement():
-    """A track's frame with no estimate (its joints at 0, provenance none) would read as a
-    jump: its progress is interpolated from the frames around it."""
+    """A track's frame with no estimate (its joints at 0) would read as a jump: its
+    progress is interpolated from the frames around it."""
     rng = np.random.default_rng(5)
     a, b = _poses(rng)
     joints = _swing(a, b, 80, 40, 10)
