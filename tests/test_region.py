@@ -433,3 +433,27 @@ def test_detector_pyramid_is_opencvs():
     assert levels[0] == 1.0 and np.allclose(np.diff(np.log(levels)), np.log(1.05))
     assert round(360 / levels[-1]) >= 128 > round(360 / (levels[-1] * 1.05))
     assert len(region._pyramid((10**6, 10**6))) == region.HOG_LEVELS
+
+
+def test_the_person_finder_runs_more_often_between_the_anchors_than_beyond_them(monkeypatch):
+    """track.region.finder_frames, and follow_regions asking the finder on those frames:
+    every 5th frame between the first and the last anchor, every 10th before and after,
+    every 5th where nothing anchors the region."""
+    from kfstudio.track import region as R
+
+    cfg = R.RegionConfig()
+    finds = R.finder_frames({20: None, 60: None}, cfg)
+    assert [t for t in range(100) if finds(t)] == [0, 10, 20, 25, 30, 35, 40, 45, 50, 55,
+                                                     60, 70, 80, 90]
+    alone = R.finder_frames({}, cfg)
+    assert [t for t in range(20) if alone(t)] == [0, 5, 10, 15]
+    assert R.finder_frames({-1: None}, cfg)(5)  # another video's key frame anchors nothing
+    with pytest.raises(ValueError, match="detect_stride_between"):
+        R.RegionConfig(detect_stride_between=0)
+    asked = []
+    monkeypatch.setattr(R, "detect_people",
+                        lambda image, grow: asked.append(1) or (np.zeros((0, 4)), np.zeros(0)))
+    frames = [np.zeros((40, 40, 3), np.uint8)] * 30
+    box = np.array([5.0, 5.0, 30.0, 35.0])
+    R.follow_regions(frames, (40, 40), {3: (box, "keyframe"), 25: (box, "keyframe")})
+    assert len(asked) == len([t for t in range(30) if R.finder_frames({3: 0, 25: 0}, cfg)(t)])

@@ -51,9 +51,15 @@ class RegionConfig:
         detect: run the person finder: "always", "never" or "auto" (only when there is no
             anchor, i.e. no own key frame and no user box).
         detect_stride: run it on every n-th frame where anchors fix the region (own key
-            frames, a user's boxes): there it bridges the anchors, and every 10th frame
-            instead of every 5th kept upper-body PCK@0.2 within 0.005 on every clip of the
-            accuracy report's speed curve (docs/accuracy.md).
+            frames, a user's boxes), before the first anchor and after the last: every 10th
+            frame instead of every 5th kept upper-body PCK@0.2 within 0.005 on every clip
+            of the accuracy report's speed curve, and every 5th lost golf swing 3 0.029,
+            all of it in the finish after its last key frame (arms over the head: the
+            finder's boxes pull the region off; docs/accuracy.md).
+        detect_stride_between: ... between the first anchor and the last, where anchored
+            motion checks a detection from both sides: every 5th frame there took the
+            correction loop from two key frames at the ends (three simulated annotators)
+            to fewer clicks (docs/studio.md).
         detect_stride_alone: ... where nothing anchors it (another person's video with a
             library): the detector is then the region's only observation, and every 10th
             frame lost up to 0.065 on the foreign golf pairs (docs/cross-person.md).
@@ -76,6 +82,7 @@ class RegionConfig:
 
     detect: str = "always"
     detect_stride: int = 10
+    detect_stride_between: int = 5
     detect_stride_alone: int = 5
     detection_sd: float = 0.08
     detection_scale_sd: float = 0.12
@@ -92,9 +99,10 @@ class RegionConfig:
     def __post_init__(self) -> None:
         if self.detect not in ("always", "never", "auto"):
             raise ValueError(f"detect must be always, never or auto, got {self.detect!r}")
-        if self.detect_stride < 1 or self.detect_stride_alone < 1:
-            raise ValueError("detect_stride and detect_stride_alone must be >= 1, got "
-                             f"{self.detect_stride} and {self.detect_stride_alone}")
+        strides = (self.detect_stride, self.detect_stride_between, self.detect_stride_alone)
+        if min(strides) < 1:
+            raise ValueError("detect_stride, detect_stride_between and detect_stride_alone "
+                             f"must be >= 1, got {strides}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -493,6 +501,22 @@ def _work_scale(size: tuple[int, int]) -> float:
     return min(1.0, WORK_SIDE / max(size))
 
 
+def finder_frames(anchors, config: RegionConfig) -> Callable[[int], bool]:
+    """Whether the person finder runs on frame t: every ``detect_stride_between``-th frame
+    between the first anchor and the last, every ``detect_stride``-th before and after them,
+    every ``detect_stride_alone``-th where nothing anchors the region."""
+    frames = [int(t) for t in anchors if t >= 0]
+    if not frames:
+        return lambda t: t % config.detect_stride_alone == 0
+    first, last = min(frames), max(frames)
+
+    def finds(t: int) -> bool:
+        inside = first < t < last
+        return t % (config.detect_stride_between if inside else config.detect_stride) == 0
+
+    return finds
+
+
 def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
                    anchors: dict[int, tuple[np.ndarray, str]], *,
                    config: RegionConfig | None = None,
@@ -515,11 +539,11 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
     config = config or RegionConfig()
     scale = _work_scale(size)
     detect = config.detect == "always" or (config.detect == "auto" and not anchors)
-    stride = config.detect_stride if anchors else config.detect_stride_alone
+    finds = finder_frames(anchors, config)
     hold = reread is None or not n_frames or n_frames * _grey_bytes(size) <= GREY_BUDGET
     greys, found, n = [], {}, 0
     for t, image in enumerate(frames):
-        if detect and t % stride == 0 and image.ndim == 3:
+        if detect and finds(t) and image.ndim == 3:
             found[t] = detect_people(image, config.grow)
         if hold:
             greys.append(scaled_grey(image, scale))
