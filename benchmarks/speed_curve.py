@@ -12,7 +12,8 @@ whose PCK@0.2 is within 0.005 of K = 1's on every clip and whose detection F1 is
 ``--settings NAME=VALUE ...``: besides the steps, the full run (K = 1) with one setting of
 the method changed per entry, e.g. ``particles=100`` (the chain filter's particles per
 joint, ``LocaliseConfig``), ``body_particles=100`` (the head/body filter's),
-``detect_stride=10`` (the person finder on every 10th frame, ``RegionConfig``),
+``detect_stride=5`` (the person finder on every 5th frame before the first anchor and
+after the last, ``RegionConfig``; ``detect_stride_between`` between them),
 ``options.rho=0.125`` (the frame's subset sampling rate; plain ``rho`` is refused, since
 ``LocaliseConfig.rho`` is the chain filter's outlier share) or ``radius_fraction=0.15``
 (the locality radius x the key frames' height; both ``PipelineOptions``, the
