@@ -157,8 +157,7 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
 
     rejected = [d for d in found if not stands(d)]
     found = [d for d in found if stands(d)]
-    curves = {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
-              for i, n in enumerate(names)}
+    curves = _curves(table, names)
     # the curve the rule read and how deep a minimum of it must be to count (the studio's
     # timeline draws both)
     # (over its median, as the timeline plots curves: 1 is as close as usual)
@@ -172,6 +171,12 @@ def detect(analysis: Analysis, library: Library, keyframe: str | None = None, *,
             "stroke_score": [round(float(v), 4) for v in c], "depth": round(depth, 4)}
 
 
+def _curves(table: np.ndarray, names: list[str]) -> dict[str, list]:
+    """Each key frame's distance curve as JSON lists (None where nothing matched)."""
+    return {n: [None if not np.isfinite(v) else round(float(v), 4) for v in table[:, i]]
+            for i, n in enumerate(names)}
+
+
 def detect_by_motion(analysis: Analysis, library: Library, track: Track,
                      keyframe: str | None = None, *, at: str = "onset") -> dict:
     """Detections of the stroke that ``keyframe`` (default: the first) begins, read off the
@@ -180,7 +185,8 @@ def detect_by_motion(analysis: Analysis, library: Library, track: Track,
     "onset": a phase that starts from rest, such as the top of a backswing) or at its
     fastest frame ("peak": a contact, an impact). For a library made on another person,
     whose key frames' edge points do not recur in this video (``detect`` then keeps
-    nothing); the result has ``detect``'s shape, with ``progress`` the curve it read."""
+    nothing); the result has ``detect``'s shape (``curves``: the key frames' own-cost
+    curves, as ``detect`` gives them), with ``progress`` the curve it read."""
     names = library.names()
     name = keyframe or next((k.name for k in library.keyframes if not k.mirrored), names[0])
     first = library.get(name)
@@ -207,7 +213,8 @@ def detect_by_motion(analysis: Analysis, library: Library, track: Track,
         d["keyframe"] = name
     return {"keyframe": name, "next": second.name, "by": "motion", "at": at,
             "mirrored": bool(first.mirrored), "span": int(offsets[1]), "detections": found,
-            "rejected": left, "progress": [round(float(v), 4) for v in s]}
+            "rejected": left, "progress": [round(float(v), 4) for v in s],
+            "curves": _curves(score_table(analysis.results, "own"), names)}
 
 
 def merge_events(per_library: dict[str, dict]) -> list[dict]:

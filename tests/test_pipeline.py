@@ -510,6 +510,7 @@ def test_detect_by_motion_finds_the_forehands_in_the_tracked_joints(clip, analys
     out = detect_by_motion(result, library, t, "forehand_start")
     assert out["by"] == "motion" and out["next"] == "forehand_backswing"
     assert len(out["progress"]) == truth.n_frames
+    assert out["curves"] == detect(result, library)["curves"]
     found = [d["frame"] for d in out["detections"]]
     score = score_detections(found, truth.event_frames("forehand_start"))
     assert score["recall"] == 1.0 and score["precision"] >= 0.5, (found, score)
