@@ -90,8 +90,8 @@ def test_several_strokes_are_found_and_small_movements_left_out():
 def test_nothing_moving_is_no_stroke():
     rng = np.random.default_rng(3)
     a, b = _poses(rng)
+    # a tracker's jitter: no movement covers a tenth of the way
     still = np.repeat(a[None], 50, axis=0) + rng.normal(0, 1e-3, (50, len(SK.joints), 2))
-    # a twitch of the arm
     s = progress(still, np.full(50, 100.0), _keyframe("top", a), _keyframe("f", b),
                  list(SK.upper))
     assert motion_events(s)[0] == []
@@ -132,4 +132,3 @@ def test_bad_input_is_named():
                  list(SK.upper))
     with pytest.raises(ValueError, match="at must be"):
         motion_events(np.zeros(5), "middle")
-
