@@ -336,8 +336,7 @@ def _cmd_detect(args) -> int:
             print(f"  {len(out['rejected'])} more minima left out: the key frames do not agree "
                   "with the frames there (fewer than "
                   f"{FIT_PAIRS:.0f} agreeing points; frames "
-                  + ", ".join(str(d["frame"]) for d in out["rejected"][:12])
-                  + (" ..." if len(out["rejected"]) > 12 else "") + ")")
+                  + _frames(out["rejected"]) + ")")
     events = merge_events(per_library)
     result = dict(next(iter(per_library.values()))) if len(per_library) == 1 else {}
     result.update({"events": events, "libraries": per_library if len(per_library) > 1
@@ -345,6 +344,12 @@ def _cmd_detect(args) -> int:
     write_text_atomic(args.out, json.dumps(result))
     print(f"{len(events)} events -> {args.out}")
     return 0
+
+
+def _frames(found: list[dict], most: int = 12) -> str:
+    """The first ``most`` detections' frames, for a one-line summary."""
+    return (", ".join(str(d["frame"]) for d in found[:most])
+            + (" ..." if len(found) > most else ""))
 
 
 def _detect_by_motion(args, analysis, library) -> dict:
@@ -369,8 +374,7 @@ def _detect_by_motion(args, analysis, library) -> dict:
                       for d in out["detections"]))
     if out["rejected"]:
         print(f"  {len(out['rejected'])} smaller movements left out (frames "
-              + ", ".join(str(d["frame"]) for d in out["rejected"][:12])
-              + (" ..." if len(out["rejected"]) > 12 else "") + ")")
+              + _frames(out["rejected"]) + ")")
     if result.meta["fit"]["verdict"] != "fits":
         print("warning: " + result.meta["fit"]["message"])
     return out
