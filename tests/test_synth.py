@@ -146,6 +146,16 @@ def test_penn_strokes_render(shared_data, tmp_path):
     assert truth.events[0][0] < truth.events[1][0] < truth.events[2][0] < truth.events[3][0]
     assert truth.source["motion"] == f"penn:{ids[1]}+{serve}"
     assert main(["synth", "--out", str(tmp_path / "bad"), "--motion", "penn:1+x"]) == 2
+    golf = penn_ids("golf_swing")
+    assert len(golf) == 166 and golf[0] == 789 and read_penn(golf[0]).action == "golf_swing"
+    assert set(penn_ids()) == set(ids) | set(penn_ids("tennis_serve")) | set(golf)
+    assert main(["synth", "--out", str(tmp_path / "golf"), "--motion", f"penn:{golf[0]}",
+                 "--size", "240x180"]) == 0
+    truth = read_truth(tmp_path / "golf" / "truth.json")
+    assert [lab for _, lab in truth.events] == ["swing_start", "swing_top", "swing_impact"]
+    assert truth.events[0][0] < truth.events[1][0] < truth.events[2][0]
+    with pytest.raises(ValueError, match="golf_swing"):
+        penn_ids("golf")
 
 
 def test_contact_is_the_striking_wrists_speed_peak():
@@ -169,6 +179,55 @@ def test_contact_is_the_striking_wrists_speed_peak():
     assert contact == start + round(22 / 30 * 25)  # Penn's 30 fps resampled to 25
     with pytest.raises(ValueError, match="shape"):
         contact_frame(np.zeros((1, 13, 2)))
+
+
+def test_golf_top_is_the_downswings_start_and_impact_the_hands_lowest():
+    from kfstudio.io.shared import PENN_JOINTS
+    from kfstudio.synth.motion import golf_frames, retarget_penn
+
+    rng = np.random.default_rng(5)
+    n = 50
+    xy = np.zeros((n, 13, 2))
+    xy[:, :, 0] = 200 + rng.normal(0, 0.05, (n, 13))
+    xy[:, :, 1] = np.linspace(50, 250, 13)[None] + rng.normal(0, 0.05, (n, 13))  # 200 px tall
+    right, left = PENN_JOINTS.index("r_wrist"), PENN_JOINTS.index("l_wrist")
+    # the hands (y down): at address 180, up to 60 at frame 20, resting there to frame 27
+    # (within 5 % of the height: 2 px higher at 24), down to 190 at 32, then up to 70
+    hands = np.interp(np.arange(n), [0, 5, 20, 24, 27, 32, 40, 49],
+                      [180, 180, 62, 60, 64, 190, 70, 70])
+    for j in (right, left):
+        xy[:, j, 1] = hands + rng.normal(0, 0.05, n)
+    top, impact = golf_frames(xy)
+    assert top == 27 and impact == 32
+    xy[10:12, right] = 0.0  # a missing label is interpolated, not read as the hands at y 0
+    assert golf_frames(xy) == (27, 32)
+    m = retarget_penn(xy, label="swing_start")
+    assert [lab for _, lab in m.events] == ["swing_start", "swing_top", "swing_impact"]
+    assert m.implement == "club"
+    assert m.events[1][0] == m.events[0][0] + round(27 / 30 * 25)
+    assert retarget_penn(xy, label="forehand_start").implement == "racket"
+    with pytest.raises(ValueError, match="implement"):
+        Motion(np.zeros((2, 14, 2)), (), "bat")
+    with pytest.raises(ValueError, match="different implements"):
+        join_motions([m, retarget_penn(xy, label="forehand_start")])
+
+
+def test_a_golfer_holds_a_club_on_a_course():
+    from kfstudio.synth.render import PART_ID
+
+    rng = np.random.default_rng(0)
+    pose = procedural_tennis(0.2, rng, height=150, centre=(160, 130)).joints
+    frames = {}
+    for implement in ("racket", "club", "none"):
+        m = Motion(pose, (), implement)
+        frames[implement] = next(render_sequence(m, RenderOptions(width=320, height=240,
+                                                                  person_height=150), 4))
+    # the same seed, person and pose: only what the hands hold and the scene differ
+    assert frames["club"].mask.sum() > frames["none"].mask.sum()
+    assert frames["racket"].mask.sum() > frames["none"].mask.sum()
+    grass = frames["club"].image[-5:].reshape(-1, 3).mean(axis=0)
+    assert grass[1] > grass[0] + 40 and grass[1] > grass[2] + 40  # green (BGR), not court
+    assert "club" in PART_ID
 
 
 def test_joined_motions_blend_from_one_to_the_next_and_keep_their_events():

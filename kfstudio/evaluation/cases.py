@@ -45,6 +45,13 @@ PENN_SLOW = 0.5
 # frames of a backhand and a serve of a render of this seed (one of the benchmarks' tuning
 # seeds, none of the report's recognition renders), at the forehand key frames' offsets
 # scaled by the stroke's times in the renderer (synth.motion.STROKES)
+# golf: Penn Action swings rendered with a club on a course, seen from behind (Penn's
+# "back" view, as the real swings are filmed down the line); key frames from one golfer at
+# the address, the top of the backswing, the impact and the finish, tracked on six others.
+# None of these was looked at while setting a parameter: all held out
+PENN_GOLF_KEY = 789
+PENN_GOLF_TARGETS = {"quick": (810,), "full": (810, 840, 870, 900, 926, 947)}
+PENN_GOLF_PHASES = ("address", "top", "impact", "finish")
 STROKE_LIBRARY_SEED = 31
 OTHER_STROKES = ("backhand", "serve")
 POSE2SIM_KEYFRAMES = (0, 1 / 3, 2 / 3, 1)  # x the last frame; the nearest frames with
@@ -215,6 +222,42 @@ def penn_cases(work: Path, quick: bool) -> list[Case]:
         video, truth, _ = render(work, f"penn{seq}", motion=f"penn:{seq}", seed=seq)
         out.append(Case(f"penn {seq}", video, truth, library,
                         f"key frames from Penn {PENN_KEY_PLAYER}'s stroke (another player)",
+                        (0,), given_boxes=True))
+    return out
+
+
+def penn_golf_library(work: Path, seq: int = PENN_GOLF_KEY) -> Library:
+    """Key frames of one rendered Penn golf swing at PENN_GOLF_PHASES (its first frame, the
+    top of the backswing, the impact (``synth.motion.golf_frames``) and its last frame
+    before the held pose), upper and lower; named e.g. upper_top."""
+    if seq not in set(penn_ids("golf_swing")):
+        raise DataMissing(f"Penn Action golf swing {seq} is absent")
+    video = work / f"golf{seq}" / f"golf{seq}.mp4"
+    if not video.exists():
+        video, _, _ = render(work, f"golf{seq}", motion=f"penn:{seq}", seed=seq)
+    truth = read_truth(video.parent / "truth.json")
+    start = int(truth.event_frames("swing_start")[0])
+    frames = (start, int(truth.event_frames("swing_top")[0]),
+              int(truth.event_frames("swing_impact")[0]), truth.n_frames - 1 - start)
+    specs = [(f"{half}_{name}", f, half) for half in ("upper", "lower")
+             for name, f in zip(PENN_GOLF_PHASES, frames, strict=True)]
+    return library_from_truth(video, video.parent / "truth.json", video.parent / "masks.npz",
+                              specs)
+
+
+def penn_golf_cases(work: Path, quick: bool, library: Library | None = None) -> list[Case]:
+    """Rendered Penn golf swings of several golfers (each its own clothes and course),
+    tracked with key frames from another golfer's swing (``library``, default
+    ``penn_golf_library``)."""
+    available = set(penn_ids("golf_swing"))
+    library = library or penn_golf_library(work)
+    out = []
+    for seq in PENN_GOLF_TARGETS["quick" if quick else "full"]:
+        if seq not in available:
+            continue
+        video, truth, _ = render(work, f"golf{seq}", motion=f"penn:{seq}", seed=seq)
+        out.append(Case(f"penn golf {seq}", video, truth, library,
+                        f"key frames from Penn golfer {PENN_GOLF_KEY}'s swing (another golfer)",
                         (0,), given_boxes=True))
     return out
 

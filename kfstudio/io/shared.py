@@ -64,10 +64,23 @@ def penn_to_person(xy: np.ndarray, visible: np.ndarray, skeleton: Skeleton) -> n
     return out
 
 
+# Penn Action's label files by folder: tennis_forehand 1984-2140 and tennis_serve 2141-2326
+# in one, golf_swing 0789-0954 in the other
+PENN_FOLDERS = {"penn_action_tennis": ("tennis_forehand", "tennis_serve"),
+                "penn_action_golf": ("golf_swing",)}
+PENN_ACTIONS = tuple(a for actions in PENN_FOLDERS.values() for a in actions)
+
+
 def penn_ids(action: str | None = None) -> list[int]:
-    """Sequence ids present (tennis_forehand 1984-2140, tennis_serve 2141-2326)."""
-    folder = shared_data_dir() / "penn_action_tennis"
-    ids = sorted(int(p.stem) for p in folder.glob("*.mat"))
+    """Sequence ids present, of one action (tennis_forehand 1984-2140, tennis_serve
+    2141-2326, golf_swing 789-954) or of every action (None)."""
+    if action is not None and action not in PENN_ACTIONS:
+        raise ValueError(f"Penn Action has no action {action!r}; choose from {PENN_ACTIONS}")
+    ids = []
+    for folder, actions in PENN_FOLDERS.items():
+        if action is None or action in actions:
+            ids += [int(p.stem) for p in (shared_data_dir() / folder).glob("*.mat")]
+    ids.sort()
     if action == "tennis_forehand":
         return [i for i in ids if i <= 2140]
     if action == "tennis_serve":
@@ -78,9 +91,12 @@ def penn_ids(action: str | None = None) -> list[int]:
 def read_penn(seq_id: int) -> PennSequence:
     from scipy.io import loadmat
 
-    path = shared_data_dir() / "penn_action_tennis" / f"{int(seq_id):04d}.mat"
-    if not path.exists():
-        raise DataMissing(f"Penn Action sequence {seq_id} is not in {path.parent}")
+    name = f"{int(seq_id):04d}.mat"
+    paths = [shared_data_dir() / folder / name for folder in PENN_FOLDERS]
+    path = next((p for p in paths if p.exists()), None)
+    if path is None:
+        raise DataMissing(f"Penn Action sequence {seq_id} is in none of "
+                          f"{', '.join(str(p.parent) for p in paths)}")
     m = loadmat(path, squeeze_me=True)
     x, y = np.atleast_2d(m["x"]).astype(float), np.atleast_2d(m["y"]).astype(float)
     dims = np.asarray(m["dimensions"]).astype(int)

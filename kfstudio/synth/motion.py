@@ -87,6 +87,9 @@ def _ease(u: np.ndarray) -> np.ndarray:
     return u * u * (3 - 2 * u)
 
 
+IMPLEMENTS = ("racket", "club", "none")
+
+
 @dataclass(frozen=True)
 class Motion:
     """Joint trajectories with what happened when.
@@ -94,13 +97,19 @@ class Motion:
     Attributes:
         joints: (T, 14, 2) float64 px, NaN where a joint is absent.
         events: (frame, label) of the first frame of every stroke ("forehand_start"), and
-            for a Penn Action stroke its contact too ("forehand_contact", ``contact_frame``).
-        racket: whether the right hand holds a racket.
+            for a Penn Action stroke its contact too ("forehand_contact", ``contact_frame``)
+            or, for a golf swing, its top of the backswing and impact ("swing_top",
+            "swing_impact", ``golf_frames``).
+        implement: what the hands hold: "racket" (the right hand), "club" (both) or "none".
     """
 
     joints: np.ndarray
     events: tuple[tuple[int, str], ...]
-    racket: bool = True
+    implement: str = "racket"
+
+    def __post_init__(self):
+        if self.implement not in IMPLEMENTS:
+            raise ValueError(f"implement must be one of {IMPLEMENTS}, got {self.implement!r}")
 
 
 def procedural_tennis(
@@ -216,6 +225,37 @@ def contact_frame(xy: np.ndarray) -> int:
     return frame
 
 
+TOP_BAND = 0.05  # x the person's height: the hands this near their highest are at the top
+
+
+def golf_frames(xy: np.ndarray) -> tuple[int, int]:
+    """(top, impact) of a golf swing in Penn Action joints (T, 13, 2), from the hands (the
+    mean of both wrists: a golfer's hands grip the club together). The wrists' speed peak
+    (``contact_frame``) falls near the impact; before it, the top of the backswing is where
+    the downswing starts: the last frame whose hands are within TOP_BAND x the person's
+    height (the joints' median vertical extent) of their highest (the hands rest at the
+    top for a few frames, and the label the golf swings' phases use is the downswing's
+    start); the impact is the hands' lowest frame from the top to 6 frames after the speed
+    peak. Missing entries ((0, 0) or not finite) are interpolated over time first. Checked
+    on the hands' heights of the first 30 swings (0789-0818): the downswing lasts 0-11
+    frames (median 6, at 30 fps), the impact 5 frames before to 8 after the speed peak."""
+    xy = np.array(xy, dtype=np.float64)
+    if xy.ndim != 3 or xy.shape[1:] != (13, 2) or len(xy) < 2:
+        raise ValueError(f"Penn Action joints must have shape (T >= 2, 13, 2), got {xy.shape}")
+    peak = contact_frame(xy)
+    xy[np.all(xy == 0, axis=2)] = np.nan
+    hands = 0.5 * (_fill_gaps(xy[:, PENN_JOINTS.index("l_wrist")])
+                   + _fill_gaps(xy[:, PENN_JOINTS.index("r_wrist")]))[:, 1]
+    if not np.isfinite(hands).all():
+        raise ValueError("a golf swing needs both wrists on some frame")
+    person = float(np.nanmedian(np.nanmax(xy[..., 1], axis=1) - np.nanmin(xy[..., 1], axis=1)))
+    before = hands[:max(peak, 1)]
+    top = int(np.flatnonzero(before <= before.min() + TOP_BAND * person).max())
+    end = min(peak + 6, len(hands))
+    impact = top + int(np.argmax(hands[top:end]))
+    return top, impact
+
+
 def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0),
                   fps_in: float = PENN_FPS, hold: float = 0.6, label: str = "forehand_start"):
     """Penn Action joints (T, 13, 2) onto the renderer's skeleton, resampled to 25 fps.
@@ -224,6 +264,10 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     come from the labels; bone lengths from the renderer's body. Entries that are not finite
     or are (0, 0) are treated as missing and interpolated over time; a joint missing in
     every frame stays NaN (absent). ``hold`` s of the first and last pose pad the stroke.
+    ``label`` names the stroke's first frame; a tennis stroke's contact is labelled too
+    ("forehand_contact", ``contact_frame``); "swing_start" (a golf swing) labels the top of
+    the backswing and the impact instead ("swing_top", "swing_impact", ``golf_frames``) and
+    puts a club in the hands.
     """
     xy = np.array(xy, dtype=np.float64)
     if xy.ndim != 3 or xy.shape[1:] != (13, 2):
@@ -231,7 +275,9 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     xy[np.all(xy == 0, axis=2)] = np.nan
     xy = np.stack([_fill_gaps(xy[:, j]) for j in range(13)], axis=1)
     # the stroke's contact (``contact_frame``), on the gaps filled here, before resampling
-    hit = contact_frame(xy) if len(xy) >= 2 and label.endswith("_start") else None
+    golf = label == "swing_start"
+    hit = contact_frame(xy) if len(xy) >= 2 and label.endswith("_start") and not golf else None
+    swing = golf_frames(xy) if golf else None
     t_in = np.arange(len(xy)) / fps_in
     t_out = np.arange(0.0, t_in[-1] + 1e-9, 1.0 / FPS)
     xy = np.stack([[np.interp(t_out, t_in, xy[:, j, c]) for c in (0, 1)] for j in range(13)])
@@ -255,10 +301,15 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     n_hold = int(round(hold * FPS))
     out = np.concatenate([np.repeat(out[:1], n_hold, 0), out, np.repeat(out[-1:], n_hold, 0)])
     events = ((n_hold, label),)
-    if hit is not None:  # at 25 fps
-        contact = n_hold + min(int(round(hit / fps_in * FPS)), len(t_out) - 1)
-        events += ((contact, label[: -len("_start")] + "_contact"),)
-    return Motion(out, events)
+
+    def at_25(frame):
+        return n_hold + min(int(round(frame / fps_in * FPS)), len(t_out) - 1)
+
+    if swing is not None:
+        events += ((at_25(swing[0]), "swing_top"), (at_25(swing[1]), "swing_impact"))
+    if hit is not None:
+        events += ((at_25(hit), label[: -len("_start")] + "_contact"),)
+    return Motion(out, events, "club" if golf else "racket")
 
 
 def join_motions(motions: list[Motion], blend: int = 10) -> Motion:
@@ -279,7 +330,11 @@ def join_motions(motions: list[Motion], blend: int = 10) -> Motion:
         events.extend((start + f, label) for f, label in m.events)
         parts.append(m.joints)
         start += len(m.joints)
-    return Motion(np.concatenate(parts), tuple(events), all(m.racket for m in motions))
+    implements = {m.implement for m in motions}
+    if len(implements) > 1:
+        raise ValueError(f"motions with different implements ({sorted(implements)}) cannot be "
+                         "joined: a rendered person holds one thing")
+    return Motion(np.concatenate(parts), tuple(events), implements.pop())
 
 
 def _bone(a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:

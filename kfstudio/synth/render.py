@@ -23,14 +23,14 @@ LIMBS = (
 )
 # torso, head, hands and feet are drawn with their own shapes; ids below index PARTS
 PARTS = ("background", "torso", "head", "r_hand", "l_hand", "r_foot", "l_foot", "racket") + tuple(
-    name for name, *_ in LIMBS)
+    name for name, *_ in LIMBS) + ("club",)
 PART_ID = {name: i for i, name in enumerate(PARTS)}
 # the parts a joint lies on: a joint covered by any other part is occluded
 JOINT_PARTS = {
     "head": ("head", "neck"), "neck": ("neck", "torso", "head"),
     "r_shoulder": ("torso", "r_upper"), "l_shoulder": ("torso", "l_upper"),
     "r_elbow": ("r_upper", "r_fore"), "l_elbow": ("l_upper", "l_fore"),
-    "r_wrist": ("r_fore", "r_hand", "racket"), "l_wrist": ("l_fore", "l_hand"),
+    "r_wrist": ("r_fore", "r_hand", "racket", "club"), "l_wrist": ("l_fore", "l_hand", "club"),
     "r_hip": ("torso", "r_thigh"), "l_hip": ("torso", "l_thigh"),
     "r_knee": ("r_thigh", "r_shin"), "l_knee": ("l_thigh", "l_shin"),
     "r_ankle": ("r_shin", "r_foot"), "l_ankle": ("l_shin", "l_foot"),
@@ -77,8 +77,10 @@ def _capsule(img, ids, a, b, width, colour, part):
     cv2.line(ids, _pt(a), _pt(b), part, w, cv2.LINE_8, 4)
 
 
-def draw_person(img, ids, joints: np.ndarray, look: Look, height: float, racket: bool) -> None:
-    """Draw one person (joints (14, 2) px; NaN joints are absent and not drawn)."""
+def draw_person(img, ids, joints: np.ndarray, look: Look, height: float,
+                implement: str = "racket") -> None:
+    """Draw one person (joints (14, 2) px; NaN joints are absent and not drawn) holding
+    ``implement`` (``motion.IMPLEMENTS``)."""
     p = {name: joints[i] for i, name in enumerate(SKELETON.joints)}
     ok = {name: bool(np.all(np.isfinite(v))) for name, v in p.items()}
     colours = {"skin": look.skin, "shirt": look.shirt, "shorts": look.shorts}
@@ -109,16 +111,21 @@ def draw_person(img, ids, joints: np.ndarray, look: Look, height: float, racket:
         cv2.circle(img, _pt(p["head"] + [0, -0.03 * height]), int(r * 0.8),
                    _shade(look.skin, 0.45), -1, cv2.LINE_AA, 4)  # hair
         cv2.circle(ids, _pt(p["head"]), r, PART_ID["head"], -1, cv2.LINE_8, 4)
+    hands, dirs = [], []
     for side in ("r", "l"):
         w, e = f"{side}_wrist", f"{side}_elbow"
         if ok[w] and ok[e]:
             d = (p[w] - p[e]) / max(np.hypot(*(p[w] - p[e])), 1e-9)
             hand = p[w] + d * 0.035 * height
+            hands.append(hand)
+            dirs.append(d)
             cv2.circle(img, _pt(hand), int(0.028 * height * 16), look.skin, -1, cv2.LINE_AA, 4)
             cv2.circle(ids, _pt(hand), int(0.028 * height * 16), PART_ID[f"{side}_hand"], -1,
                        cv2.LINE_8, 4)
-            if racket and side == "r":
+            if implement == "racket" and side == "r":
                 _racket(img, ids, hand, d, height)
+    if implement == "club" and hands:
+        _club(img, ids, np.mean(hands, axis=0), np.sum(dirs, axis=0), height)
 
 
 def _racket(img, ids, hand, forearm_dir, height):
@@ -135,6 +142,56 @@ def _racket(img, ids, hand, forearm_dir, height):
     cv2.ellipse(img, _pt(centre), axes, deg, 0, 360, (20, 20, 160), max(int(0.012 * height), 1),
                 cv2.LINE_AA, 4)
     cv2.ellipse(ids, _pt(centre), axes, deg, 0, 360, PART_ID["racket"], -1, cv2.LINE_8, 4)
+
+
+CLUB_LENGTH = 0.5  # x the person's height: an iron's shaft and head
+
+
+def _club(img, ids, grip, direction, height):
+    """A golf club held in both hands: the shaft from the hands' mean along the forearms'
+    mean direction, a small head at its end."""
+    norm = float(np.hypot(*direction))
+    if not norm > 1e-9:  # the forearms point apart: no direction to hold the club in
+        return
+    end = grip + direction / norm * CLUB_LENGTH * height
+    width = max(int(0.012 * height), 1)
+    cv2.line(img, _pt(grip), _pt(end), (40, 40, 40), width, cv2.LINE_AA, 4)
+    cv2.line(ids, _pt(grip), _pt(end), PART_ID["club"], width, cv2.LINE_8, 4)
+    r = int(0.025 * height * 16)
+    cv2.circle(img, _pt(end), r, (170, 170, 175), -1, cv2.LINE_AA, 4)
+    cv2.circle(ids, _pt(end), r, PART_ID["club"], -1, cv2.LINE_8, 4)
+
+
+def course_background(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
+    """A golf course seen down the line: sky, a tree line, a mown fairway with stripes, a
+    bag and a few markers."""
+    img = np.zeros((height, width, 3), np.uint8)
+    horizon = int(rng.uniform(0.3, 0.4) * height)
+    for y in range(horizon):  # sky, lighter towards the horizon
+        u = y / max(horizon - 1, 1)
+        img[y] = (int(235 - 40 * (1 - u)), int(200 - 20 * (1 - u)), int(150 + 50 * u))
+    x = 0
+    while x < width:  # the tree line: overlapping crowns of several greens
+        r = int(rng.integers(12, 30))
+        green = (int(rng.integers(30, 60)), int(rng.integers(80, 120)), int(rng.integers(30, 60)))
+        cv2.circle(img, (x, horizon - int(rng.integers(0, r))), r, green, -1, cv2.LINE_AA)
+        x += int(rng.integers(8, 20))
+    img[horizon:] = (60, 150, 70)
+    stripe = int(rng.integers(20, 40))
+    for y in range(horizon, height, 2 * stripe):  # mowing stripes
+        cv2.rectangle(img, (0, y), (width, min(y + stripe, height)), (70, 165, 85), -1)
+    for _ in range(int(rng.integers(3, 7))):  # a bag, tee markers, a rake
+        x, y = int(rng.integers(0, width)), int(rng.integers(horizon + 10, height))
+        colour = tuple(int(c) for c in rng.integers(20, 255, 3))
+        kind = rng.integers(3)
+        if kind == 0:
+            cv2.rectangle(img, (x, y - 40), (x + 16, y), colour, -1)
+        elif kind == 1:
+            cv2.circle(img, (x, y), int(rng.integers(4, 8)), colour, -1, cv2.LINE_AA)
+        else:
+            cv2.line(img, (x, y), (x + int(rng.integers(30, 60)), y - 10), colour, 2,
+                     cv2.LINE_AA)
+    return img
 
 
 def court_background(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
@@ -198,7 +255,7 @@ class RenderedFrame:
     image: np.ndarray  # (H, W, 3) uint8 BGR
     joints: np.ndarray  # (14, 3) float64: x, y, v (2 visible, 1 occluded, 0 absent)
     box: tuple[float, float, float, float]  # person box x0, y0, x1, y1 (px); zeros if unseen
-    mask: np.ndarray  # (H, W) bool silhouette (person and racket)
+    mask: np.ndarray  # (H, W) bool silhouette (person and what the hands hold)
 
 
 def render_sequence(motion: Motion, options: RenderOptions, seed: int) -> Iterator[RenderedFrame]:
@@ -211,14 +268,16 @@ def render_sequence(motion: Motion, options: RenderOptions, seed: int) -> Iterat
     look = Look.random(rng)
     margin = int(np.ceil(options.pan_px + 4 * options.jitter_px + 4))
     world_w = options.width + 2 * margin
-    background = court_background(rng, world_w, options.height)
+    scene = course_background if motion.implement == "club" else court_background
+    background = scene(rng, world_w, options.height)
     fps = 25.0
     for f, joints in enumerate(joints_all):
         pan = options.pan_px * np.sin(2 * np.pi * f / fps / options.pan_period_s)
         shake = rng.normal(0, options.jitter_px, 2) if options.jitter_px else np.zeros(2)
         world = background.copy()
         ids = np.zeros(world.shape[:2], np.uint8)
-        draw_person(world, ids, joints + [margin, 0], look, options.person_height, motion.racket)
+        draw_person(world, ids, joints + [margin, 0], look, options.person_height,
+                    motion.implement)
         shift = np.array([margin + pan + shake[0], shake[1]])
         affine = np.array([[1, 0, -shift[0]], [0, 1, -shift[1]]], dtype=np.float64)
         size = (options.width, options.height)

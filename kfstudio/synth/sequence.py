@@ -33,7 +33,9 @@ def slowed(moves: Motion, slow: float) -> Motion:
 def penn_motion(motion: str, height: float, centre) -> tuple[Motion, list[int], list[str]]:
     """"penn:ID" or "penn:ID+ID+..." (Penn Action strokes retargeted, one after the other,
     each padded by its first and last pose and blended into the next): the motion, the ids
-    and their actions. Needs the shared data (``DataMissing``)."""
+    and their actions. A tennis stroke's player holds a racket, a golf swing's (ids
+    789-954) a club; the two do not mix in one motion. Needs the shared data
+    (``DataMissing``)."""
     from ..io.shared import read_penn
 
     try:
@@ -43,7 +45,8 @@ def penn_motion(motion: str, height: float, centre) -> tuple[Motion, list[int], 
     moves, actions = [], []
     for seq_id in ids:
         penn = read_penn(seq_id)
-        label = "serve_start" if "serve" in penn.action else "forehand_start"
+        label = {"tennis_serve": "serve_start", "golf_swing": "swing_start"}.get(
+            penn.action, "forehand_start")
         moves.append(retarget_penn(penn.joints, height=height, centre=centre, label=label))
         actions.append(penn.action)
     return join_motions(moves), ids, actions
