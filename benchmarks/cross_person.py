@@ -34,6 +34,7 @@ from kfstudio.track.fit import library_fit
 from kfstudio.track.metrics import pck
 
 TOP = "Downswing"  # the top of the backswing: where the downswing starts
+FOLLOW = "Follow-through"  # labelled just after the impact
 TOLERANCE = 4  # frames either side of a labelled event
 # The top of the backswing (the downswing's first frame: the hands at their highest, the
 # next frames lower) marked by eye on the swings the data has no labels for, frame by frame
@@ -89,17 +90,25 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
                             abs(int(e["frame"]) - swing.phases[TOP]) <= TOLERANCE)
                            for e in events + out["rejected"]],
             "top_f1": round(f1(found, [swing.phases[TOP]]), 3), "seconds": round(seconds, 1),
-            **_by_motion(a, lib, t, swing.phases[TOP]),
+            **_by_motion(a, lib, t, swing.phases[TOP], swing.phases[FOLLOW]),
             "frame_fit": np.round(fit.per_frame, 3).tolist(),
             "frame_ok": (_frame_pck(t.joints, swing.truth, sk.upper) >= 0.5).tolist()}
 
 
-def _by_motion(a, lib: Library, t, top: int) -> dict:
-    """The top searched by the tracked joints' motion (``detect_by_motion``)."""
+def _by_motion(a, lib: Library, t, top: int, follow: int | None = None) -> dict:
+    """The top searched by the tracked joints' motion (``detect_by_motion``), and where a
+    follow-through label is given, the movement's end (``at="end"``, where the pose
+    reaches the follow-through key frame's) against it."""
     out = detect_by_motion(a, lib, t, "upper_top")
     found = [int(e["frame"]) for e in out["detections"]]
-    return {"top_motion_found": found, "top_motion_f1": round(f1(found, [top]), 3),
-            "top_motion_progress": [e["progress"] for e in out["detections"]]}
+    row = {"top_motion_found": found, "top_motion_f1": round(f1(found, [top]), 3),
+           "top_motion_progress": [e["progress"] for e in out["detections"]]}
+    if follow is not None:
+        ends = [int(e["frame"]) for e in
+                detect_by_motion(a, lib, t, "upper_top", at="end")["detections"]]
+        row.update(follow=follow, follow_motion_found=ends,
+                   follow_motion_f1=round(f1(ends, [follow]), 3))
+    return row
 
 
 def held_out(workers: int, cache: str, work: Path) -> None:
@@ -261,7 +270,9 @@ def main() -> None:
                       f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
                       f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f} "
                       f"(left out {len(row['top_left_out'])}), by motion "
-                      f"{row['top_motion_found']} F1 {row['top_motion_f1']:.2f}  "
+                      f"{row['top_motion_found']} F1 {row['top_motion_f1']:.2f}; "
+                      f"follow-through {row['follow']} by motion's end "
+                      f"{row['follow_motion_found']} F1 {row['follow_motion_f1']:.2f}  "
                       f"({row['seconds']} s)", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows))

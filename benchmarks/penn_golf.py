@@ -14,7 +14,8 @@ none of them, and nothing was tuned on any of these swings. Per library size and
 - the top of the backswing (the downswing's first frame) and the impact, within +/- 4
   frames of the labels (``synth.motion.golf_frames``): by `detect` (the distance curves of
   the top key frame) and by `detect --by motion` (the movement from the top key frame's
-  pose towards the impact's, at its onset and at its fastest frame).
+  pose towards the impact's: the top at its onset, the impact at its end, where the pose
+  reaches the impact key frame's, and at its fastest frame).
 
     .venv/bin/python benchmarks/penn_golf.py [--golfers 1 2 4] [--quick]
 
@@ -79,13 +80,16 @@ def run_target(case, lib, workers: int) -> dict:
     onset = [e["frame"] for e in detect_by_motion(a, lib, t, "upper_top")["detections"]]
     peak = [e["frame"] for e in
             detect_by_motion(a, lib, t, "upper_top", at="peak")["detections"]]
+    end = [e["frame"] for e in
+           detect_by_motion(a, lib, t, "upper_top", at="end")["detections"]]
     return {"pck20": score(t.joints, 0.2), "pck10": score(t.joints, 0.1),
             "copy": score(copy, 0.2), "lk": score(lk, 0.2),
             "verdict": library_fit(a.results.own_costs, a.results.n_edges, lib,
                                    a.fit_look).verdict,
             "top": top[0], "impact": impact[0], "curves": curves, "onset": onset,
-            "peak": peak, "f1_curves": f1(curves, top), "f1_top": f1(onset, top),
-            "f1_impact": f1(peak, impact)}
+            "peak": peak, "end": end, "f1_curves": f1(curves, top),
+            "f1_top": f1(onset, top), "f1_impact": f1(end, impact),
+            "f1_impact_peak": f1(peak, impact)}
 
 
 def main() -> None:
@@ -112,16 +116,19 @@ def main() -> None:
                       f"({r['pck10']:.3f}), key-frame copy {r['copy']:.3f}, LK from frame 0 "
                       f"{r['lk']:.3f}, {r['verdict']}; top {r['top']}: curves {r['curves']} "
                       f"F1 {r['f1_curves']:.2f}, by motion {r['onset']} F1 {r['f1_top']:.2f}; "
-                      f"impact {r['impact']}: by motion {r['peak']} F1 {r['f1_impact']:.2f}",
+                      f"impact {r['impact']}: by motion's end {r['end']} F1 "
+                      f"{r['f1_impact']:.2f} (its peak {r['peak']} F1 "
+                      f"{r['f1_impact_peak']:.2f})",
                       flush=True)
             mean = {k: float(np.mean([r[k] for r in rows]))
                     for k in ("pck20", "pck10", "copy", "lk", "f1_curves", "f1_top",
-                              "f1_impact")}
+                              "f1_impact", "f1_impact_peak")}
             print(f"{n} golfer(s) ({len(lib.keyframes)} key frames), mean of "
                   f"{len(rows)}: PCK@0.2 {mean['pck20']:.3f} ({mean['pck10']:.3f}), "
                   f"key-frame copy {mean['copy']:.3f}, LK from frame 0 {mean['lk']:.3f}; "
                   f"top F1 curves {mean['f1_curves']:.2f}, by motion {mean['f1_top']:.2f}; "
-                  f"impact F1 by motion {mean['f1_impact']:.2f} "
+                  f"impact F1 by motion's end {mean['f1_impact']:.2f} (its peak "
+                  f"{mean['f1_impact_peak']:.2f}) "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
 

@@ -664,10 +664,11 @@ def add_pipeline_commands(sub) -> None:
                           "from the key frame's pose towards the stroke's next key frame's "
                           "(for a library made on another person, whose key frames' edges "
                           "do not recur in this video)")
-    det.add_argument("--at", default="onset", choices=["onset", "peak"],
+    det.add_argument("--at", default="onset", choices=["onset", "peak", "end"],
                      help="with --by motion: report a movement at its onset (a phase that "
-                          "starts from rest, e.g. the top of a golf backswing; default) or "
-                          "at its fastest frame (a contact, an impact)")
+                          "starts from rest, e.g. the top of a golf backswing; default), "
+                          "at its fastest frame (a tennis contact) or at its end, where the "
+                          "pose reaches the next key frame's (a golf impact)")
     det.add_argument("--out", required=True, type=output_file)
     _add_run_options(det)
     det.set_defaults(func=_cmd_detect)

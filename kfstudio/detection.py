@@ -182,8 +182,9 @@ def detect_by_motion(analysis: Analysis, library: Library, track: Track,
     """Detections of the stroke that ``keyframe`` (default: the first) begins, read off the
     tracked joints (``track.kinematics``): each movement of the skeleton from that key
     frame's pose towards the stroke's next key frame's, reported at its onset (``at``
-    "onset": a phase that starts from rest, such as the top of a backswing) or at its
-    fastest frame ("peak": a contact, an impact). For a library made on another person,
+    "onset": a phase that starts from rest, such as the top of a backswing), at its
+    fastest frame ("peak": a tennis contact) or at its end ("end": where the pose reaches
+    the next key frame's, such as a golf impact). For a library made on another person,
     whose key frames' edge points do not recur in this video (``detect`` then keeps
     nothing); the result has ``detect``'s shape (``curves``: the key frames' own-cost
     curves, as ``detect`` gives them), with ``progress`` the curve it read."""

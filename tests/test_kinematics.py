@@ -38,7 +38,7 @@ def _swing(a, b, n, start, length):
     return out
 
 
-def test_the_onset_and_the_peak_of_a_movement_from_rest():
+def test_the_onset_peak_and_end_of_a_movement_from_rest():
     rng = np.random.default_rng(0)
     a, b = _poses(rng)
     joints = _swing(a, b, 120, 50, 12)
@@ -52,6 +52,11 @@ def test_the_onset_and_the_peak_of_a_movement_from_rest():
     assert kept[0]["progress"] == pytest.approx(1.0, abs=0.05)
     peak, _ = motion_events(s, "peak")
     assert abs(peak[0]["frame"] - 56) <= 1  # the cosine ramp is fastest half way
+    end, _ = motion_events(s, "end")
+    # the pose reaches b at 62; the 3-frame mean step stays > 0 one frame past it
+    assert abs(end[0]["frame"] - 62) <= 1 and end[0]["end"] == end[0]["frame"]
+    with pytest.raises(ValueError, match="at must be"):
+        motion_events(s, "middle")
 
 
 def test_people_of_another_size_and_place_move_the_same_way():

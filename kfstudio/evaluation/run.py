@@ -76,6 +76,11 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         except DataMissing as exc:
             results["skipped"]["Penn Action strokes"] = str(exc)
         try:
+            for case in C.penn_golf_cases(work, quick):
+                tracked(case)
+        except DataMissing as exc:
+            results["skipped"]["Penn Action golf swings"] = str(exc)
+        try:
             contact_library = C.penn_contact_library(work)
             for case in C.penn_recognition_cases(work, quick):
                 log(f"recognition on {case.name} ({case.truth.n_frames} frames)")

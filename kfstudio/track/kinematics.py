@@ -23,7 +23,10 @@ are left out and listed.
 
 ``at="onset"`` reports the onset: the start of a phase that begins from rest, such as the
 top of a golf backswing (the downswing's start after a still top). ``at="peak"`` reports
-the fastest frame: an event in the middle of a motion, such as a contact or an impact.
+the fastest frame: an event in the middle of a motion, such as a tennis contact.
+``at="end"`` reports the run's last frame, where the pose stops moving towards B's (it
+has reached B's or turns away): an event the motion arrives at, such as a golf impact
+reached at the end of the downswing, with B's key frame at the impact.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 
 from ..model import Keyframe
 
-AT = ("onset", "peak")
+AT = ("onset", "peak", "end")
 # Set on the three labelled golf swings' reference joints (the pose estimator's, not the
 # tracks): the onset lands within 4 frames of the labelled top of the backswing on all nine
 # library/golfer pairs at 0.05 and at 0.1 (docs/cross-person.md)
@@ -109,14 +112,16 @@ def motion_events(s: np.ndarray, at: str = "onset", *, onset_share: float = ONSE
                   min_progress: float = MIN_PROGRESS,
                   relative: float = RELATIVE) -> tuple[list[dict], list[dict]]:
     """(kept, left out): the movements of progress curve ``s`` as events, each with its
-    ``frame`` (the onset or the peak, by ``at``), ``onset``, ``peak`` and ``progress``."""
+    ``frame`` (the onset, the peak or the end, by ``at``), ``onset``, ``peak``, ``end`` and
+    ``progress``."""
     if at not in AT:
         raise ValueError(f"at must be one of {AT}, got {at!r}")
     runs = movements(s, onset_share)
     best = max((r["progress"] for r in runs), default=0.0)
     kept, left = [], []
     for r in runs:
-        event = {"frame": int(r[at]), "onset": int(r["onset"]), "peak": int(r["peak"]),
+        event = {"frame": int(r["last" if at == "end" else at]), "onset": int(r["onset"]),
+                 "peak": int(r["peak"]), "end": int(r["last"]),
                  "progress": round(r["progress"], 3)}
         ok = r["progress"] >= min_progress and r["progress"] >= relative * best
         (kept if ok else left).append(event)
