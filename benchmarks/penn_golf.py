@@ -15,7 +15,8 @@ none of them, and nothing was tuned on any of these swings. Per library size and
   frames of the labels (``synth.motion.golf_frames``): by `detect` (the distance curves of
   the top key frame) and by `detect --by motion` (the movement from the top key frame's
   pose towards the impact's: the top at its onset, the impact at its end, where the pose
-  reaches the impact key frame's, and at its fastest frame).
+  reaches the impact key frame's, and at its fastest frame). The downswings last about 5
+  frames at 25 fps, so the summary gives the F1 at +/- 2 frames too.
 
     .venv/bin/python benchmarks/penn_golf.py [--golfers 1 2 4] [--quick]
 
@@ -32,11 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from kfstudio.analysis import analyse, track
-from kfstudio.track.baselines import keyframe_copy, lucas_kanade
 from kfstudio.detection import detect, detect_by_motion
 from kfstudio.evaluation import cases as C
 from kfstudio.io import open_video
 from kfstudio.io.shared import penn_ids
+from kfstudio.track.baselines import keyframe_copy, lucas_kanade
 from kfstudio.track.fit import library_fit
 from kfstudio.track.keyframes import merge_libraries
 from kfstudio.track.metrics import pck
@@ -89,7 +90,9 @@ def run_target(case, lib, workers: int) -> dict:
             "top": top[0], "impact": impact[0], "curves": curves, "onset": onset,
             "peak": peak, "end": end, "f1_curves": f1(curves, top),
             "f1_top": f1(onset, top), "f1_impact": f1(end, impact),
-            "f1_impact_peak": f1(peak, impact)}
+            "f1_impact_peak": f1(peak, impact),
+            # the Penn swings' downswings last about 5 frames at 25 fps: the same at +/- 2
+            "f1_top_2": f1(onset, top, 2), "f1_impact_2": f1(end, impact, 2)}
 
 
 def main() -> None:
@@ -122,13 +125,14 @@ def main() -> None:
                       flush=True)
             mean = {k: float(np.mean([r[k] for r in rows]))
                     for k in ("pck20", "pck10", "copy", "lk", "f1_curves", "f1_top",
-                              "f1_impact", "f1_impact_peak")}
+                              "f1_impact", "f1_impact_peak", "f1_top_2", "f1_impact_2")}
             print(f"{n} golfer(s) ({len(lib.keyframes)} key frames), mean of "
                   f"{len(rows)}: PCK@0.2 {mean['pck20']:.3f} ({mean['pck10']:.3f}), "
                   f"key-frame copy {mean['copy']:.3f}, LK from frame 0 {mean['lk']:.3f}; "
                   f"top F1 curves {mean['f1_curves']:.2f}, by motion {mean['f1_top']:.2f}; "
                   f"impact F1 by motion's end {mean['f1_impact']:.2f} (its peak "
-                  f"{mean['f1_impact_peak']:.2f}) "
+                  f"{mean['f1_impact_peak']:.2f}); at +/- 2 frames top "
+                  f"{mean['f1_top_2']:.2f}, impact {mean['f1_impact_2']:.2f} "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
 
