@@ -156,8 +156,9 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
     cases = set(res["tracking"])
     assert {"sample", "pose2sim cam01", "pose2sim cam01 panned"} <= cases
     assert any(c.startswith("penn ") for c in cases) == shared
+    assert any(c.startswith("penn golf ") for c in cases) == shared
     if not shared:
-        assert "Penn Action strokes" in res["skipped"]
+        assert {"Penn Action strokes", "Penn Action golf swings"} <= set(res["skipped"])
     own_only = {"anchored Lucas-Kanade", "linear interpolation"}  # need own key frames
     base = set(METHOD_HELP) - {GIVEN} - own_only
     for name, fig in res["tracking"].items():
@@ -187,6 +188,13 @@ def test_quick_report_is_complete_and_well_formed(tmp_path, capsys):
     assert {"penn strokes", "penn strokes panned"} <= set(tennis) if shared else True
     if not shared:
         assert "Penn Action stroke recognition" in res["skipped"]
+    golf = res["recognition"].get("golf", {})
+    assert set(golf) == ({"penn golf 810"} if shared else set())
+    for fig in golf.values():
+        assert set(fig["methods"]) == {"swing_top curves", "swing_top by motion, onset",
+                                       "swing_impact by motion, end"}
+        for row in fig["methods"].values():
+            assert row["truth"] == 1 and 0 <= row["f1"] <= 1
     contact = {c for c in tennis if c.endswith(", contact")}
     assert contact == ({"penn strokes, contact", "penn strokes panned, contact"} if shared
                        else set())

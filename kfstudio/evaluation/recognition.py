@@ -166,3 +166,33 @@ def curves_for_plot(case: Case, analysis: Analysis, names: int = 4) -> dict:
     return {case.library.keyframes[i].name: np.where(np.isfinite(res[:, i]), res[:, i],
                                                      np.nan).round(4).tolist()
             for i in range(min(names, res.shape[1]))}
+
+
+GOLF_TOLERANCE = 4  # frames, as the golf phase labels are scored (docs/cross-person.md)
+# (event label, how it is found): the top of the backswing by the distance curves of the
+# top key frame and by motion at the onset of the movement from the top key frame's pose
+# towards the impact's; the impact at that movement's end
+GOLF_EVENTS = (("swing_top", "curves"), ("swing_top", "by motion, onset"),
+               ("swing_impact", "by motion, end"))
+
+
+def golf_event_figures(case: Case, analysis: Analysis, workers: int) -> dict:
+    """The top of the backswing and the impact on a rendered golf swing
+    (``cases.penn_golf_cases``: another golfer's key frames, named ``upper_top`` and so on),
+    +/- GOLF_TOLERANCE frames: by `detect` and by `detect --by motion`."""
+    from ..analysis import track
+    from ..detection import detect_by_motion
+
+    lib = case.library
+    t = track(analysis, lib, workers=workers)
+    found = {
+        "curves": [int(d["frame"]) for d in detect(analysis, lib, "upper_top")["detections"]],
+        "by motion, onset": [d["frame"] for d in
+                             detect_by_motion(analysis, lib, t, "upper_top")["detections"]],
+        "by motion, end": [d["frame"] for d in detect_by_motion(
+            analysis, lib, t, "upper_top", at="end")["detections"]]}
+    rows = {}
+    for label, way in GOLF_EVENTS:
+        events = [int(e) for e in case.truth.event_frames(label)]
+        rows[f"{label} {way}"] = scored(found[way], events, [], GOLF_TOLERANCE)
+    return {"tolerance": GOLF_TOLERANCE, "keyframes": case.note, "methods": rows}

@@ -130,6 +130,19 @@ def recognition_tables(recognition: dict) -> list[str]:
                      f"{o['hits']}/{o['found']}/{o['truth']}"]
                     for case, r in several for stroke, o in r["other_strokes"].items()]
             lines += _table(["sequence", "stroke", "P", "R", "F1", "hits/found/true"], rows)
+    golf = recognition.get("golf", {})
+    if golf:
+        lines += ["### Golf events on rendered Penn golfers (+/- 4 frames)", "",
+                  "Real swing motion of other golfers (Penn Action) rendered with a club, "
+                  "recognised with another golfer's key frames: the top of the backswing by "
+                  "the top key frame's distance curve (`kfstudio detect`) and by the movement "
+                  "from its pose towards the impact key frame's (`detect --by motion`: its "
+                  "onset), the impact at that movement's end (`--at end`).", ""]
+        rows = [[case, m, _f(r["precision"], 2), _f(r["recall"], 2), _f(r["f1"], 2),
+                 f"{r['hits']}/{r['found']}/{r['truth']}"]
+                for case, fig in golf.items() for m, r in fig["methods"].items()]
+        lines += _table(["sequence", "event, found by", "P", "R", "F1", "hits/found/true"],
+                        rows)
     frames = recognition.get("weizmann_frames", {})
     lines += ["### Weizmann, real frames (cycle or step starts, +/- 3 frames)", ""]
     if "skipped" in frames:

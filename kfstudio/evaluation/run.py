@@ -14,7 +14,12 @@ from pathlib import Path
 from .. import __version__
 from ..io.shared import DataMissing
 from . import cases as C
-from .recognition import detection_figures, stroke_analyses, timed_analyses
+from .recognition import (
+    detection_figures,
+    golf_event_figures,
+    stroke_analyses,
+    timed_analyses,
+)
 from .regions import weizmann_region_figures
 from .report import write_report
 from .tracking import (
@@ -76,8 +81,11 @@ def evaluate(out, quick: bool = False, workers: int = 2,
         except DataMissing as exc:
             results["skipped"]["Penn Action strokes"] = str(exc)
         try:
+            golf = results["recognition"]["golf"] = {}
             for case in C.penn_golf_cases(work, quick):
-                tracked(case)
+                analyses = tracked(case)
+                log(f"golf events on {case.name}")
+                golf[case.name] = golf_event_figures(case, analyses["order"][0], workers)
         except DataMissing as exc:
             results["skipped"]["Penn Action golf swings"] = str(exc)
         try:
