@@ -7,6 +7,11 @@ the upper-body PCK@0.2 of `kfstudio track` against the estimator's joints, the f
 (`kfstudio.track.fit`) and its verdict, and the top of the backswing found by `detect`.
 
     .venv/bin/python benchmarks/cross_person.py [--libraries 1 2 3] [--targets 1 2 3]
+    .venv/bin/python benchmarks/cross_person.py --held-out [--reference DIR]
+
+``--held-out``: the two swings without labels (nothing was tuned on them), the top against
+the frame marked by eye; with ``--reference DIR`` (MediaPipe's landmarks for them, written
+by ``benchmarks/golf_reference.py``) the tracking is scored too.
 
 ``--adapt``: each foreign pair again with the library adapted to the target (``kfstudio.adapt``,
 what `kfstudio library adapt` and the studio's button do), tracked as it is and after a
@@ -28,7 +33,12 @@ import numpy as np
 from kfstudio.analysis import analyse, library_from_truth, track
 from kfstudio.detection import detect, detect_by_motion
 from kfstudio.io import write_truth
-from kfstudio.io.shared import GOLF_PHASES, read_golf_swing, shared_data_dir
+from kfstudio.io.shared import (
+    GOLF_PHASES,
+    read_golf_swing,
+    read_mediapipe_csv,
+    shared_data_dir,
+)
 from kfstudio.model import Library
 from kfstudio.track.fit import library_fit
 from kfstudio.track.metrics import pck
@@ -111,10 +121,20 @@ def _by_motion(a, lib: Library, t, top: int, follow: int | None = None) -> dict:
     return row
 
 
-def held_out(workers: int, cache: str, work: Path) -> None:
-    """Every golfer's library on the swings without labels, against EYE_TOPS."""
+def held_out(workers: int, cache: str, work: Path, reference: Path | None = None) -> None:
+    """Every golfer's library on the swings without labels, against EYE_TOPS; with
+    ``reference`` (the folder ``benchmarks/golf_reference.py`` wrote: MediaPipe's landmarks
+    for these swings, the estimator of the labelled swings' joints) also the tracking's
+    upper-body PCK@0.2 (PCK@0.1) against them."""
     folder = shared_data_dir() / "golf_swings"
     for name, top in EYE_TOPS.items():
+        truth = None
+        if reference is not None:
+            csv = Path(reference) / f"{Path(name).stem}.csv"
+            if not csv.exists():
+                raise SystemExit(f"error: {csv} is absent: run benchmarks/golf_reference.py "
+                                 f"--out {reference}")
+            truth, _ = read_mediapipe_csv(folder / name, csv)
         for lib_no in (1, 2, 3):
             lib = golf_library(lib_no, work)
             a = analyse(folder / name, lib, workers=workers, cache_dir=cache)
@@ -122,9 +142,18 @@ def held_out(workers: int, cache: str, work: Path) -> None:
             found = [int(e["frame"]) for e in detect(a, lib, "upper_top")["detections"]]
             m = _by_motion(a, lib, t, top)
             fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
-            print(f"library golfer {lib_no} -> {name} (top {top}, by eye): fit {fit.share:.2f} "
-                  f"({fit.verdict})  detect {found} F1 {f1(found, [top]):.2f}  by motion "
-                  f"{m['top_motion_found']} F1 {m['top_motion_f1']:.2f}", flush=True)
+            scores = ""
+            if truth is not None:
+                if truth.n_frames != t.n_frames:
+                    raise SystemExit(f"error: the reference has {truth.n_frames} frames, "
+                                     f"{name} {t.n_frames}")
+                up = lib.skeleton.upper
+                scores = "upper PCK@0.2 {:.3f} ({:.3f})  ".format(
+                    *(pck(t.joints, truth.joints, truth.boxes, alpha, up)
+                      for alpha in (0.2, 0.1)))
+            print(f"library golfer {lib_no} -> {name} (top {top}, by eye): {scores}fit "
+                  f"{fit.share:.2f} ({fit.verdict})  detect {found} F1 {f1(found, [top]):.2f}  "
+                  f"by motion {m['top_motion_found']} F1 {m['top_motion_f1']:.2f}", flush=True)
 
 
 def adapted_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -> dict:
@@ -216,6 +245,9 @@ def main() -> None:
     parser.add_argument("--held-out", action="store_true",
                         help="instead: every library on the two swings without labels, "
                              "against the tops marked by eye")
+    parser.add_argument("--reference", default=None,
+                        help="with --held-out: the folder of benchmarks/golf_reference.py's "
+                             "landmarks for those swings, to score the tracking too")
     parser.add_argument("--adapt", action="store_true",
                         help="instead: each foreign pair adapted to the target (library "
                              "adapt), as it is and with its key frames corrected")
@@ -224,7 +256,8 @@ def main() -> None:
         return pose2sim_cameras(args.workers)
     if args.held_out:
         with tempfile.TemporaryDirectory() as tmp:
-            held_out(args.workers, args.cache or str(Path(tmp) / "cache"), Path(tmp))
+            held_out(args.workers, args.cache or str(Path(tmp) / "cache"), Path(tmp),
+                     args.reference and Path(args.reference))
         return None
     if args.adapt:
         with tempfile.TemporaryDirectory() as tmp:

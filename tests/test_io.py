@@ -196,3 +196,38 @@ def test_a_cut_short_mp4_is_one_line_without_ffmpegs_own(tmp_path):
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
         f"kfstudio track: error: {cut}: OpenCV cannot open it (corrupt or unknown format)"]
+
+
+def test_mediapipe_landmarks_read_as_the_person_skeleton(tmp_path):
+    import csv
+
+    from kfstudio.io.shared import read_mediapipe_csv
+
+    frames = [np.zeros((64, 32, 3), np.uint8)] * 3
+    write_video(tmp_path / "v.mp4", frames, 30.0, (32, 64))
+    rows = []
+    for t in range(3):
+        row = {"frame": t}
+        for i in range(33):
+            row.update({f"x_{i}": 0.5, f"y_{i}": 0.5, f"z_{i}": 0.0, f"v_{i}": 0.9})
+        row.update({"x_11": 0.25, "y_11": 0.25, "x_12": 0.75, "y_12": 0.5})  # the shoulders
+        row["v_15"] = 0.2  # the left wrist barely seen
+        row["phase"] = "Setup" if t < 2 else "Downswing"
+        rows.append(row)
+    with open(tmp_path / "v.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    truth, starts = read_mediapipe_csv(tmp_path / "v.mp4", tmp_path / "v.csv")
+    names = list(truth.joint_names)
+    assert truth.joints.shape == (3, 14, 3) and (truth.width, truth.height) == (32, 64)
+    assert truth.joints[0, names.index("l_shoulder"), :2] == pytest.approx((8, 16))
+    assert truth.joints[0, names.index("neck"), :2] == pytest.approx((16, 24))  # between them
+    assert truth.joints[0, names.index("l_wrist"), 2] == 0  # under the visibility threshold
+    assert truth.joints[0, names.index("r_wrist"), 2] == 2
+    assert starts["Downswing"] == 2 and starts["Takeaway"] == -1
+    assert truth.events == ((2, "Downswing"),)
+    with open(tmp_path / "bad.csv", "w") as f:
+        f.write("frame,x_0,y_0\n0,0.5,0.5\n")
+    with pytest.raises(ValueError, match="not MediaPipe landmarks"):
+        read_mediapipe_csv(tmp_path / "v.mp4", tmp_path / "bad.csv")

@@ -257,20 +257,37 @@ class GolfSwing:
 def read_golf_swing(number: int) -> GolfSwing:
     """``golf_swings/swingN``: MediaPipe's 33 landmarks (x, y normalised to the image) mapped
     to the person skeleton; a landmark under MEDIAPIPE_VISIBLE visibility gets v = 0."""
-    import csv
-
-    import cv2
-
     folder = shared_data_dir() / "golf_swings"
     video, labels = folder / f"swing{number}.mp4", folder / f"swing{number}_labeled.csv"
     if not video.exists() or not labels.exists():
         raise DataMissing(f"golf swing {number} is not in {folder}")
+    truth, starts = read_mediapipe_csv(video, labels)
+    return GolfSwing(number, video, truth, starts)
+
+
+def read_mediapipe_csv(video: Path, labels: Path) -> tuple[Truth, dict[str, int]]:
+    """A video's MediaPipe Pose landmarks in the golf swings' CSV layout (one row per frame:
+    ``frame``, ``x_i, y_i, z_i, v_i`` for i = 0..32 with x, y normalised to the image, and
+    an optional ``phase``) as a Truth of the person skeleton, and the phase starts found in
+    it (-1 for a phase it never names). A landmark under MEDIAPIPE_VISIBLE visibility, or
+    a frame where the estimator found nobody (all zeros), gets v = 0."""
+    import csv
+
+    import cv2
+
     cap = cv2.VideoCapture(str(video))
     w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
     cap.release()
+    if not w or not h:
+        raise ValueError(f"{video} cannot be read as a video")
     with open(labels, newline="") as f:
         rows = list(csv.DictReader(f))
+    needed = [f"{c}_{i}" for i in (0, *range(11, 17), *range(23, 29)) for c in "xyv"]
+    missing = [k for k in needed if rows and k not in rows[0]]
+    if not rows or missing:
+        raise ValueError(f"{labels}: not MediaPipe landmarks in the golf swings' layout "
+                         f"(missing columns {missing[:4] or 'and rows'})")
     skeleton = Skeleton.person()
     joints = np.zeros((len(rows), len(skeleton.joints), 3))
     phase = []
@@ -288,7 +305,7 @@ def read_golf_swing(number: int) -> GolfSwing:
     starts = {p: next((t for t, q in enumerate(phase) if q == p), -1) for p in GOLF_PHASES}
     boxes = joint_boxes(joints, (w, h))
     events = tuple((f, p) for p, f in starts.items() if f >= 0)
-    source = {"kind": "estimator", "estimator": "MediaPipe Pose (golf_swings)",
+    source = {"kind": "estimator", "estimator": f"MediaPipe Pose ({Path(labels).name})",
               "note": "a pose estimator's output: a reference, not ground truth"}
     truth = Truth(fps, w, h, skeleton.joints, skeleton.edges, joints, boxes, events, source)
-    return GolfSwing(number, video, truth, starts)
+    return truth, starts
