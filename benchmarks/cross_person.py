@@ -112,7 +112,12 @@ def _by_motion(a, lib: Library, t, top: int, follow: int | None = None) -> dict:
     out = detect_by_motion(a, lib, t, "upper_top")
     found = [int(e["frame"]) for e in out["detections"]]
     row = {"top_motion_found": found, "top_motion_f1": round(f1(found, [top]), 3),
-           "top_motion_progress": [e["progress"] for e in out["detections"]]}
+           "top_motion_progress": [e["progress"] for e in out["detections"]],
+           # every movement, kept or left out, with its progress and whether it is the top:
+           # what separates a stroke from the rest across videos
+           "top_motion_all": [(int(e["frame"]), e["progress"], e in out["detections"],
+                               abs(int(e["frame"]) - top) <= TOLERANCE)
+                              for e in out["detections"] + out["rejected"]]}
     if follow is not None:
         ends = [int(e["frame"]) for e in
                 detect_by_motion(a, lib, t, "upper_top", at="end")["detections"]]
