@@ -18,7 +18,7 @@ none of them, and nothing was tuned on any of these swings. Per library size and
   reaches the impact key frame's, and at its fastest frame). The downswings last about 5
   frames at 25 fps, so the summary gives the F1 at +/- 2 frames too.
 
-    .venv/bin/python benchmarks/penn_golf.py [--golfers 1 2 4] [--quick]
+    .venv/bin/python benchmarks/penn_golf.py [--golfers 1 2 4] [--quick] [--view right]
 
 About 6 min on 2 cores for 1 2 4 (renders included). Needs ../shared/data.
 """
@@ -36,7 +36,7 @@ from kfstudio.analysis import analyse, track
 from kfstudio.detection import detect, detect_by_motion
 from kfstudio.evaluation import cases as C
 from kfstudio.io import open_video
-from kfstudio.io.shared import penn_ids
+from kfstudio.io.shared import penn_ids, read_penn
 from kfstudio.track.baselines import keyframe_copy, lucas_kanade
 from kfstudio.track.fit import library_fit
 from kfstudio.track.keyframes import merge_libraries
@@ -47,8 +47,6 @@ TOLERANCE = 4  # frames either side of a labelled event
 
 def key_golfers(n: int) -> list[int]:
     """The report's key golfer, then the first back-view swings used nowhere else."""
-    from kfstudio.io.shared import read_penn
-
     used = {C.PENN_GOLF_KEY, *C.PENN_GOLF_TARGETS["full"]}
     others = [i for i in penn_ids("golf_swing") if i not in used and read_penn(i).view == "back"]
     return [C.PENN_GOLF_KEY, *others[: n - 1]]
@@ -99,13 +97,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--golfers", type=int, nargs="+", default=[1, 2, 4])
     ap.add_argument("--quick", action="store_true", help="one target golfer")
+    ap.add_argument("--view", default="back",
+                    help="the targets' view in Penn Action: back (default: the report's six "
+                         "golfers) or another (right, left, front: the first six swings of "
+                         "that view, a view the library's golfers were not seen from)")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         golfers = key_golfers(max(args.golfers))
         libraries = {g: C.penn_golf_library(work, g) for g in golfers}
-        targets = C.penn_golf_cases(work, args.quick, libraries[golfers[0]])
+        view = None
+        if args.view != "back":
+            view = tuple(i for i in penn_ids("golf_swing") if read_penn(i).view == args.view)
+            if not view:
+                raise SystemExit(f"error: no Penn golf swing is seen from {args.view!r}")
+            view = view[:1 if args.quick else 6]
+        targets = C.penn_golf_cases(work, args.quick, libraries[golfers[0]], view)
         print(f"key golfers in order: {golfers}; targets: {[c.name for c in targets]}",
               flush=True)
         for n in args.golfers:

@@ -245,14 +245,15 @@ def penn_golf_library(work: Path, seq: int = PENN_GOLF_KEY) -> Library:
                               specs)
 
 
-def penn_golf_cases(work: Path, quick: bool, library: Library | None = None) -> list[Case]:
+def penn_golf_cases(work: Path, quick: bool, library: Library | None = None,
+                    targets: tuple[int, ...] | None = None) -> list[Case]:
     """Rendered Penn golf swings of several golfers (each its own clothes and course),
     tracked with key frames from another golfer's swing (``library``, default
-    ``penn_golf_library``)."""
+    ``penn_golf_library``); ``targets`` the swings (default PENN_GOLF_TARGETS)."""
     available = set(penn_ids("golf_swing"))
     library = library or penn_golf_library(work)
     out = []
-    for seq in PENN_GOLF_TARGETS["quick" if quick else "full"]:
+    for seq in targets or PENN_GOLF_TARGETS["quick" if quick else "full"]:
         if seq not in available:
             continue
         video, truth, _ = render(work, f"golf{seq}", motion=f"penn:{seq}", seed=seq)
