@@ -11,7 +11,8 @@ the upper-body PCK@0.2 of `kfstudio track` against the estimator's joints, the f
 
 ``--held-out``: the two swings without labels (nothing was tuned on them), the top against
 the frame marked by eye; with ``--reference DIR`` (MediaPipe's landmarks for them, written
-by ``benchmarks/golf_reference.py``) the tracking is scored too.
+by ``benchmarks/golf_reference.py``) the tracking is scored too; ``--own-top`` adds one key
+frame marked on each swing at its top (the user's next step where a library does not fit).
 
 ``--adapt``: each foreign pair again with the library adapted to the target (``kfstudio.adapt``,
 what `kfstudio library adapt` and the studio's button do), tracked as it is and after a
@@ -126,11 +127,18 @@ def _by_motion(a, lib: Library, t, top: int, follow: int | None = None) -> dict:
     return row
 
 
-def held_out(workers: int, cache: str, work: Path, reference: Path | None = None) -> None:
+def held_out(workers: int, cache: str, work: Path, reference: Path | None = None,
+             own_top: bool = False) -> None:
     """Every golfer's library on the swings without labels, against EYE_TOPS; with
     ``reference`` (the folder ``benchmarks/golf_reference.py`` wrote: MediaPipe's landmarks
     for these swings, the estimator of the labelled swings' joints) also the tracking's
-    upper-body PCK@0.2 (PCK@0.1) against them."""
+    upper-body PCK@0.2 (PCK@0.1) against them; with ``own_top`` (needs ``reference``) the
+    user's next step instead: one key frame marked on the swing itself at its top (upper
+    and lower, the reference's joints), alone and added to each golfer's library."""
+    from kfstudio.track.keyframes import merge_libraries
+
+    if own_top and reference is None:
+        raise SystemExit("error: --own-top needs --reference (the own key frame's joints)")
     folder = shared_data_dir() / "golf_swings"
     for name, top in EYE_TOPS.items():
         truth = None
@@ -140,25 +148,38 @@ def held_out(workers: int, cache: str, work: Path, reference: Path | None = None
                 raise SystemExit(f"error: {csv} is absent: run benchmarks/golf_reference.py "
                                  f"--out {reference}")
             truth, _ = read_mediapipe_csv(folder / name, csv)
-        for lib_no in (1, 2, 3):
-            lib = golf_library(lib_no, work)
+        libraries = {f"golfer {n}": golf_library(n, work) for n in (1, 2, 3)}
+        scored = np.arange(truth.n_frames) if truth is not None else None
+        if own_top:
+            truth_path = work / f"reference_{Path(name).stem}.json"
+            write_truth(truth_path, truth)
+            own = library_from_truth(folder / name, truth_path, None,
+                                     [(f"{half}_own", top, half) for half in ("upper", "lower")])
+            libraries = {"its own top alone": own,
+                         **{f"{k} + its own top": merge_libraries([lib, own])[0]
+                            for k, lib in libraries.items()}}
+            scored = np.setdiff1d(scored, [top])
+        for label, lib in libraries.items():
             a = analyse(folder / name, lib, workers=workers, cache_dir=cache)
             t = track(a, lib, workers=workers)
-            found = [int(e["frame"]) for e in detect(a, lib, "upper_top")["detections"]]
-            m = _by_motion(a, lib, t, top)
             fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
             scores = ""
             if truth is not None:
                 if truth.n_frames != t.n_frames:
                     raise SystemExit(f"error: the reference has {truth.n_frames} frames, "
                                      f"{name} {t.n_frames}")
-                up = lib.skeleton.upper
+                up, f = lib.skeleton.upper, scored
                 scores = "upper PCK@0.2 {:.3f} ({:.3f})  ".format(
-                    *(pck(t.joints, truth.joints, truth.boxes, alpha, up)
+                    *(pck(t.joints[f], truth.joints[f], truth.boxes[f], alpha, up)
                       for alpha in (0.2, 0.1)))
-            print(f"library golfer {lib_no} -> {name} (top {top}, by eye): {scores}fit "
-                  f"{fit.share:.2f} ({fit.verdict})  detect {found} F1 {f1(found, [top]):.2f}  "
-                  f"by motion {m['top_motion_found']} F1 {m['top_motion_f1']:.2f}", flush=True)
+            events = ""
+            if not own_top:
+                found = [int(e["frame"]) for e in detect(a, lib, "upper_top")["detections"]]
+                m = _by_motion(a, lib, t, top)
+                events = (f"  detect {found} F1 {f1(found, [top]):.2f}  by motion "
+                          f"{m['top_motion_found']} F1 {m['top_motion_f1']:.2f}")
+            print(f"library {label} -> {name} (top {top}, by eye): {scores}fit "
+                  f"{fit.share:.2f} ({fit.verdict}){events}", flush=True)
 
 
 def adapted_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -> dict:
@@ -253,6 +274,9 @@ def main() -> None:
     parser.add_argument("--reference", default=None,
                         help="with --held-out: the folder of benchmarks/golf_reference.py's "
                              "landmarks for those swings, to score the tracking too")
+    parser.add_argument("--own-top", action="store_true",
+                        help="with --held-out --reference: one key frame marked on each swing "
+                             "at its top, alone and added to each golfer's library")
     parser.add_argument("--adapt", action="store_true",
                         help="instead: each foreign pair adapted to the target (library "
                              "adapt), as it is and with its key frames corrected")
@@ -262,7 +286,7 @@ def main() -> None:
     if args.held_out:
         with tempfile.TemporaryDirectory() as tmp:
             held_out(args.workers, args.cache or str(Path(tmp) / "cache"), Path(tmp),
-                     args.reference and Path(args.reference))
+                     args.reference and Path(args.reference), args.own_top)
         return None
     if args.adapt:
         with tempfile.TemporaryDirectory() as tmp:
