@@ -102,8 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="slow motion: 0.3 plays the motion at 0.3x speed (default 1)")
     synth.add_argument("--seed", type=count, default=0)
     synth.add_argument("--motion", default="procedural",
-                       help="procedural, or penn:ID for a Penn Action stroke, penn:ID+ID+... for "
-                            "several in a row (needs shared data)")
+                       help="procedural, or penn:ID for a Penn Action stroke (a tennis "
+                            "player with a racket, or for ids 789-954 a golfer with a club), "
+                            "penn:ID+ID+... for several in a row (needs shared data)")
     synth.add_argument("--size", default="480x360", help="WxH in px")
     synth.add_argument("--strokes", default=None,
                        help="procedural strokes in order, F (forehand), B (backhand), S (serve), "

@@ -237,8 +237,10 @@ def golf_frames(xy: np.ndarray) -> tuple[int, int]:
     top for a few frames, and the label the golf swings' phases use is the downswing's
     start); the impact is the hands' lowest frame from the top to 6 frames after the speed
     peak. Missing entries ((0, 0) or not finite) are interpolated over time first. Checked
-    on the hands' heights of the first 30 swings (0789-0818): the downswing lasts 0-11
-    frames (median 6, at 30 fps), the impact 5 frames before to 8 after the speed peak."""
+    on the hands' heights of all 166 swings (the downswing lasts 0-11 frames at 30 fps,
+    median 6; the impact falls from 8 frames before the speed peak to 5 after it) and by
+    eye on the render of 789 at 25 fps (the hands rest at the top until frame 44, labelled
+    42; the club passes the ball between 46 and 48, labelled 47)."""
     xy = np.array(xy, dtype=np.float64)
     if xy.ndim != 3 or xy.shape[1:] != (13, 2) or len(xy) < 2:
         raise ValueError(f"Penn Action joints must have shape (T >= 2, 13, 2), got {xy.shape}")
@@ -277,7 +279,7 @@ def retarget_penn(xy: np.ndarray, *, height: float = 200.0, centre=(240.0, 160.0
     # the stroke's contact (``contact_frame``), on the gaps filled here, before resampling
     golf = label == "swing_start"
     hit = contact_frame(xy) if len(xy) >= 2 and label.endswith("_start") and not golf else None
-    swing = golf_frames(xy) if golf else None
+    swing = golf_frames(xy) if golf and len(xy) >= 2 else None
     t_in = np.arange(len(xy)) / fps_in
     t_out = np.arange(0.0, t_in[-1] + 1e-9, 1.0 / FPS)
     xy = np.stack([[np.interp(t_out, t_in, xy[:, j, c]) for c in (0, 1)] for j in range(13)])
