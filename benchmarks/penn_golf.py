@@ -20,7 +20,7 @@ none of them, and nothing was tuned on any of these swings. Per library size and
 
     .venv/bin/python benchmarks/penn_golf.py [--golfers 1 2 4] [--quick] [--view right]
 
-About 6 min on 2 cores for 1 2 4 (renders included). Needs ../shared/data.
+About 3 min on 2 cores for 1 2 4 (renders included). Needs ../shared/data.
 """
 
 from __future__ import annotations
