@@ -116,9 +116,11 @@ def _by_motion(a, lib: Library, t, top: int, follow: int | None = None) -> dict:
            "top_motion_progress": [e["progress"] for e in out["detections"]],
            # every movement, kept or left out, with its progress and whether it is the top:
            # what separates a stroke from the rest across videos
-           "top_motion_all": [(int(e["frame"]), e["progress"], e in out["detections"],
+           "top_motion_all": [(int(e["frame"]), e["progress"], kept,
                                abs(int(e["frame"]) - top) <= TOLERANCE)
-                              for e in out["detections"] + out["rejected"]]}
+                              for kept, events in ((True, out["detections"]),
+                                                   (False, out["rejected"]))
+                              for e in events]}
     if follow is not None:
         ends = [int(e["frame"]) for e in
                 detect_by_motion(a, lib, t, "upper_top", at="end")["detections"]]

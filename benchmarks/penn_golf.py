@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from cross_person import f1  # benchmarks/: F1 at +/- 4 frames, as there
 
 from kfstudio.analysis import analyse, track
 from kfstudio.detection import detect, detect_by_motion
@@ -42,22 +43,12 @@ from kfstudio.track.fit import library_fit
 from kfstudio.track.keyframes import merge_libraries
 from kfstudio.track.metrics import pck
 
-TOLERANCE = 4  # frames either side of a labelled event
-
 
 def key_golfers(n: int) -> list[int]:
     """The report's key golfer, then the first back-view swings used nowhere else."""
     used = {C.PENN_GOLF_KEY, *C.PENN_GOLF_TARGETS["full"]}
     others = [i for i in penn_ids("golf_swing") if i not in used and read_penn(i).view == "back"]
     return [C.PENN_GOLF_KEY, *others[: n - 1]]
-
-
-def f1(found: list[int], true: list[int], tol: int = TOLERANCE) -> float:
-    hit = sum(any(abs(f - t) <= tol for f in found) for t in true)
-    good = sum(any(abs(f - t) <= tol for t in true) for f in found)
-    p = good / len(found) if found else 0.0
-    r = hit / len(true) if true else 0.0
-    return 0.0 if p + r == 0 else 2 * p * r / (p + r)
 
 
 def run_target(case, lib, workers: int) -> dict:
