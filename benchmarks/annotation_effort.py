@@ -34,7 +34,8 @@ the sequences whose name contains NAME; --drag 0.04 is an annotator who drags a 
 than 0.04 x the box off (default 0.05): another path through the rounds, a second sample of
 the clicks; --settings NAME=VALUE[,NAME=VALUE...] runs kfstudio
 with settings of the method changed (``speed_curve.parse_setting``'s names: the fields of
-LocaliseConfig, RegionConfig and PipelineOptions, e.g. ``detect_stride=5``), to see how far
+LocaliseConfig, RegionConfig, PipelineOptions and FusionConfig, e.g. ``detect_stride=5``
+or ``interp_coefficients=none``), to see how far
 the clicks move with a setting (docs/studio.md).
 """
 
@@ -206,7 +207,8 @@ def runner(video: Path, v, level: str, workers: int, cache: Path, base: Library 
             settings["pinned"] = lib.settings
         a = analyse(video, lib, made.get("options"), workers=workers, cache_dir=cache,
                     config=made.get("config"), region=made.get("region"))
-        return track(a, lib, level=level, workers=workers, config=made.get("config")), a.boxes
+        return track(a, lib, level=level, workers=workers, config=made.get("config"),
+                     fusion=made.get("fusion")), a.boxes
     return run
 
 

@@ -45,7 +45,8 @@ def timed_run(video: Path, library, workers: int, cache: Path, made: dict | None
                 cache_dir=cache, progress=clock, config=made.get("config"),
                 region=made.get("region"))
     clock.mark = time.perf_counter()
-    t = track(a, library, workers=workers, progress=clock, config=made.get("config"))
+    t = track(a, library, workers=workers, progress=clock, config=made.get("config"),
+              fusion=made.get("fusion"))
     return clock, time.perf_counter() - t0, a, t
 
 

@@ -5,11 +5,13 @@ With own key frames, on real clips (the sample; Pose2Sim cam01 panned; golf swin
 errors against the reference are collected with their evidence (``kfstudio.track.spread``,
 ``kfstudio.track.anchored``), the two spread models are fitted (Student-t likelihood,
 ``spread.fit_log_variance``) and printed, to be written into ``track.temporal``
-(TRACK_COEFFICIENTS, MATCHED_COEFFICIENTS). Then every clip, held-out ones too (golf swings
-2 and 3, Pose2Sim cam02 / cam03 panned, render 21 panned), is tracked with the default
-fusion (the anchored tracks with the fitted spread), the same with the fitted matched
-spread too, the fusion of before (no anchored tracks) and anchored Lucas-Kanade, and
-upper-body PCK@0.2 (PCK@0.1) printed.
+(TRACK_COEFFICIENTS, MATCHED_COEFFICIENTS), and the spread of the line between two anchors
+(``track.anchored.interpolated``) from the reference joints taken as anchors every 2-30
+frames (INTERP_COEFFICIENTS). Then every clip, held-out ones too (golf swings 2 and 3,
+Pose2Sim cam02 / cam03 panned, render 21 panned), is tracked with the default fusion (the
+anchored tracks and the line with the fitted spreads), the same with the fitted matched
+spread too, without the line, the fusion of before (neither) and anchored Lucas-Kanade,
+and upper-body PCK@0.2 (PCK@0.1) printed.
 
     .venv/bin/python benchmarks/fusion_fit.py [--quick]   # ~15 min on 2 cores cold
 """
@@ -28,7 +30,12 @@ from kfstudio.evaluation.cases import Case, camera_motion_cases, sample_case
 from kfstudio.evaluation.tracking import own_anchors
 from kfstudio.io.video import open_video
 from kfstudio.model import PROVENANCE
-from kfstudio.track.anchored import anchored_tracks, track_features
+from kfstudio.track.anchored import (
+    anchored_tracks,
+    interpolated,
+    interpolation_features,
+    track_features,
+)
 from kfstudio.track.baselines import anchored_lucas_kanade
 from kfstudio.track.metrics import pck
 from kfstudio.track.spread import fit_log_variance, matched_features
@@ -92,6 +99,30 @@ def evidence(case: Case, cache: str, workers: int):
     return a, (m_x, m_e), (np.concatenate(t_x), np.concatenate(t_e))
 
 
+LINE_GAPS = (2, 3, 5, 8, 12, 20, 30)  # anchors this many frames apart (at most track_frames)
+
+
+def line_evidence(case: Case) -> tuple[np.ndarray, np.ndarray]:
+    """The line between anchors (``track.anchored.interpolated``): its features and errors
+    (x the region's height) with the reference's joints as anchors every g frames of
+    LINE_GAPS, from several first frames (the clip's own 4 key frames give few short gaps;
+    the correction loop's corrections come a few frames apart)."""
+    truth = case.truth
+    pos = truth.joints[:, :, :2].astype(np.float64)
+    seen = truth.joints[:, :, 2] > 0
+    heights = np.maximum(truth.boxes[:, 3] - truth.boxes[:, 1], 1.0)
+    xs, es = [], []
+    for g in LINE_GAPS:
+        for first in range(0, g, max(1, g // 3)):
+            anchors = np.zeros(seen.shape, bool)
+            anchors[first::g] = True
+            line = interpolated(anchors & seen, pos, heights, FusionConfig().track_frames)
+            on = np.isfinite(line.nearness) & seen
+            xs.append(interpolation_features(line)[on])
+            es.append((np.hypot(*(line.points - pos).transpose(2, 0, 1)) / heights[:, None])[on])
+    return np.concatenate(xs), np.concatenate(es)
+
+
 def scores(case: Case, joints) -> tuple[float, float]:
     f = case.scored_frames()
     t = case.truth
@@ -122,21 +153,29 @@ def main() -> None:
         cases += camera_motion_cases(work, False)
         if args.quick:
             cases = [c for c in cases if c.name in TUNING]
-        found = {}
+        found, lines = {}, {}
         for case in cases:
             found[case.name] = evidence(case, cache, args.workers)
+            lines[case.name] = line_evidence(case)
             print(f"collected {case.name}", flush=True)
         tuned = [found[n] for n in TUNING if n in found]
         m = fit_log_variance(np.concatenate([x[1][0] for x in tuned]),
                              np.concatenate([x[1][1] for x in tuned]))
         a = fit_log_variance(np.concatenate([x[2][0] for x in tuned]),
                              np.concatenate([x[2][1] for x in tuned]), rising=(1, 2))
+        tuned_lines = [lines[n] for n in TUNING if n in lines]
+        line = fit_log_variance(np.concatenate([x[0] for x in tuned_lines])[::5],
+                                np.concatenate([x[1] for x in tuned_lines])[::5],
+                                rising=(1, 2))
         print(f"MATCHED_COEFFICIENTS = {tuple(np.round(m, 3).tolist())}")
         print(f"TRACK_COEFFICIENTS = {tuple(np.round(a, 3).tolist())}")
-        default = FusionConfig(track_coefficients=tuple(a))
+        print(f"INTERP_COEFFICIENTS = {tuple(np.round(line, 3).tolist())}")
+        default = FusionConfig(track_coefficients=tuple(a), interp_coefficients=tuple(line))
         configs = {"default": default,  # the anchored tracks, the matched spread fixed
                    "+ matched spread": replace(default, matched_coefficients=tuple(m)),
-                   "before": replace(default, track_coefficients=None)}
+                   "no line": replace(default, interp_coefficients=None),
+                   "before": replace(default, track_coefficients=None,
+                                     interp_coefficients=None)}
         print(f"\n{'clip':26s} " + " ".join(f"{k:>15s}" for k in (*configs, "anchored LK"))
               + "   upper PCK@0.2 (PCK@0.1)")
         wins, rank = 0, {}

@@ -42,6 +42,7 @@ from kfstudio.track.config import LocaliseConfig
 from kfstudio.track.metrics import pck
 from kfstudio.track.pipeline import PipelineOptions
 from kfstudio.track.region import RegionConfig
+from kfstudio.track.temporal import FusionConfig
 
 
 def golf(work: Path) -> list[Case]:
@@ -51,14 +52,17 @@ def golf(work: Path) -> list[Case]:
     return golf_cases(work)
 
 
-KINDS = {"config": LocaliseConfig, "region": RegionConfig, "options": PipelineOptions}
+KINDS = {"config": LocaliseConfig, "region": RegionConfig, "options": PipelineOptions,
+         "fusion": FusionConfig}
 
 
 def parse_setting(text: str) -> tuple[str, dict]:
     """"name=value[,name=value...]" -> (the label, the keyword arguments of ``run``:
-    ``config``, ``region`` and ``options``). A name that is a field of more than one of
-    them (``rho``: the chain filter's outlier share and the matcher's subset sampling;
-    ``prune_tolerance``) must say which: ``options.rho``, ``config.rho``."""
+    ``config``, ``region``, ``options`` and ``fusion``). A name that is a field of more than
+    one of them (``rho``: the chain filter's outlier share and the matcher's subset sampling;
+    ``prune_tolerance``) must say which: ``options.rho``, ``config.rho``. The value
+    ``none`` turns off a setting that may be None (``interp_coefficients=none``: the fusion
+    without the line between anchors)."""
     made = {kind: cls() for kind, cls in KINDS.items()}
     for part in text.split(","):
         name, _, value = part.partition("=")
@@ -70,25 +74,32 @@ def parse_setting(text: str) -> tuple[str, dict]:
                              f"{', '.join(made)}")
         if not owners:
             raise SystemExit(f"unknown setting {name!r}: not a field of LocaliseConfig, "
-                             "RegionConfig or PipelineOptions")
+                             "RegionConfig, PipelineOptions or FusionConfig")
         if len(owners) > 1:
             raise SystemExit(f"ambiguous setting {name!r}: a field of "
                              f"{' and '.join(KINDS[k].__name__ for k in owners)}; write "
                              f"{' or '.join(f'{k}.{field}' for k in owners)}")
         base = made[owners[0]]
-        made[owners[0]] = replace(base, **{field: type(getattr(base, field))(value)})
+        now = getattr(base, field)
+        if value.lower() == "none":
+            made[owners[0]] = replace(base, **{field: None})
+        elif isinstance(now, tuple) or now is None:  # coefficients: c0:c1:c2
+            made[owners[0]] = replace(base, **{field: tuple(float(v) for v in value.split(":"))})
+        else:
+            made[owners[0]] = replace(base, **{field: type(now)(value)})
     return text, made
 
 
 def run(case: Case, every: int, workers: int, work: Path, config: LocaliseConfig | None = None,
-        region: RegionConfig | None = None, options: PipelineOptions | None = None):
+        region: RegionConfig | None = None, options: PipelineOptions | None = None,
+        fusion: FusionConfig | None = None):
     """(analysis, track, seconds) of the case at step ``every`` (1: the full run), with
     ``config``, ``region`` and ``options`` in place of the defaults."""
     t0 = time.perf_counter()
     if every == 1:
         a = analyse(case.video, case.library, options, workers=workers, cache_dir=None,
                     config=config, region=region)
-        t = track(a, case.library, workers=workers, config=config)
+        t = track(a, case.library, workers=workers, config=config, fusion=fusion)
     else:
         a, t = preview(case.video, case.library, every, workers=workers)
     return a, t, time.perf_counter() - t0

@@ -9,7 +9,15 @@ import pytest
 
 from kfstudio.model import PROVENANCE, EdgeSet, Keyframe, Library, Skeleton
 from kfstudio.track import anchored
-from kfstudio.track.anchored import AnchoredTrack, anchored_tracks, track_spread
+from kfstudio.track.anchored import (
+    AnchoredTrack,
+    Interpolation,
+    anchored_tracks,
+    interpolated,
+    interpolation_features,
+    interpolation_spread,
+    track_spread,
+)
 from kfstudio.track.fusion import (
     combined,
     robust_smooth,
@@ -156,7 +164,7 @@ def test_fusion_follows_the_anchored_track_where_the_matcher_is_off_for_a_stretc
     with_tracks, _ = fuse_joints(lambda: iter(frames), joints, prov, boxes, FusionConfig(
         track_coefficients=(-9.0, 0.5, 0.5)), spread=spread, frame_range=_ranged(frames))
     alone, _ = fuse_joints(lambda: iter(frames), joints, prov, boxes, FusionConfig(
-        track_coefficients=None), spread=spread)
+        track_coefficients=None, interp_coefficients=None), spread=spread)
     err = lambda out: np.hypot(*(out[6:24, 0, :2] - truth[6:24]).T).max()  # noqa: E731
     assert err(with_tracks) < 2.0 < 4.0 < err(alone)
     # without frame_range the blocks are taken from ``frames``: the same result
@@ -165,6 +173,89 @@ def test_fusion_follows_the_anchored_track_where_the_matcher_is_off_for_a_stretc
     np.testing.assert_allclose(again, with_tracks)
     with pytest.raises(ValueError, match="spread"):
         fuse_joints(lambda: iter(frames), joints, prov, boxes, spread=np.ones((n, 2)))
+
+
+# -- the line between two anchors -------------------------------------------------------------
+def _interpolated_reference(anchors, positions, heights, reach):
+    """``interpolated`` frame by frame and joint by joint (its check)."""
+    n, n_j = anchors.shape
+    pts, near, trav = np.full((n, n_j, 2), np.nan), np.full((n, n_j), np.nan), \
+        np.full((n, n_j), np.nan)
+    for j in range(n_j):
+        for t in range(n):
+            before = [a for a in range(t) if anchors[a, j]]
+            after = [b for b in range(t + 1, n) if anchors[b, j]]
+            if anchors[t, j] or not before or not after:
+                continue
+            a, b = before[-1], after[0]
+            if b - a > reach:
+                continue
+            w = (t - a) / (b - a)
+            pts[t, j] = (1 - w) * positions[a, j] + w * positions[b, j]
+            near[t, j] = (t - a) * (b - t) / (b - a)
+            trav[t, j] = np.hypot(*(positions[b, j] - positions[a, j])) / max(heights[t], 1.0)
+    return pts, near, trav
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_interpolation_between_anchors_matches_its_reference(seed):
+    rng = np.random.default_rng(seed)
+    n, n_j = 40, 3
+    anchors = rng.random((n, n_j)) < 0.2
+    positions = rng.normal(200, 50, (n, n_j, 2))
+    heights = rng.uniform(50, 200, n)
+    line = interpolated(anchors, positions, heights, reach=8)
+    ref = _interpolated_reference(anchors, positions, heights, 8)
+    for got, want in zip((line.points, line.nearness, line.travel), ref, strict=True):
+        np.testing.assert_allclose(got, want, equal_nan=True)
+
+
+def test_interpolation_is_the_line_within_reach_and_nothing_elsewhere():
+    n = 20
+    anchors = np.zeros((n, 1), bool)
+    anchors[[2, 6, 18], 0] = True
+    positions = np.zeros((n, 1, 2))
+    positions[2, 0], positions[6, 0], positions[18, 0] = (0, 0), (40, 20), (0, 0)
+    line = interpolated(anchors, positions, np.full(n, 100.0), reach=10)
+    np.testing.assert_allclose(line.points[3:6, 0], [[10, 5], [20, 10], [30, 15]])
+    np.testing.assert_allclose(line.nearness[3:6, 0], [0.75, 1.0, 0.75])
+    np.testing.assert_allclose(line.travel[3:6, 0], np.hypot(40, 20) / 100)
+    # before the first anchor, on anchors, and in the gap of 12 frames (> reach): no line
+    assert np.isnan(line.points[[0, 1, 2, 6, 7, 12, 17, 19], 0]).all()
+    s = interpolation_spread(line, (-10.0, 1.0, 2.0))
+    assert np.isinf(s[[0, 2, 10], 0]).all()
+    assert s[4, 0] > s[3, 0]  # further from the anchors: wider
+    f = interpolation_features(line)
+    assert np.isnan(f[0, 0]).all() and f[4, 0, 0] == 1.0
+    wider = interpolation_spread(Interpolation(line.points, line.nearness, 2 * line.travel),
+                                 (-10.0, 1.0, 2.0))
+    assert (wider[3:6, 0] > s[3:6, 0]).all()  # the joint went further: wider
+    with pytest.raises(ValueError, match="agree"):
+        interpolated(anchors, positions[:5], np.full(n, 100.0), reach=10)
+
+
+def test_fusion_follows_the_line_between_close_anchors_where_matcher_and_flow_fail():
+    # a blank video (no flow holds: every step lost), anchors every 5 frames of a joint
+    # moving in a straight line, the matcher 30 px off on the frames between
+    n = 21
+    frames = [np.full((120, 160, 3), 128, np.uint8) for _ in range(n)]
+    truth = np.column_stack([40 + 3.0 * np.arange(n), 60 + 1.0 * np.arange(n)])
+    joints = np.zeros((n, 1, 4))
+    joints[:, 0, :2] = truth + [30.0, 0.0]
+    joints[:, 0, 2] = joints[:, 0, 3] = 1
+    prov = np.full((n, 1), PROVENANCE.index("matched"), np.uint8)
+    at = np.arange(0, n, 5)
+    prov[at] = PROVENANCE.index("keyframe")
+    joints[at, 0, :2] = truth[at]
+    boxes = np.tile([20.0, 10.0, 140.0, 110.0], (n, 1))
+    spread = np.full((n, 1), 0.1)
+    err = {}
+    for label, cfg in (("line", FusionConfig()),
+                       ("no line", FusionConfig(interp_coefficients=None))):
+        out, _ = fuse_joints(lambda: iter(frames), joints, prov, boxes, cfg, spread=spread,
+                             frame_range=_ranged(frames))
+        err[label] = np.hypot(*(out[:, 0, :2] - truth).T).max()
+    assert err["line"] < 3.0 < 15.0 < err["no line"]
 
 
 # -- the matched joints' evidence -----------------------------------------------------------

@@ -13,10 +13,19 @@ travelled (``track_spread``; the model is fitted by ``benchmarks/fusion_fit.py``
 Only the frames within a track's reach of an anchor are read; forwards they stream, backwards
 they are read in blocks of BLOCK frames from the end, so memory stays flat in the video's
 length.
+
+The other baseline a user compares with, linear interpolation between key frames, is an
+observation too (``interpolated``): between two anchors of a joint at most a track's reach
+apart, the straight line, with a spread from how near the frame is to them and how far the
+joint went from one to the other (``interpolation_spread``, fitted the same way on the
+tuning clips' reference joints). Where a user corrects every few frames of a fast stroke
+the line is nearer the truth than the matcher's estimate or a track that lost the blurred
+arm.
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
@@ -138,4 +147,68 @@ def track_features(track: AnchoredTrack) -> np.ndarray:
     seen = np.isfinite(track.gap)
     f = np.stack([np.ones(track.gap.shape), np.log1p(10 * np.where(seen, track.path, 0)),
                   np.log1p(np.where(seen, track.gap, 0))], axis=2)
+    return np.where(seen[..., None], f, np.nan)
+
+
+# -- the straight line between two anchors ----------------------------------------------------
+@dataclass(frozen=True)
+class Interpolation:
+    """Each joint on the straight line between its two nearest anchors (N frames, J joints),
+    where they are at most ``reach`` frames apart; NaN elsewhere (before the first anchor,
+    after the last, in a wider gap, on the anchors themselves).
+
+    Attributes:
+        points: (N, J, 2) px.
+        nearness: (N, J) (t - a)(b - t) / (b - a) for a frame t between anchors a and b:
+            0 at an anchor, at most a quarter of the gap halfway.
+        travel: (N, J) the anchors' distance from each other, x the frame's region height.
+    """
+
+    points: np.ndarray
+    nearness: np.ndarray
+    travel: np.ndarray
+
+
+def interpolated(anchors: np.ndarray, positions: np.ndarray, heights: np.ndarray,
+                 reach: int) -> Interpolation:
+    """Every joint interpolated linearly between consecutive anchors of that joint at most
+    ``reach`` frames apart (what a user's key frames give in CVAT; in the correction loop,
+    where corrections come a few frames apart, it beats the matcher in a fast stroke).
+    ``anchors`` (N, J) bool, ``positions`` (N, J, 2) px (read where ``anchors``),
+    ``heights`` (N,) px."""
+    anchors = np.asarray(anchors, bool)
+    n, n_j = anchors.shape
+    if positions.shape[:2] != (n, n_j) or len(heights) != n:
+        raise ValueError(f"anchors (N, J), positions (N, J, 2) and heights (N,) must agree, "
+                         f"got {anchors.shape}, {positions.shape}, {np.shape(heights)}")
+    heights = np.maximum(np.asarray(heights, np.float64), 1.0)
+    out = Interpolation(np.full((n, n_j, 2), np.nan), np.full((n, n_j), np.nan),
+                        np.full((n, n_j), np.nan))
+    for j in range(n_j):
+        at = np.flatnonzero(anchors[:, j])
+        for a, b in itertools.pairwise(at.tolist()):
+            if not 1 < b - a <= reach:
+                continue
+            t = np.arange(a + 1, b)
+            w = ((t - a) / (b - a))[:, None]
+            out.points[t, j] = (1 - w) * positions[a, j] + w * positions[b, j]
+            out.nearness[t, j] = (t - a) * (b - t) / (b - a)
+            out.travel[t, j] = float(np.hypot(*(positions[b, j] - positions[a, j]))) / heights[t]
+    return out
+
+
+def interpolation_spread(line: Interpolation,
+                         coefficients: tuple[float, float, float]) -> np.ndarray:
+    """(N, J) the interpolation's spread about the truth, x the region's height (inf where
+    it has none): sd^2 = exp(c0 + c1 log(1 + nearness) + c2 log(1 + 10 travel))."""
+    log_var = interpolation_features(line) @ np.asarray(coefficients, np.float64)
+    return np.where(np.isfinite(log_var), np.exp(0.5 * log_var), np.inf)
+
+
+def interpolation_features(line: Interpolation) -> np.ndarray:
+    """(N, J, 3) what ``interpolation_spread`` reads (1, log(1 + nearness), log(1 + 10
+    travel)); NaN where there is no line (for fitting its coefficients)."""
+    seen = np.isfinite(line.nearness)
+    f = np.stack([np.ones(seen.shape), np.log1p(np.where(seen, line.nearness, 0)),
+                  np.log1p(10 * np.where(seen, line.travel, 0))], axis=2)
     return np.where(seen[..., None], f, np.nan)

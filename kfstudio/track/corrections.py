@@ -96,10 +96,10 @@ def fuse_window(frame_range: Callable[[int, int], Iterable[np.ndarray]], fused: 
     window as anchors; ``fused`` (N, J, 4) is the run's track.
 
     The stretch fused reaches ``track_frames`` further on either side (the margin: every
-    anchor whose motion track reaches into the window is in it, so the window sees what
-    the run saw), and the stretch's two end frames are held at the run's joints (where it
-    does not end the video): given them, the smoother's frames inside depend on nothing
-    outside.
+    anchor whose motion track or line to the next anchor reaches into the window is in it,
+    so the window sees what the run saw), and the stretch's two end frames are held at the
+    run's joints (where it does not end the video): given them, the smoother's frames
+    inside depend on nothing outside.
     frame_range: frame_range(start, stop) iterates the video's frames start..stop-1.
     corrections: {frame: {joint: (x, y, visible)}}; a joint marked not visible is no anchor
         (it is returned as the user left it)."""

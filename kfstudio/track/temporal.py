@@ -7,10 +7,11 @@ pyramidal Lucas-Kanade at the joint and four points around it, tracked forwards 
 step is "lost" and barely constrains), and whose observations are the matched estimates
 (spread ``obs_sd`` x box height, wider at low confidence, Student-t so that one misplaced
 estimate is pulled back by its neighbours), the key frames' and the user's joints
-(anchors), and the joints carried from those anchors by the same flow for up to
-``track_frames`` frames (``track.anchored``: anchored Lucas-Kanade among the inputs, each
-observation reweighted on its own). The motion is measured at the current estimate, then
-again at the smoothed one.
+(anchors), the joints carried from those anchors by the same flow for up to
+``track_frames`` frames (``track.anchored``: anchored Lucas-Kanade among the inputs) and
+the straight line between two anchors at most as far apart (interpolation, the other
+baseline), each observation reweighted on its own. The motion is measured at the current
+estimate, then again at the smoothed one.
 The loop stays closed: every frame is still matched to the key frames, the flow only ties
 neighbouring frames together, so nothing drifts. Each joint's confidence comes from its
 smoothed variance: exp(-sd / (``confident_sd`` x box height)).
@@ -26,12 +27,13 @@ from typing import Protocol
 import numpy as np
 
 from ..model import PROVENANCE
-from .anchored import anchored_tracks, track_spread
+from .anchored import anchored_tracks, interpolated, interpolation_spread, track_spread
 from .flow import WORK_SIDE, held_median, round_trip, scaled_grey
 from .fusion import robust_smooth_many
 
 TRACK_COEFFICIENTS = (-11.95, 3.39, 0.2)  # benchmarks/fusion_fit.py
 MATCHED_COEFFICIENTS = (-2.926, -0.266, -0.788, 1.428, 0.368)  # ditto; not the default
+INTERP_COEFFICIENTS = (-13.424, 1.608, 4.183)  # ditto
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,10 @@ class FusionConfig:
     track_coefficients: tuple[float, float, float] | None = TRACK_COEFFICIENTS
     track_frames: int = 30
     matched_coefficients: tuple[float, ...] | None = None
+    # the straight line between two anchors of a joint at most ``track_frames`` apart
+    # (track.anchored.interpolated), its spread fitted by benchmarks/fusion_fit.py on the
+    # tuning clips' reference joints; None: not observed
+    interp_coefficients: tuple[float, float, float] | None = INTERP_COEFFICIENTS
 
 
 class MotionMemo(Protocol):
@@ -197,9 +203,10 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     held: (N, J) joints held where they are, like anchors but starting no motion track
         (the edges of a stretch fused again: ``track.corrections``); None: none.
     With ``config.track_coefficients`` every matched joint is also observed by the motion
-    tracks from its anchors (``track.anchored``), forwards and backwards, each reweighted on
-    its own: where the matcher and the tracks disagree, the one the neighbouring frames do
-    not support loses.
+    tracks from its anchors (``track.anchored``), forwards and backwards, and with
+    ``config.interp_coefficients`` by the line between its two nearest anchors, each
+    reweighted on its own: where the matcher and the others disagree, the one the
+    neighbouring frames do not support loses.
     motions: steps of the first measurement (at the joints as given) measured before, and
     kept for the next call (``MotionMemo``; the cache's, so that an edit that changed a few
     frames' joints tracks only those again). The later measurements, at the smoothed
@@ -236,6 +243,11 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
             s = track_spread(track, config.track_coefficients) * heights[:, None]
             ys.append(np.nan_to_num(track.points))
             rs.append(np.where(matched & np.isfinite(s), s**2, np.inf))
+    if config.interp_coefficients is not None and anchor.any() and matched.any():
+        line = interpolated(anchor, joints[:, :, :2], heights, config.track_frames)
+        s = interpolation_spread(line, config.interp_coefficients) * heights[:, None]
+        ys.append(np.nan_to_num(line.points))
+        rs.append(np.where(matched & np.isfinite(s), s**2, np.inf))
     ys = [y.reshape(n, 2 * n_j) for y in ys]
     rs = [np.repeat(r, 2, axis=1) for r in rs]
     fixed = [np.repeat(fixed_at, 2, axis=1)] + [None] * (len(ys) - 1)
