@@ -166,7 +166,7 @@ def main() -> None:
         tuned_lines = [lines[n] for n in TUNING if n in lines]
         line = fit_log_variance(np.concatenate([x[0] for x in tuned_lines])[::5],
                                 np.concatenate([x[1] for x in tuned_lines])[::5],
-                                rising=(1, 2))
+                                rising=(1, 2, 3))
         print(f"MATCHED_COEFFICIENTS = {tuple(np.round(m, 3).tolist())}")
         print(f"TRACK_COEFFICIENTS = {tuple(np.round(a, 3).tolist())}")
         print(f"INTERP_COEFFICIENTS = {tuple(np.round(line, 3).tolist())}")

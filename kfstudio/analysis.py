@@ -199,6 +199,9 @@ def _shows_crop(image: np.ndarray, k: Keyframe) -> bool:
 CHAIN_VERSIONS = 4  # chain-pass results kept per frame in the cache (undo finds them)
 MOTION_VERSIONS = 4  # the fusion's first motions kept per frame, likewise
 MOTION_FORMAT = "lk-ring-1"  # how those motions are measured (track.flow); part of their key
+# how the fusion combines its inputs (track.temporal), part of its result's key: a cached
+# fusion of an earlier release is not taken for this one's
+FUSE_FORMAT = "line-2"
 
 # Regions and quadrangles are rounded to 1/100 px, and a cached match is reused only where
 # they are exactly as they were: a cached run gives exactly what a fresh one does, and an
@@ -569,7 +572,8 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
             base = spread if spread is not None else confidence_spread(t.joints, fusion)
             extra = np.nan_to_num(t.placed_spread)
             spread = np.sqrt(base**2 + extra**2)
-        key = digest("fuse", t.joints, t.provenance, analysis.boxes, repr(fusion), spread)
+        key = digest("fuse", FUSE_FORMAT, t.joints, t.provenance, analysis.boxes, repr(fusion),
+                     spread)
         hit = cache.load_array("fuse", key) if cache else None
         if hit is None or hit.shape != t.joints.shape:
             passes = fusion.iterations + (2 if fusion.track_coefficients is not None else 0)

@@ -16,11 +16,11 @@ length.
 
 The other baseline a user compares with, linear interpolation between key frames, is an
 observation too (``interpolated``): between two anchors of a joint at most a track's reach
-apart, the straight line, with a spread from how near the frame is to them and how far the
-joint went from one to the other (``interpolation_spread``, fitted the same way on the
-tuning clips' reference joints). Where a user corrects every few frames of a fast stroke
-the line is nearer the truth than the matcher's estimate or a track that lost the blurred
-arm.
+apart, the straight line, with a spread from how near the frame is to them, how far the
+joint went from one to the other and how much its velocity changes at them
+(``interpolation_spread``, fitted the same way on the tuning clips' reference joints).
+Where a user corrects every few frames of a fast stroke the line is nearer the truth than
+the matcher's estimate or a track that lost the blurred arm.
 """
 
 from __future__ import annotations
@@ -162,11 +162,17 @@ class Interpolation:
         nearness: (N, J) (t - a)(b - t) / (b - a) for a frame t between anchors a and b:
             0 at an anchor, at most a quarter of the gap halfway.
         travel: (N, J) the anchors' distance from each other, x the frame's region height.
+        bend: (N, J) how far off the line a joint that keeps the acceleration the anchors
+            show would be: 1/2 acc (t - a)(b - t), x the frame's region height, with acc
+            the change of velocity from the line before (a' to a) to this one, or from
+            this one to the next (b to b'), per frame, whichever is larger (0 for a line
+            with no neighbour: a joint's only two anchors).
     """
 
     points: np.ndarray
     nearness: np.ndarray
     travel: np.ndarray
+    bend: np.ndarray
 
 
 def interpolated(anchors: np.ndarray, positions: np.ndarray, heights: np.ndarray,
@@ -182,33 +188,44 @@ def interpolated(anchors: np.ndarray, positions: np.ndarray, heights: np.ndarray
         raise ValueError(f"anchors (N, J), positions (N, J, 2) and heights (N,) must agree, "
                          f"got {anchors.shape}, {positions.shape}, {np.shape(heights)}")
     heights = np.maximum(np.asarray(heights, np.float64), 1.0)
-    out = Interpolation(np.full((n, n_j, 2), np.nan), np.full((n, n_j), np.nan),
-                        np.full((n, n_j), np.nan))
+    out = Interpolation(np.full((n, n_j, 2), np.nan), *(np.full((n, n_j), np.nan)
+                                                       for _ in range(3)))
     for j in range(n_j):
-        at = np.flatnonzero(anchors[:, j])
-        for a, b in itertools.pairwise(at.tolist()):
+        at = np.flatnonzero(anchors[:, j]).tolist()
+        p = positions[:, j].astype(np.float64)
+        for i, (a, b) in enumerate(itertools.pairwise(at)):
             if not 1 < b - a <= reach:
                 continue
             t = np.arange(a + 1, b)
             w = ((t - a) / (b - a))[:, None]
-            out.points[t, j] = (1 - w) * positions[a, j] + w * positions[b, j]
+            out.points[t, j] = (1 - w) * p[a] + w * p[b]
             out.nearness[t, j] = (t - a) * (b - t) / (b - a)
-            out.travel[t, j] = float(np.hypot(*(positions[b, j] - positions[a, j]))) / heights[t]
+            out.travel[t, j] = float(np.hypot(*(p[b] - p[a]))) / heights[t]
+            v = (p[b] - p[a]) / (b - a)
+            acc = 0.0
+            if i > 0:  # the line before: a' -> a
+                a0 = at[i - 1]
+                acc = max(acc, float(np.hypot(*(v - (p[a] - p[a0]) / (a - a0)))) / ((b - a0) / 2))
+            if i + 2 < len(at):  # the line after: b -> b'
+                b1 = at[i + 2]
+                acc = max(acc, float(np.hypot(*((p[b1] - p[b]) / (b1 - b) - v))) / ((b1 - a) / 2))
+            out.bend[t, j] = 0.5 * acc * (t - a) * (b - t) / heights[t]
     return out
 
 
-def interpolation_spread(line: Interpolation,
-                         coefficients: tuple[float, float, float]) -> np.ndarray:
+def interpolation_spread(line: Interpolation, coefficients: tuple[float, ...]) -> np.ndarray:
     """(N, J) the interpolation's spread about the truth, x the region's height (inf where
-    it has none): sd^2 = exp(c0 + c1 log(1 + nearness) + c2 log(1 + 10 travel))."""
+    it has none): sd^2 = exp(c0 + c1 log(1 + nearness) + c2 log(1 + 10 travel) + c3 log(1 +
+    10 bend))."""
     log_var = interpolation_features(line) @ np.asarray(coefficients, np.float64)
     return np.where(np.isfinite(log_var), np.exp(0.5 * log_var), np.inf)
 
 
 def interpolation_features(line: Interpolation) -> np.ndarray:
-    """(N, J, 3) what ``interpolation_spread`` reads (1, log(1 + nearness), log(1 + 10
-    travel)); NaN where there is no line (for fitting its coefficients)."""
+    """(N, J, 4) what ``interpolation_spread`` reads (1, log(1 + nearness), log(1 + 10
+    travel), log(1 + 10 bend)); NaN where there is no line (for fitting its coefficients)."""
     seen = np.isfinite(line.nearness)
     f = np.stack([np.ones(seen.shape), np.log1p(np.where(seen, line.nearness, 0)),
-                  np.log1p(10 * np.where(seen, line.travel, 0))], axis=2)
+                  np.log1p(10 * np.where(seen, line.travel, 0)),
+                  np.log1p(10 * np.where(seen, line.bend, 0))], axis=2)
     return np.where(seen[..., None], f, np.nan)

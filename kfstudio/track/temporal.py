@@ -33,7 +33,7 @@ from .fusion import robust_smooth_many
 
 TRACK_COEFFICIENTS = (-11.95, 3.39, 0.2)  # benchmarks/fusion_fit.py
 MATCHED_COEFFICIENTS = (-2.926, -0.266, -0.788, 1.428, 0.368)  # ditto; not the default
-INTERP_COEFFICIENTS = (-13.424, 1.608, 4.183)  # ditto
+INTERP_COEFFICIENTS = (-13.248, 1.461, 3.072, 4.345)  # ditto
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,7 @@ class FusionConfig:
     # the straight line between two anchors of a joint at most ``track_frames`` apart
     # (track.anchored.interpolated), its spread fitted by benchmarks/fusion_fit.py on the
     # tuning clips' reference joints; None: not observed
-    interp_coefficients: tuple[float, float, float] | None = INTERP_COEFFICIENTS
+    interp_coefficients: tuple[float, ...] | None = INTERP_COEFFICIENTS
 
 
 class MotionMemo(Protocol):
@@ -257,6 +257,10 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
         mean, var, _ = robust_smooth_many(ys, rs, u.reshape(n - 1, 2 * n_j),
                                           np.repeat(q, 2, axis=1), fixed=fixed, groups=2)
         estimate = mean.reshape(n, n_j, 2)
+        # the next motion is measured at the anchors themselves, not a fraction of a pixel
+        # off (the smoother holds them to anchor_sd): LK's round trip is a threshold, and
+        # measured 0.3 px off an anchor it held where at the anchor it was lost
+        estimate[fixed_at] = joints[:, :, :2][fixed_at]
     sd_out = np.sqrt(var.reshape(n, n_j, 2).max(axis=2))
     out = joints.copy()
     free = ~fixed_at
