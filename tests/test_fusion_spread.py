@@ -179,8 +179,8 @@ def test_fusion_follows_the_anchored_track_where_the_matcher_is_off_for_a_stretc
 def _interpolated_reference(anchors, positions, heights, reach):
     """``interpolated`` frame by frame and joint by joint (its check)."""
     n, n_j = anchors.shape
-    pts, near, trav = np.full((n, n_j, 2), np.nan), np.full((n, n_j), np.nan), \
-        np.full((n, n_j), np.nan)
+    pts = np.full((n, n_j, 2), np.nan)
+    near, trav, bend = (np.full((n, n_j), np.nan) for _ in range(3))
     for j in range(n_j):
         for t in range(n):
             before = [a for a in range(t) if anchors[a, j]]
@@ -190,11 +190,22 @@ def _interpolated_reference(anchors, positions, heights, reach):
             a, b = before[-1], after[0]
             if b - a > reach:
                 continue
+            p = positions[:, j]
             w = (t - a) / (b - a)
-            pts[t, j] = (1 - w) * positions[a, j] + w * positions[b, j]
+            pts[t, j] = (1 - w) * p[a] + w * p[b]
             near[t, j] = (t - a) * (b - t) / (b - a)
-            trav[t, j] = np.hypot(*(positions[b, j] - positions[a, j])) / max(heights[t], 1.0)
-    return pts, near, trav
+            h = max(heights[t], 1.0)
+            trav[t, j] = np.hypot(*(p[b] - p[a])) / h
+            v = (p[b] - p[a]) / (b - a)
+            accs = [0.0]
+            if len(before) > 1:
+                a0 = before[-2]
+                accs.append(np.linalg.norm(v - (p[a] - p[a0]) / (a - a0)) / ((b - a0) / 2))
+            if len(after) > 1:
+                b1 = after[1]
+                accs.append(np.linalg.norm((p[b1] - p[b]) / (b1 - b) - v) / ((b1 - a) / 2))
+            bend[t, j] = 0.5 * max(accs) * (t - a) * (b - t) / h
+    return pts, near, trav, bend
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -206,7 +217,8 @@ def test_interpolation_between_anchors_matches_its_reference(seed):
     heights = rng.uniform(50, 200, n)
     line = interpolated(anchors, positions, heights, reach=8)
     ref = _interpolated_reference(anchors, positions, heights, 8)
-    for got, want in zip((line.points, line.nearness, line.travel), ref, strict=True):
+    got_all = (line.points, line.nearness, line.travel, line.bend)
+    for got, want in zip(got_all, ref, strict=True):
         np.testing.assert_allclose(got, want, equal_nan=True)
 
 
@@ -222,14 +234,25 @@ def test_interpolation_is_the_line_within_reach_and_nothing_elsewhere():
     np.testing.assert_allclose(line.travel[3:6, 0], np.hypot(40, 20) / 100)
     # before the first anchor, on anchors, and in the gap of 12 frames (> reach): no line
     assert np.isnan(line.points[[0, 1, 2, 6, 7, 12, 17, 19], 0]).all()
-    s = interpolation_spread(line, (-10.0, 1.0, 2.0))
+    # the velocity changes at anchor 6 (to the line 6 -> 18, out of reach but an anchor):
+    # (0, 0) - (40, 20) in 4 frames, then back in 12: 1/2 acc (t - a)(b - t) off the line
+    acc = np.hypot(*(np.array([-40.0, -20.0]) / 12 - np.array([40.0, 20.0]) / 4)) / (16 / 2)
+    np.testing.assert_allclose(line.bend[3:6, 0], 0.5 * acc * np.array([3, 4, 3]) / 100)
+    c = (-10.0, 1.0, 2.0, 1.5)
+    s = interpolation_spread(line, c)
     assert np.isinf(s[[0, 2, 10], 0]).all()
     assert s[4, 0] > s[3, 0]  # further from the anchors: wider
     f = interpolation_features(line)
     assert np.isnan(f[0, 0]).all() and f[4, 0, 0] == 1.0
-    wider = interpolation_spread(Interpolation(line.points, line.nearness, 2 * line.travel),
-                                 (-10.0, 1.0, 2.0))
-    assert (wider[3:6, 0] > s[3:6, 0]).all()  # the joint went further: wider
+    for i in (2, 3):  # the joint went further, or turned more: wider
+        more = [line.nearness, line.travel, line.bend]
+        more[i - 1] = 2 * more[i - 1]
+        wider = interpolation_spread(Interpolation(line.points, *more), c)
+        assert (wider[3:6, 0] > s[3:6, 0]).all()
+    # a joint's only two anchors: no neighbour to see a turn by
+    alone = interpolated(anchors & (np.arange(n) < 10)[:, None], positions, np.full(n, 100.0),
+                         reach=10)
+    np.testing.assert_allclose(alone.bend[3:6, 0], 0.0)
     with pytest.raises(ValueError, match="agree"):
         interpolated(anchors, positions[:5], np.full(n, 100.0), reach=10)
 
