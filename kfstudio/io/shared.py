@@ -283,7 +283,8 @@ def read_mediapipe_csv(video: Path, labels: Path) -> tuple[Truth, dict[str, int]
         raise ValueError(f"{video} cannot be read as a video")
     with open(labels, newline="") as f:
         rows = list(csv.DictReader(f))
-    needed = [f"{c}_{i}" for i in (0, *range(11, 17), *range(23, 29)) for c in "xyv"]
+    used = sorted(MEDIAPIPE_MAP.values())  # the landmarks the person skeleton reads
+    needed = [f"{c}_{i}" for i in used for c in "xyv"]
     missing = [k for k in needed if rows and k not in rows[0]]
     if not rows or missing:
         raise ValueError(f"{labels}: not MediaPipe landmarks in the golf swings' layout "
@@ -293,7 +294,7 @@ def read_mediapipe_csv(video: Path, labels: Path) -> tuple[Truth, dict[str, int]
     phase = []
     for t, row in enumerate(rows):
         lm = {i: (float(row[f"x_{i}"]) * w, float(row[f"y_{i}"]) * h, float(row[f"v_{i}"]))
-              for i in (0, *range(11, 17), *range(23, 29))}
+              for i in used}
         for j, name in enumerate(skeleton.joints):
             if name == "neck":
                 a, b = lm[11], lm[12]
