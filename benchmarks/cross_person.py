@@ -41,7 +41,6 @@ from kfstudio.io.shared import (
     shared_data_dir,
 )
 from kfstudio.model import Library
-from kfstudio.track.fit import library_fit
 from kfstudio.track.metrics import pck
 
 TOP = "Downswing"  # the top of the backswing: where the downswing starts
@@ -87,12 +86,13 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
     sk = lib.skeleton
     score = pck(t.joints[frames], swing.truth.joints[frames], swing.truth.boxes[frames], 0.2,
                 sk.upper)
-    fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
+    fit = a.fit(lib)
     out = detect(a, lib, "upper_top")
     events = out["detections"]
     found = [int(e["frame"]) for e in events]
     return {"library": lib_no, "target": target, "pck20_upper": round(score, 3),
-            "fit": round(fit.share, 3), "verdict": fit.verdict, "top": swing.phases[TOP],
+            "fit": round(fit.share, 3), "verdict": fit.verdict, "found": _found(fit),
+            "top": swing.phases[TOP],
             "top_found": found, "top_scores": [e.get("score") for e in events],
             "top_left_out": [int(e["frame"]) for e in out["rejected"]],
             # the fit at each minimum (1: a key frame agrees there), true or false: what
@@ -104,6 +104,11 @@ def run_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -
             **_by_motion(a, lib, t, swing.phases[TOP], swing.phases[FOLLOW]),
             "frame_fit": np.round(fit.per_frame, 3).tolist(),
             "frame_ok": (_frame_pck(t.joints, swing.truth, sk.upper) >= 0.5).tolist()}
+
+
+def _found(fit) -> str:
+    """The share of searched frames the person finder found the person on (``Fit.found``)."""
+    return "-" if fit.found is None else f"{100 * fit.found:.0f}% of searched frames"
 
 
 def _by_motion(a, lib: Library, t, top: int, follow: int | None = None) -> dict:
@@ -164,7 +169,7 @@ def held_out(workers: int, cache: str, work: Path, reference: Path | None = None
         for label, lib in libraries.items():
             a = analyse(folder / name, lib, workers=workers, cache_dir=cache)
             t = track(a, lib, workers=workers)
-            fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
+            fit = a.fit(lib)
             scores = ""
             if truth is not None:
                 if truth.n_frames != t.n_frames:
@@ -181,7 +186,8 @@ def held_out(workers: int, cache: str, work: Path, reference: Path | None = None
                 events = (f"  detect {found} F1 {f1(found, [top]):.2f}  by motion "
                           f"{m['top_motion_found']} F1 {m['top_motion_f1']:.2f}")
             print(f"library {label} -> {name} (top {top}, by eye): {scores}fit "
-                  f"{fit.share:.2f} ({fit.verdict}){events}", flush=True)
+                  f"{fit.share:.2f} ({fit.verdict}; person found on {_found(fit)}){events}",
+                  flush=True)
 
 
 def adapted_pair(lib_no: int, target: int, lib: Library, cache: str, workers: int) -> dict:
@@ -252,9 +258,10 @@ def pose2sim_cameras(workers: int) -> None:
                 frames = np.setdiff1d(frames, [k.frame for k in lib.keyframes])
             score = pck(t.joints[frames], truth.joints[frames], truth.boxes[frames], 0.2,
                         lib.skeleton.upper)
-            fit = library_fit(a.results.own_costs, a.results.n_edges, lib, a.fit_look)
+            fit = a.fit(lib)
             print(f"Pose2Sim library from camera 1 -> camera {cam}: upper PCK@0.2 "
-                  f"{score:.3f}  fit {fit.share:.2f} ({fit.verdict})", flush=True)
+                  f"{score:.3f}  fit {fit.share:.2f} ({fit.verdict}; person found on "
+                  f"{_found(fit)})", flush=True)
 
 
 def main() -> None:
@@ -321,7 +328,8 @@ def main() -> None:
                 row["library"] = "+".join(map(str, pair))
                 rows.append(row)
                 print(f"library golfers {row['library']} -> golfer {target}: upper PCK@0.2 "
-                      f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
+                      f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']}; person "
+                      f"found on {row['found']})  "
                       f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f}, "
                       f"by motion {row['top_motion_found']} F1 {row['top_motion_f1']:.2f}  "
                       f"({row['seconds']} s)", flush=True)
@@ -331,7 +339,8 @@ def main() -> None:
                 row = run_pair(lib_no, target, lib, args.cache or str(work / "cache"), args.workers)
                 rows.append(row)
                 print(f"library golfer {lib_no} -> golfer {target}: upper PCK@0.2 "
-                      f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']})  "
+                      f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']}; person "
+                      f"found on {row['found']})  "
                       f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f} "
                       f"(left out {len(row['top_left_out'])}), by motion "
                       f"{row['top_motion_found']} F1 {row['top_motion_f1']:.2f}; "

@@ -39,7 +39,6 @@ from kfstudio.evaluation import cases as C
 from kfstudio.io import open_video
 from kfstudio.io.shared import penn_ids, read_penn
 from kfstudio.track.baselines import keyframe_copy, lucas_kanade
-from kfstudio.track.fit import library_fit
 from kfstudio.track.keyframes import merge_libraries
 from kfstudio.track.metrics import pck
 
@@ -74,8 +73,7 @@ def run_target(case, lib, workers: int) -> dict:
            detect_by_motion(a, lib, t, "upper_top", at="end")["detections"]]
     return {"pck20": score(t.joints, 0.2), "pck10": score(t.joints, 0.1),
             "copy": score(copy, 0.2), "lk": score(lk, 0.2),
-            "verdict": library_fit(a.results.own_costs, a.results.n_edges, lib,
-                                   a.fit_look).verdict,
+            "verdict": a.fit(lib).verdict,
             "top": top[0], "impact": impact[0], "curves": curves, "onset": onset,
             "peak": peak, "end": end, "f1_curves": f1(curves, top),
             "f1_top": f1(onset, top), "f1_impact": f1(end, impact),

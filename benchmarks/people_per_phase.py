@@ -28,7 +28,6 @@ import numpy as np
 from kfstudio.analysis import analyse, phase_library, track
 from kfstudio.evaluation import cases as C
 from kfstudio.io.shared import penn_ids
-from kfstudio.track.fit import library_fit
 from kfstudio.track.keyframes import merge_libraries
 from kfstudio.track.metrics import pck
 
@@ -72,8 +71,7 @@ def main() -> None:
                                   up))
                 fine.append(pck(t.joints[f], case.truth.joints[f], case.truth.boxes[f], 0.1,
                                 up))
-                verdicts.append(library_fit(a.results.own_costs, a.results.n_edges, lib,
-                                            a.fit_look).verdict)
+                verdicts.append(a.fit(lib).verdict)
             cells = ", ".join(f"{c.name.split()[-1]} {s:.3f} ({q:.3f}) {v}"
                               for c, s, q, v in zip(targets, scores, fine, verdicts,
                                                     strict=True))

@@ -25,7 +25,7 @@ from .track.bodytrack import prunable_sides, reference_keyframe, track_quadrangl
 from .track.chain import refine_track_joints
 from .track.config import LocaliseConfig, check_level
 from .track.corrections import FusionInput
-from .track.fit import confidence_factor, library_fit
+from .track.fit import Fit, confidence_factor, library_fit
 from .track.keyframes import half_joints
 from .track.limbs import keep_near_parents
 from .track.localise import localise, templates_from_keyframes
@@ -81,6 +81,13 @@ class Analysis:
         """The look the library's fit measures (``track.fit``): at the regions as found,
         never at regions searched to look like the key frames (that would fit anything)."""
         return self.appearance if self.fit_appearance is None else self.fit_appearance
+
+    def fit(self, library: Library, look: bool = True) -> Fit:
+        """How ``library`` fits this video (``track.fit``): by the matcher's agreeing pairs
+        and, with ``look``, by the look of the regions as found, counted only where the
+        person finder found the person often enough (``Regions.found_share``)."""
+        return library_fit(self.results.own_costs, self.results.n_edges, library,
+                           self.fit_look if look else None, self.regions.found_share())
 
     def empty_frames(self) -> np.ndarray:
         """Frames whose region held no edge points in any tracked half (no distance)."""
@@ -344,15 +351,16 @@ def _regions(video, library, cache, boxes, user, config, progress,
 
     if cache:
         hit = cache.load_array("regions", key)
-        if hit is not None:
-            return _refit(video, Regions(hit[:, :4], hit[:, 4].astype(np.uint8), hit[:, 5]),
+        if hit is not None and hit.shape == (n, 7):  # an earlier release's (6): found again
+            return _refit(video, Regions(hit[:, :4], hit[:, 4].astype(np.uint8), hit[:, 5],
+                                         searched=hit[:, 6] > 0),
                           library, cache, key, config, anchors, progress)
     tick = (lambda done, total: progress("region", done, total)) if progress else None
     regions = follow_regions(iter(video), size, anchors, config=config, fallback=fallback,
                              progress=tick, n_frames=n, reread=lambda: iter(video))
     if cache and (regions.source != REGION_SOURCES.index("template")).all():
         cache.save_array("regions", key, np.column_stack(
-            [regions.boxes, regions.source, regions.confidence]))
+            [regions.boxes, regions.source, regions.confidence, regions.searched]))
     return _refit(video, regions, library, cache, key, config, anchors, progress)
 
 
@@ -558,8 +566,7 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
         t = replace(t, joints=smoothed.astype(np.float32), meta=dict(t.meta))
     # how the library fits this video (track.fit); with ``fit_weight`` a matched joint counts
     # less, and says so in its confidence, where the frame's key frames do not agree
-    fit = library_fit(analysis.results.own_costs, analysis.results.n_edges, library,
-                      analysis.fit_look if place else None)
+    fit = analysis.fit(library, look=place)
     if fit_weight:
         matched = t.provenance == PROVENANCE.index("matched")
         joints = t.joints.copy()
@@ -608,6 +615,7 @@ def track(analysis: Analysis, library: Library, markov: bool = False,
                    "empty_frames": analysis.empty_frames().tolist(),
                    "fit": {"share": round(fit.share, 4), "verdict": fit.verdict,
                            "message": fit.message(),
+                           "person_found": None if fit.found is None else round(fit.found, 4),
                            "per_frame": np.round(fit.per_frame, 3).tolist()}})
     if regions.fitted is not None:  # the regions' scale and shift (track.region_fit)
         t.meta["region_fit"] = [round(v, 4) for v in regions.fitted]

@@ -127,8 +127,10 @@ def filled_analysis(short: Analysis, frames: np.ndarray, n: int, fps: float,
                            _curves(r.own_costs, frames, t, near), r.joints[near],
                            r.n_edges[near])
     boxes = _lines(short.boxes, frames, t)
+    searched = short.regions.searched  # the sampled frames the finder searched
     regions = Regions(boxes, short.regions.source[near],
-                      np.interp(t, frames, short.regions.confidence))
+                      np.interp(t, frames, short.regions.confidence),
+                      searched=None if searched is None else np.isin(t, frames[searched]))
     look = None if short.appearance is None else _curves(short.appearance, frames, t, near)
     fit_look = (None if short.fit_appearance is None else
                 _curves(short.fit_appearance, frames, t, near))

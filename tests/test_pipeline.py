@@ -532,3 +532,30 @@ def test_detect_by_motion_finds_the_forehands_in_the_tracked_joints(clip, analys
     assert main(["detect", str(clip / "video.mp4"), *args, "--by", "motion", "--single",
                  "--out", str(det)]) == 2
     assert "--single set the distance curves' rule" in capsys.readouterr().err
+
+
+def test_the_person_finders_share_is_kept_with_the_cached_regions(clip, analysed, tmp_path):
+    """Another video (the clip under another name: none of the library's key frames is its
+    own) has its region found by the person finder alone; the frames it searched come back
+    from the cache as found, and so does the share the fit reads (``Regions.found_share``).
+    With its own key frames anchoring the region the share is not asked for."""
+    import shutil
+
+    from kfstudio.analysis import _regions
+    from kfstudio.io import open_video
+    from kfstudio.io.cache import ResultCache
+
+    library, own = analysed
+    assert own.regions.found_share() is None and own.fit(library).found is None
+    other = tmp_path / "other.mp4"
+    shutil.copy(clip / "video.mp4", other)
+    cache = ResultCache(tmp_path / "cache", other)
+    with open_video(other) as video:
+        fresh = _regions(video, library, cache, None, {}, None, None)
+        cached = _regions(video, library, cache, None, {}, None, None)
+    assert np.flatnonzero(fresh.searched).tolist() == list(range(0, len(fresh.boxes), 5))
+    share = fresh.found_share()
+    assert share is not None and 0 < share <= 1
+    np.testing.assert_array_equal(cached.searched, fresh.searched)
+    np.testing.assert_array_equal(cached.boxes, fresh.boxes)
+    assert cached.found_share() == share

@@ -11,7 +11,14 @@ import pytest
 
 from kfstudio.model import PROVENANCE, EdgeSet, Keyframe, Library, Skeleton
 from kfstudio.track.appearance import appearance_distances, descriptor, region_crop
-from kfstudio.track.fit import FIT_PAIRS, LOOK_FIT, LOOK_ZERO, library_fit, look_fit
+from kfstudio.track.fit import (
+    FIT_PAIRS,
+    FOUND_SHARE,
+    LOOK_FIT,
+    LOOK_ZERO,
+    library_fit,
+    look_fit,
+)
 from kfstudio.track.pipeline import (
     BODY_CORNERS,
     MIN_BODY_ASPECT,
@@ -214,6 +221,16 @@ def test_look_fit_and_the_fit_with_appearance():
     agree = own.copy()
     agree[0] = 1.0 - 2 * FIT_PAIRS / 100  # frame 0: 2 x FIT_PAIRS agreeing of 100 pairs
     assert library_fit(agree, edges, lib, few).verdict == "fits in part"
+    # a person the finder rarely found: the look is not counted, the frames fit by agreeing
+    # pairs alone, and the message says why
+    rare = library_fit(own, edges, lib, most, found=FOUND_SHARE - 0.01)
+    assert rare.verdict == "does not fit" and rare.share == 0 and rare.look_ignored
+    np.testing.assert_allclose(rare.per_frame, 0)
+    assert "found on only 24%" in rare.message() and "mark one or two" in rare.message()
+    assert library_fit(agree, edges, lib, most, found=0.0).verdict == "fits in part"
+    often = library_fit(own, edges, lib, most, found=FOUND_SHARE)
+    assert often.verdict == "fits" and not often.look_ignored
+    assert library_fit(own, edges, lib, most, found=None).verdict == "fits"
 
 
 @pytest.mark.slow

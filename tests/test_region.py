@@ -457,3 +457,29 @@ def test_the_person_finder_runs_more_often_between_the_anchors_than_beyond_them(
     box = np.array([5.0, 5.0, 30.0, 35.0])
     R.follow_regions(frames, (40, 40), {3: (box, "keyframe"), 25: (box, "keyframe")})
     assert len(asked) == len([t for t in range(30) if R.finder_frames({3: 0, 25: 0}, cfg)(t)])
+
+
+def test_regions_say_how_often_the_finder_found_the_person(monkeypatch):
+    """Regions.searched and found_share: the frames the finder searched (every 5th where
+    nothing anchors the region) and the share of them whose detection observed the region;
+    where an anchor fixes the region the share is not asked for (None)."""
+    from kfstudio.track import region as R
+
+    hits = {0, 10}  # of the searched 0, 5, ..., 45 the person is found on two
+    window = np.array([[8.0, 4.0, 32.0, 52.0]])
+
+    def finder(image, grow):
+        t = int(image[0, 0, 0])
+        return (window, np.array([2.0])) if t in hits else (np.zeros((0, 4)), np.zeros(0))
+
+    monkeypatch.setattr(R, "detect_people", finder)
+    frames = [np.full((60, 40, 3), t, np.uint8) for t in range(50)]
+    alone = R.follow_regions(frames, (40, 60), {})
+    assert np.flatnonzero(alone.searched).tolist() == list(range(0, 50, 5))
+    assert alone.found_share() == pytest.approx(0.2)
+    assert set(np.flatnonzero(alone.source == R.REGION_SOURCES.index("detected"))) == hits
+    box = np.array([5.0, 5.0, 30.0, 35.0])
+    anchored = R.follow_regions(frames, (40, 60), {3: (box, "keyframe")})
+    assert anchored.searched.any() and anchored.found_share() is None  # anchored: not asked
+    given = R.Regions(np.zeros((4, 4)), np.zeros(4, np.uint8), np.ones(4))
+    assert given.found_share() is None

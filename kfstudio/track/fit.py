@@ -34,6 +34,10 @@ NO_FIT_SHARE = 0.10  # ... and does not fit below this; in between it fits in pa
 # by look alone a video fits where this share of its frames look like a key frame; from
 # FITS_SHARE to it, in part (set on the golf pairs and held-out swings, library_fit)
 FITS_LOOK_SHARE = 0.6
+# a video without own key frames whose person the finder found on fewer than this share of
+# the frames it searched has a region followed by motion from a few detections: the look
+# of such a region is not evidence that the skeleton is on the person (library_fit)
+FOUND_SHARE = 0.25
 VERDICTS = ("fits", "fits in part", "does not fit")
 _COLUMN = {"upper": (0,), "lower": (1,), "whole": (0, 1)}
 
@@ -52,6 +56,9 @@ class Fit:
         agreeing: share of frames that fit by agreeing pairs alone (``share`` counts the
             look too); a video fits by these on FITS_SHARE of its frames, by look alone on
             FITS_LOOK_SHARE.
+        found: share of the searched frames on which the person finder found the person
+            (``Regions.found_share``; None: not known or not searched); below FOUND_SHARE
+            the look is not counted.
     """
 
     per_frame: np.ndarray
@@ -59,6 +66,12 @@ class Fit:
     share: float
     verdict: str
     agreeing: float = 0.0
+    found: float | None = None
+
+    @property
+    def look_ignored(self) -> bool:
+        """Whether the look was left out because the finder rarely found the person."""
+        return self.found is not None and self.found < FOUND_SHARE
 
     @property
     def fits(self) -> bool:
@@ -82,6 +95,11 @@ class Fit:
         if self.verdict == "fits in part":
             return (f"the library fits this video in part ({pct} of frames): check the track "
                     "where the timeline's fit is low, or mark a key frame there")
+        if self.look_ignored:
+            return (f"this library does not fit this video (it fits {pct} of frames) and the "
+                    f"person was found on only {100 * self.found:.0f}% of the frames "
+                    "searched: where the skeleton sits is a guess; mark one or two key frames "
+                    "on this video")
         return (f"this library does not fit this video (it fits {pct} of frames): the "
                 "skeleton is a guess; mark one or two key frames on this video")
 
@@ -133,10 +151,23 @@ def look_fit(appearance: np.ndarray) -> np.ndarray:
 
 
 def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
-                appearance: np.ndarray | None = None) -> Fit:
+                appearance: np.ndarray | None = None, found: float | None = None) -> Fit:
     """The fit of ``library`` to a video from its frame results (see ``agreeing_pairs``)
     and, given, the appearance distances (N, K) of its regions to the key frames: a frame
     fits when its key frames agree with it or when its region looks like one (``look_fit``).
+
+    ``found``: the share of the frames the person finder searched on which it found the
+    person (``Regions.found_share``). Below FOUND_SHARE the look is not counted: such a
+    region is the motion of a few detections carried over the video, and a region on the
+    wrong part of the person (or beside it) can look like a key frame as well as a right one.
+    Measured (a video's own key frames anchor the region, so the finder runs only without
+    them; every 5th frame searched): the real golf swings tracked with another golfer's
+    library were found on 68-100 % of the searched frames (PCK@0.2 0.89-0.99), the
+    unlabelled held-out swing on 45 % (0.86-0.92), Pose2Sim's cameras 2 / 3 / 4 with camera
+    1's library 75 / 35 / 5 % (0.90 / 0.36 / 0.00), the rendered Penn players and golfers
+    64-100 %; swing6, held out, 8 %, its skeleton half a person above the golfer (0.45-0.52),
+    where the look alone called the fit "in part". FOUND_SHARE was set after seeing swing6,
+    which is then no longer held out for it (docs/cross-person.md).
 
     The look is what carries across people: on the three real golf swings the smallest
     distance is 0.04-0.11 (median) with a golfer's own key frames, 0.22-0.32 with another
@@ -154,7 +185,7 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     best = np.max(np.stack(list(per_half.values())), axis=0)
     per_frame = np.minimum(best / FIT_PAIRS, 1.0)
     agreeing = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
-    if appearance is not None:
+    if appearance is not None and not (found is not None and found < FOUND_SHARE):
         per_frame = np.maximum(per_frame, look_fit(appearance))
     share = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
     # by look alone a fit needs FITS_LOOK_SHARE of the frames: the foreign golf pairs
@@ -169,4 +200,4 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     fits = agreeing >= FITS_SHARE or share >= FITS_LOOK_SHARE
     in_part = agreeing >= NO_FIT_SHARE or share >= FITS_SHARE
     verdict = VERDICTS[0 if fits else 1 if in_part else 2]
-    return Fit(per_frame, per_half, share, verdict, agreeing)
+    return Fit(per_frame, per_half, share, verdict, agreeing, found)

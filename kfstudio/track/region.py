@@ -110,16 +110,31 @@ class Regions:
     """Per frame: box (N, 4) x0, y0, x1, y1 in image pixels, clipped to the image; source
     (N,) index into REGION_SOURCES; confidence (N,) in [0, 1]. ``fitted``: the (scale, dy,
     dx) every box was brought to the key frames' look by (``track.region_fit``), and
-    ``before_fit`` the boxes as found; both None when not moved."""
+    ``before_fit`` the boxes as found; both None when not moved. ``searched``: (N,) bool,
+    the frames the person finder searched (None: not recorded, as for boxes given)."""
 
     boxes: np.ndarray
     source: np.ndarray
     confidence: np.ndarray
     fitted: tuple[float, float, float] | None = None
     before_fit: np.ndarray | None = None
+    searched: np.ndarray | None = None
 
     def source_names(self) -> list[str]:
         return [REGION_SOURCES[int(s)] for s in self.source]
+
+    def found_share(self) -> float | None:
+        """Share of the frames the person finder searched on which it found the person (its
+        detection is that frame's observation): how much of the region of a video without
+        anchors was observed rather than followed by motion from a few detections
+        (``track.fit``). None where it searched none, or where a key frame or the user
+        anchors the region."""
+        anchored = np.isin(self.source, [REGION_SOURCES.index("keyframe"),
+                                         REGION_SOURCES.index("user")])
+        if self.searched is None or not np.any(self.searched) or anchored.any():
+            return None
+        at = np.asarray(self.searched, bool)
+        return float(np.mean(self.source[at] == REGION_SOURCES.index("detected")))
 
 
 # -- boxes as (centre x, centre y, log width, log height) ----------------------------------
@@ -544,7 +559,7 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
     greys, found, n = [], {}, 0
     for t, image in enumerate(frames):
         if detect and finds(t) and image.ndim == 3:
-            found[t] = detect_people(image, config.grow)
+            found[t] = detect_people(image, config.grow)  # searched, whatever it finds
         if hold:
             greys.append(scaled_grey(image, scale))
         n = t + 1
@@ -561,7 +576,7 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
                              "given and no person detected")
         boxes = clip_boxes(fallback(), size)
         return Regions(boxes, np.full(n, REGION_SOURCES.index("template"), np.uint8),
-                       np.full(n, 0.2))
+                       np.full(n, 0.2), searched=_searched(found, n))
     state = _initial_path(obs, var)
     for _ in range(2):  # measure the motion at the current path, smooth, once more
         source_greys = greys if hold else (scaled_grey(im, scale) for im in reread())
@@ -570,7 +585,14 @@ def follow_regions(frames: Iterable[np.ndarray], size: tuple[int, int],
     sd = np.sqrt(p[:, :2].max(axis=1)) / np.exp(state[:, 3])
     confidence = np.exp(-sd / config.confident_sd)
     src = np.where(source > 0, source, REGION_SOURCES.index("tracked")).astype(np.uint8)
-    return Regions(clip_boxes(from_state(state), size), src, confidence)
+    return Regions(clip_boxes(from_state(state), size), src, confidence,
+                   searched=_searched(found, n))
+
+
+def _searched(found: dict, n: int) -> np.ndarray:
+    out = np.zeros(n, bool)
+    out[[t for t in found if t < n]] = True
+    return out
 
 
 # A key frame added after the region was tracked anchors it only where the region it had
