@@ -192,6 +192,61 @@ def test_fused_backward_draw_equals_the_numpy_draw(seed):
     assert np.all(draw_children(xp, xc, none, u, *args) == 0)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_kept_running_sums_give_the_messages_and_draws_of_the_fused_kernels(seed):
+    """link_message_cdf's messages are link_message's, and drawing from its running sums at
+    some of its parent particles gives draw_children's draws at their positions, exactly
+    (rows with every term -inf included)."""
+    from kfstudio.track._chain_kernel import (
+        draw_children,
+        draw_from_cdf,
+        link_message,
+        link_message_cdf,
+    )
+
+    rng = np.random.default_rng(200 + seed)
+    xp = rng.normal(50, 30, (int(rng.integers(1, 150)), 2))
+    xc = rng.normal(60, 30, (int(rng.integers(1, 150)), 2))
+    xc[0] = xp[0]
+    args = (float(rng.uniform(5, 40)), float(rng.uniform(-3.5, 3.5)),
+            float(rng.uniform(0.5, 8)), float(rng.uniform(0.1, 1.0)))
+    for logw in (rng.normal(0, 3, len(xc)), np.full(len(xc), -np.inf)):
+        logw[rng.random(len(xc)) < 0.3] = -np.inf
+        msg, cdf = link_message_cdf(xp, xc, logw, *args)
+        np.testing.assert_array_equal(msg, link_message(xp, xc, logw, *args))
+        parent = rng.integers(0, len(xp), 200)
+        u = rng.random(200)
+        np.testing.assert_array_equal(draw_from_cdf(cdf, parent, u),
+                                      draw_children(xp[parent], xc, logw, u, *args))
+    assert draw_from_cdf(np.zeros((3, 0)), np.array([0, 2]), np.ones(2)).tolist() == [0, 0]
+
+
+def test_the_chain_draws_from_its_kept_sums_as_from_the_link_density(monkeypatch):
+    """The chain pass with the backward draws from the filter's kept running sums equals it
+    with the draws computed afresh (draw_given_parent), to the bit."""
+    from kfstudio.model import Skeleton
+    from kfstudio.track import chain as C
+    from kfstudio.track.config import LocaliseConfig
+    from kfstudio.track.keyframes import make_keyframe
+
+    rng = np.random.default_rng(7)
+    sk = Skeleton.person()
+    image = rng.integers(0, 256, (240, 200, 3), dtype=np.uint8)
+    joints = np.column_stack([rng.uniform(40, 160, (len(sk.joints), 2)),
+                              np.ones(len(sk.joints))])
+    k = make_keyframe(image, joints, (20, 10, 180, 230), name="k", half="upper", skeleton=sk)
+    observed = np.column_stack([joints[:, :2] + rng.normal(0, 6, (len(joints), 2)),
+                                np.ones((len(joints), 2))])
+
+    def run():
+        return C.refine_joints(image, k, sk, sk.upper, observed, k.box, LocaliseConfig(),
+                               colour=True, rng=np.random.default_rng(3))
+
+    kept = run()
+    monkeypatch.delattr(C.SkeletonChain, "draw_from_message")
+    np.testing.assert_array_equal(kept, run())
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_patch_cost_kernel_equals_numpy(seed):
     from kfstudio.track._chain_kernel import patch_costs

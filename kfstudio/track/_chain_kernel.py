@@ -81,6 +81,55 @@ def link_message(xp, xc, logw, length, angle, s, dl):
 
 
 @njit(cache=True, nogil=True)
+def link_message_cdf(xp, xc, logw, length, angle, s, dl):
+    """``link_message`` and, per parent position i, the running sums (P, C) of
+    exp(row_ij - max_j row_ij) that ``draw_children`` inverts (a row of zeros where every term
+    is -inf): the backward draws down this link from any of these parent positions then cost
+    a search (``draw_from_cdf``), not the link density again. Every value is the one those two
+    kernels compute, in the same order."""
+    c, sn, inv_s, inv_dl, floor, const = _setup(length, angle, s, dl)
+    n_c = xc.shape[0]
+    cdf = np.empty((xp.shape[0], n_c))
+    out = np.empty(xp.shape[0])
+    for i in range(xp.shape[0]):
+        row = cdf[i]
+        top = _weighted_row(xp[i, 0], xp[i, 1], xc, logw, row, length, c, sn, inv_s,
+                            inv_dl, floor, const)
+        if top == -np.inf:
+            out[i] = -np.inf
+            row[:] = 0.0
+            continue
+        total = 0.0
+        for j in range(n_c):
+            total += math.exp(row[j] - top)
+            row[j] = total
+        out[i] = top + math.log(total)
+    return out, cdf
+
+
+@njit(cache=True, nogil=True)
+def draw_from_cdf(cdf, parent, u):
+    """(D,) index of the child particle drawn for each parent particle ``parent`` (D,)
+    (rows of ``link_message_cdf``'s running sums), by inverting at u_d x the row's total;
+    0 where the row is all zeros. Equal to ``draw_children`` at those parents' positions."""
+    n_c = cdf.shape[1]
+    out = np.zeros(parent.shape[0], np.int64)
+    if n_c == 0:
+        return out
+    for d in range(parent.shape[0]):
+        row = cdf[parent[d]]
+        total = row[n_c - 1]
+        if not total > 0.0:
+            continue
+        target = u[d] * total
+        k = 0
+        while k < n_c - 1 and row[k] < target:
+            k += 1
+        out[d] = k
+    return out
+
+
+@njit(cache=True, nogil=True)
 def draw_children(xp, xc, logw, u, length, angle, s, dl):
     """(P,) index of the child particle drawn for each parent position: j with probability
     proportional to exp(logw_j) f(x_child_j | x_parent_i), by inverting the cumulative sum at

@@ -19,7 +19,14 @@ import cv2
 import numpy as np
 
 from ..model import PROVENANCE, Keyframe, Library, Skeleton
-from ._chain_kernel import draw_children, link_message, log_link_matrix, patch_costs
+from ._chain_kernel import (
+    draw_children,
+    draw_from_cdf,
+    link_message,
+    link_message_cdf,
+    log_link_matrix,
+    patch_costs,
+)
 from .config import LocaliseConfig
 from .keyframes import half_joints
 from .pool import map_chunks
@@ -29,6 +36,9 @@ PROFILE_SAMPLES = 12
 SEARCH_ANGLES = np.linspace(-0.9, 0.9, 19)  # rad about the key frame's link angle
 SEARCH_LENGTHS = (0.8, 1.0, 1.2)  # x the key frame's link length
 SEARCH_HITS = 2
+# a link's running sums kept for the backward draws up to this many parent x child entries
+# (8 bytes each: 150 x 150 particles, the default, is 0.2 MB a link)
+CDF_ENTRIES = 1 << 20
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -103,6 +113,9 @@ class SkeletonChain:
             self.sigma[k] = cfg.sigma_of(skeleton.joints[k]) * self.length[k]
             self.delta[k] = cfg.delta_of(skeleton.joints[k])
         self.hits = {k: self._search(k) for k in self.length}
+        # per child joint: the parent particles and child weights of its last message, with
+        # their running sums (``draw_from_message``)
+        self._cdf: dict[int, tuple] = {}
 
     # -- importance ------------------------------------------------------------------------
     def _search(self, k: int) -> np.ndarray:
@@ -167,10 +180,30 @@ class SkeletonChain:
 
     def log_message(self, c: int, x_parent: np.ndarray, x_child: np.ndarray,
                     logw: np.ndarray) -> np.ndarray:
-        """(P,) log sum_j w_j f_c(x_child_j | x_parent_i), fused (no P x C matrix kept)."""
-        return link_message(np.ascontiguousarray(x_parent, np.float64),
-                            np.ascontiguousarray(x_child, np.float64),
-                            np.ascontiguousarray(logw, np.float64), *self._link_args(c))
+        """(P,) log sum_j w_j f_c(x_child_j | x_parent_i), fused. The running sums of each
+        row are kept (up to CDF_ENTRIES), so that the backward draws from these parent
+        particles (``draw_from_message``) do not evaluate the link density again."""
+        args = (np.ascontiguousarray(x_parent, np.float64),
+                np.ascontiguousarray(x_child, np.float64),
+                np.ascontiguousarray(logw, np.float64))
+        if len(x_parent) * len(x_child) > CDF_ENTRIES:
+            self._cdf.pop(c, None)
+            return link_message(*args, *self._link_args(c))
+        out, cdf = link_message_cdf(*args, *self._link_args(c))
+        self._cdf[c] = (*args, cdf)
+        return out
+
+    def draw_from_message(self, c: int, parent: np.ndarray, x_parent: np.ndarray,
+                          x_child: np.ndarray, logw: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``draw_given_parent`` for parents that are particles of the last message of link
+        c (``parent``: their indices in ``x_parent``), from its kept running sums: the same
+        draws (``_chain_kernel.draw_from_cdf``); computed afresh where none are kept for
+        these particles."""
+        kept = self._cdf.get(c)
+        if kept is not None and all(np.array_equal(a, b) for a, b in
+                                    zip(kept[:3], (x_parent, x_child, logw), strict=True)):
+            return draw_from_cdf(kept[3], np.asarray(parent, np.int64), u)
+        return self.draw_given_parent(c, np.asarray(x_parent)[parent], x_child, logw, u)
 
     def _link_args(self, c: int) -> tuple[float, float, float, float]:
         return (float(self.length[c]), float(self.angle[c]), float(self.sigma[c]),

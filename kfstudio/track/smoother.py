@@ -143,15 +143,25 @@ def _message(model: TreeModel, c: int, f: Filtered):
 
 def backward_draws(model: TreeModel, parents: np.ndarray, filtered: dict[int, Filtered],
                    draws: int, rng: np.random.Generator) -> dict[int, np.ndarray]:
-    """``draws`` samples of the smoothing distribution: node -> (draws, 2)."""
+    """``draws`` samples of the smoothing distribution: node -> (draws, 2).
+
+    A model may draw down a link in one pass (``draw_given_parent(c, x_parent, x_child,
+    logw, u)``, the chain's kernel), or, better, from what its ``log_message`` for that
+    link kept in the filter pass (``draw_from_message(c, parent, x_parent, x_child, logw,
+    u)``, ``parent`` the drawn parent particles' indices in ``x_parent``): the same draws
+    without evaluating the link density again."""
     order = leaves_first(parents, filtered)[::-1]  # parents before children
     picked: dict[int, np.ndarray] = {}
+    chosen: dict[int, np.ndarray] = {}  # the drawn particles' indices
     for k in order:
         f = filtered[k]
         p = int(parents[k])
         fused = getattr(model, "draw_given_parent", None)
+        kept = getattr(model, "draw_from_message", None)
         if p < 0 or p not in filtered:
             idx = rng.choice(len(f.x), size=draws, p=np.exp(f.logw))
+        elif kept is not None:  # from what the filter's message of this link kept
+            idx = kept(k, chosen[p], filtered[p].x, f.x, f.logw, rng.random(draws))
         elif fused is not None:  # the same draw in one pass (the model's kernel)
             idx = fused(k, picked[p], f.x, f.logw, rng.random(draws))
         else:
@@ -160,6 +170,7 @@ def backward_draws(model: TreeModel, parents: np.ndarray, filtered: dict[int, Fi
             cdf = np.cumsum(np.exp(logp), axis=1)
             u = rng.random((draws, 1)) * cdf[:, -1:]
             idx = np.minimum((cdf < u).sum(axis=1), len(f.x) - 1)
+        chosen[k] = np.asarray(idx, np.int64)
         picked[k] = f.x[idx]
     return picked
 
