@@ -160,9 +160,10 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     person (``Regions.found_share``). Below FOUND_SHARE the look is not counted: such a
     region is the motion of a few detections carried over the video, and a region on the
     wrong part of the person (or beside it) can look like a key frame as well as a right one.
-    Measured (a video's own key frames anchor the region, so the finder runs only without
-    them; every 5th frame searched): the real golf swings tracked with another golfer's
-    library were found on 68-100 % of the searched frames (PCK@0.2 0.89-0.99), the
+    Measured (asked only where nothing anchors the region: there the finder searches every
+    5th frame and is the region's only observation): the real golf swings tracked with
+    another golfer's library were found on 68-100 % of the searched frames (PCK@0.2
+    0.89-0.99), the
     unlabelled held-out swing on 45 % (0.86-0.92), Pose2Sim's cameras 2 / 3 / 4 with camera
     1's library 75 / 35 / 5 % (0.90 / 0.36 / 0.00), the rendered Penn players and golfers
     64-100 %; swing6, held out, 8 %, its skeleton half a person above the golfer (0.45-0.52),
