@@ -133,6 +133,11 @@ def region_summary(analysis) -> str:
             f"; {len(empty)} of {len(names)} frames without edge points in the region")
     if len(empty):
         line += " (first: " + ", ".join(map(str, empty[:8].tolist())) + ")"
+    found = analysis.regions.found_share()
+    if found is not None:  # nothing anchors the region: how much the person finder saw
+        searched = int(np.sum(analysis.regions.searched))
+        line += (f"; the person finder found the person on {round(found * searched)} of the "
+                 f"{searched} frames it searched")
     fitted = analysis.regions.fitted
     if fitted is not None:
         line += (f"; regions fitted to the key frames' look: x{fitted[0]:.2f}, moved "

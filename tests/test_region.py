@@ -483,3 +483,28 @@ def test_regions_say_how_often_the_finder_found_the_person(monkeypatch):
     assert anchored.searched.any() and anchored.found_share() is None  # anchored: not asked
     given = R.Regions(np.zeros((4, 4)), np.zeros(4, np.uint8), np.ones(4))
     assert given.found_share() is None
+
+
+def test_the_region_line_says_how_often_the_finder_found_the_person():
+    """The CLI's region line counts the frames the finder searched and found the person on
+    where nothing anchors the region, and says nothing of it where something does."""
+    from types import SimpleNamespace
+
+    from kfstudio.cli_pipeline import region_summary
+    from kfstudio.track.region import REGION_SOURCES, Regions
+
+    n = 20
+    source = np.full(n, REGION_SOURCES.index("tracked"), np.uint8)
+    source[[0, 10]] = REGION_SOURCES.index("detected")
+    searched = np.arange(n) % 5 == 0
+    alone = Regions(np.zeros((n, 4)), source, np.ones(n), searched=searched)
+
+    def line(regions):
+        return region_summary(SimpleNamespace(regions=regions,
+                                              empty_frames=lambda: np.zeros(0, int)))
+
+    assert "found the person on 2 of the 4 frames it searched" in line(alone)
+    anchored = source.copy()
+    anchored[5] = REGION_SOURCES.index("keyframe")
+    assert "frames it searched" not in line(Regions(np.zeros((n, 4)), anchored, np.ones(n),
+                                                    searched=searched))
