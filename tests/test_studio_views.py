@@ -261,3 +261,34 @@ def test_timeline_plots_the_curves_the_stroke_score_and_the_depth_to_count():
     # without distances there is no plot
     empty = timeline.TimelineData(n, np.full((n, 2), np.nan), ["a", "b"])
     assert timeline.render(empty)[1].plot_h == 0
+
+
+def test_the_readout_warns_where_the_finder_rarely_found_the_person():
+    """Drawing._readout: the region's line, and where nothing anchors the region and the
+    person finder found the person on fewer than the fit's FOUND_SHARE of the frames it
+    searched, that the region is carried by motion (draw it or mark a key frame)."""
+    from types import SimpleNamespace
+
+    from kfstudio.studio.drawing import Drawing
+    from kfstudio.track.region import REGION_SOURCES, Regions
+
+    n = 40
+    searched = np.arange(n) % 5 == 0
+    source = np.full(n, REGION_SOURCES.index("tracked"), np.uint8)
+
+    def readout(found_at):
+        src = source.copy()
+        src[found_at] = REGION_SOURCES.index("detected")
+        analysis = SimpleNamespace(regions=Regions(np.zeros((n, 4)), src, np.ones(n),
+                                                   searched=searched),
+                                   results=SimpleNamespace(n_edges=np.ones((n, 2))))
+        view = SimpleNamespace(reader=range(n), result=None, analysis=analysis,
+                               detection_info={}, stroke={},
+                               session=SimpleNamespace(keyframe_at=lambda t: None,
+                                                       regions=lambda: {}))
+        return Drawing._readout(view, 7, [])
+
+    rare = readout([0])  # one of eight searched frames
+    assert "region: tracked" in rare and "found the person on only 12%" in rare
+    assert "draw it" in rare
+    assert "found the person" not in readout([0, 5, 10, 15])  # half of them
