@@ -366,6 +366,14 @@ def test_on_body_moves_the_placed_skeleton_onto_the_body_quadrangle():
     quad = corners + (5.0, -3.0)
     quad[2] += (40.0, 40.0)  # the hidden corner's own offset is ignored
     np.testing.assert_allclose(on_body(hidden, quad, SK)[:, :2], put[:, :2] + (5.0, -3.0))
+    # a quadrangle whose centre lies in the frame's region moves it; one outside the region
+    # (the head/body tracker left the person) does not
+    box = (10, 20, 74, 120)
+    np.testing.assert_allclose(on_body(put, corners + (5.0, -3.0), SK, box)[:, :2],
+                               put[:, :2] + (5.0, -3.0))
+    away = corners + (80.0, -60.0)
+    assert not (box[0] <= away[:, 0].mean() <= box[2])
+    np.testing.assert_allclose(on_body(put, away, SK, box), put)
 
 
 def test_build_track_puts_blended_skeletons_on_the_tracked_body():

@@ -471,12 +471,18 @@ def body_aspect(library: Library) -> float:
     return float(width / max(height, 1e-9))
 
 
-def on_body(put: np.ndarray, body: np.ndarray, skeleton) -> np.ndarray:
+def on_body(put: np.ndarray, body: np.ndarray, skeleton, box=None) -> np.ndarray:
     """The placed joints (J, 3) moved so that their shoulders and hips sit, on average, on the
     tracked body quadrangle's corners (4, 2: r_shoulder, l_shoulder, l_hip, r_hip;
-    ``bodytrack.quadrangles``); as they were where the quadrangle was not found."""
+    ``bodytrack.quadrangles``); as they were where the quadrangle was not found, or where its
+    centre lies outside the frame's region ``box`` (x0, y0, x1, y1): the head/body tracker
+    has left the person there, and the region is where the person is."""
     if not np.isfinite(body).all():
         return put
+    if box is not None:
+        cx, cy = np.asarray(body, np.float64).mean(axis=0)
+        if not (box[0] <= cx <= box[2] and box[1] <= cy <= box[3]):
+            return put
     idx = [skeleton.index(n) for n in BODY_CORNERS if n in skeleton.joints]
     if len(idx) != len(BODY_CORNERS):
         return put
@@ -566,7 +572,7 @@ def build_track(results: FrameResults, library: Library, *, fps: float, video: s
                 else:
                     put = placed(k, boxes[t])
                 if quads is not None and blend[t]:
-                    put = on_body(put, quads[t][1], library.skeleton)
+                    put = on_body(put, quads[t][1], library.skeleton, boxes[t])
                 put = put[ids]
                 if looks[t] >= 0.5 and _torso_off(joints[t, ids], put, seen, torso,
                                                   boxes[t][3] - boxes[t][1]):
