@@ -47,6 +47,25 @@ def _weighted_row(px, py, xc, logw, row, length, c, sn, inv_s, inv_dl, floor, co
     return top
 
 
+@njit(cache=True, inline="always")
+def _running_sums(row, top):
+    """row_j <- sum_{i <= j} exp(row_i - top), in place; the total."""
+    total = 0.0
+    for j in range(row.shape[0]):
+        total += math.exp(row[j] - top)
+        row[j] = total
+    return total
+
+
+@njit(cache=True, inline="always")
+def _invert(sums, target):
+    """The first index whose running sum reaches ``target`` (the last one at most)."""
+    k = 0
+    while k < sums.shape[0] - 1 and sums[k] < target:
+        k += 1
+    return k
+
+
 @njit(cache=True, nogil=True)
 def log_link_matrix(xp, xc, length, angle, s, dl):
     """(P, C) log f(x_child | x_parent) of the scaled prismatic link for every pair."""
@@ -99,11 +118,7 @@ def link_message_cdf(xp, xc, logw, length, angle, s, dl):
             out[i] = -np.inf
             row[:] = 0.0
             continue
-        total = 0.0
-        for j in range(n_c):
-            total += math.exp(row[j] - top)
-            row[j] = total
-        out[i] = top + math.log(total)
+        out[i] = top + math.log(_running_sums(row, top))
     return out, cdf
 
 
@@ -119,13 +134,8 @@ def draw_from_cdf(cdf, parent, u):
     for d in range(parent.shape[0]):
         row = cdf[parent[d]]
         total = row[n_c - 1]
-        if not total > 0.0:
-            continue
-        target = u[d] * total
-        k = 0
-        while k < n_c - 1 and row[k] < target:
-            k += 1
-        out[d] = k
+        if total > 0.0:
+            out[d] = _invert(row, u[d] * total)
     return out
 
 
@@ -143,15 +153,7 @@ def draw_children(xp, xc, logw, u, length, angle, s, dl):
                             inv_dl, floor, const)
         if top == -np.inf:
             continue
-        total = 0.0
-        for j in range(n_c):
-            total += math.exp(row[j] - top)
-            row[j] = total
-        target = u[i] * total
-        k = 0
-        while k < n_c - 1 and row[k] < target:
-            k += 1
-        out[i] = k
+        out[i] = _invert(row, u[i] * _running_sums(row, top))
     return out
 
 
