@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from ..shape.edges import edges_from_image
-from ..track.fit import FOUND_SHARE
+from ..track.fit import rarely_found
 from ..track.keyframes import half_joints
 from ..track.pipeline import PipelineOptions, frame_edges
 from . import overlays, timeline
@@ -253,7 +253,7 @@ class Drawing:
             lines.append(f"region: {r.source_names()[t]}, confidence "
                          f"{float(r.confidence[t]):.2f}")
             found = r.found_share()
-            if found is not None and found < FOUND_SHARE:
+            if rarely_found(found):
                 lines.append(f"the person finder found the person on only {100 * found:.0f}% "
                              "of the frames it searched: the region is carried by motion "
                              "from a few of them; draw it (shift-drag) or mark a key frame")

@@ -71,7 +71,7 @@ class Fit:
     @property
     def look_ignored(self) -> bool:
         """Whether the look was left out because the finder rarely found the person."""
-        return self.found is not None and self.found < FOUND_SHARE
+        return rarely_found(self.found)
 
     @property
     def fits(self) -> bool:
@@ -102,6 +102,12 @@ class Fit:
                     "on this video")
         return (f"this library does not fit this video (it fits {pct} of frames): the "
                 "skeleton is a guess; mark one or two key frames on this video")
+
+
+def rarely_found(found: float | None) -> bool:
+    """Whether the person finder found the person on fewer than FOUND_SHARE of the frames it
+    searched (``Regions.found_share``; None: not asked)."""
+    return found is not None and found < FOUND_SHARE
 
 
 def keyframe_pairs(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
@@ -186,7 +192,7 @@ def library_fit(own_costs: np.ndarray, n_edges: np.ndarray, library: Library,
     best = np.max(np.stack(list(per_half.values())), axis=0)
     per_frame = np.minimum(best / FIT_PAIRS, 1.0)
     agreeing = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
-    if appearance is not None and not (found is not None and found < FOUND_SHARE):
+    if appearance is not None and not rarely_found(found):
         per_frame = np.maximum(per_frame, look_fit(appearance))
     share = float(np.mean(per_frame >= 1.0)) if len(per_frame) else 0.0
     # by look alone a fit needs FITS_LOOK_SHARE of the frames: the foreign golf pairs
