@@ -419,9 +419,14 @@ def test_clicks_sent_just_before_the_studio_stops_are_all_applied(studio):
         ws.send(msgspec.msgpack.encode({
             "type": "ScenePointerMessage", "event_type": "click", "ray_origin": o.tolist(),
             "ray_direction": [0.0, 0.0, 1.0], "screen_pos": [[0.5, 0.5]], "modifier": None}))
-    time.sleep(0.1)
+    # every click reaches the server before the stop (a click still in the socket when the
+    # studio stops was never received, so nothing was promised for it); the edits they queue
+    # are not waited for: the stop must apply them itself
+    deadline = time.monotonic() + 60.0
+    while len(received) < 300 and time.monotonic() < deadline:
+        time.sleep(0.01)
     project = Path(st.session.project)
     st.close()
     ws.close()
     snap = json.loads((project / "project.json").read_text())
-    assert len(received) > 0 and snap["seq"] == len(received)
+    assert len(received) == 300 and snap["seq"] == 300
