@@ -48,6 +48,29 @@ def test_written_video_reads_back_frame_for_frame(tmp_path):
     assert means == pytest.approx(expected, abs=3)
 
 
+
+def test_a_video_is_counted_once_and_again_when_written_anew(tmp_path, monkeypatch):
+    """Counting decodes the whole video, so a process counts one file version once; the
+    file written again (another length) is counted again, and every frame still reads."""
+    from kfstudio.io import video as video_module
+
+    counted = []
+    decode = video_module.VideoReader._decode_count
+    monkeypatch.setattr(video_module.VideoReader, "_decode_count",
+                        lambda self: counted.append(self.path) or decode(self))
+    path = tmp_path / "v.mp4"
+    write_video(path, [np.full((48, 64, 3), 10 + 4 * i, np.uint8) for i in range(20)],
+                25.0, (64, 48))
+    for _ in range(3):
+        with open_video(path) as video:
+            assert len(video) == 20 and float(video[0].mean()) == pytest.approx(10, abs=3)
+            assert float(video[19].mean()) == pytest.approx(86, abs=3)
+    assert len(counted) == 1
+    write_video(path, [np.full((48, 64, 3), 200, np.uint8)] * 7, 25.0, (64, 48))
+    with open_video(path) as video:
+        assert len(video) == 7 and float(video[6].mean()) == pytest.approx(200, abs=3)
+    assert len(counted) == 2
+
 @pytest.mark.parametrize("costs", [(None, None), (1.0, 1e-6), (1e-6, 1.0)],
                          ids=["unmeasured", "always-seek", "always-forward"])
 def test_random_access_gives_the_frame_asked_for_seeking_or_decoding_forward(tmp_path, costs):

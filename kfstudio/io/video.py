@@ -20,6 +20,10 @@ from .atomic import atomic_path
 FORWARD = 16  # frames decoded forward rather than seeking, until the costs are measured
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".m4v")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+# frames per video file, counted once per process: (resolved path, size, mtime in ns) ->
+# count; a file written again has another size or time and is counted again
+_FRAME_COUNTS: dict[tuple[str, int, int], int] = {}
+FRAME_COUNTS_KEPT = 256
 
 
 class VideoError(ValueError):
@@ -111,6 +115,20 @@ class VideoReader:
         self._seek(0)
 
     def _count_frames(self) -> int:
+        """The number of frames, decoded once per file version and process: a video is opened
+        many times a run (each stage, each worker's chunk, each studio re-run), and counting
+        decodes it whole (0.15 s for the sample, minutes for an hour)."""
+        st = self.path.stat()
+        key = (str(self.path.resolve()), st.st_size, st.st_mtime_ns)
+        n = _FRAME_COUNTS.get(key)
+        if n is None:
+            n = self._decode_count()
+            _FRAME_COUNTS[key] = n
+            while len(_FRAME_COUNTS) > FRAME_COUNTS_KEPT:
+                _FRAME_COUNTS.pop(next(iter(_FRAME_COUNTS)), None)
+        return n
+
+    def _decode_count(self) -> int:
         # container counts are often off by a few frames; decoding once is exact
         n = 1
         while self._cap.grab():
