@@ -116,14 +116,18 @@ def test_matching_with_kept_histograms_is_matching_with_built_ones(sample, monke
     built = P._run_chunk(worker, idx, boxes, None)
     store = _Store()
     first = P._run_chunk(worker, idx, boxes, None, None, store)
-    assert store.saves == len(prep.groups) and store.hits == 0  # one entry per half
-    # a key frame matched alone later builds no histogram: every one is read back
+    # one entry of edges and one of histograms per half
+    assert store.saves == 2 * len(prep.groups) and store.hits == 0
+    # a key frame matched alone later reads no frame and builds no histogram: its half's
+    # edges and histograms are read back
     only = [i for i, k in enumerate(library.keyframes) if k.half == "upper"][:1]
     worker["prep"] = P.PreparedLibrary(library, options, only)
     monkeypatch.setattr(OrderStructureMatcher, "frame_histogram",
                         lambda *a: pytest.fail("a kept histogram was built again"))
+    monkeypatch.setattr(P, "frame_edges", lambda *a: pytest.fail("kept edges were found again"))
+    monkeypatch.setattr(_Frames, "__getitem__", lambda *a: pytest.fail("a frame was read"))
     alone = P._run_chunk(worker, idx, boxes, None, only, store)
-    assert store.hits == 1 and store.saves == len(prep.groups)
+    assert store.hits == 2 and store.saves == 2 * len(prep.groups)
     for b, f, a in zip(built, first, alone, strict=True):
         for part in range(4):
             np.testing.assert_array_equal(np.asarray(b[part]), np.asarray(f[part]))
@@ -132,7 +136,33 @@ def test_matching_with_kept_histograms_is_matching_with_built_ones(sample, monke
     # other regions: other edges, so the kept ones are not taken for them
     monkeypatch.undo()
     moved = P._run_chunk(worker, idx, boxes + [5, 5, 5, 5], None, only, store)
-    assert store.hits == 1 and len(moved) == len(frames)
+    assert store.hits == 2 and len(moved) == len(frames)
+
+
+def test_kept_edges_are_the_edges_found_and_a_damaged_entry_is_not_used(sample):
+    library, frames, boxes = sample
+    from kfstudio.model import EdgeSet
+
+    edges = [P.frame_edges(f, b, "upper", 3) for f, b in zip(frames, boxes, strict=True)]
+    edges.append(EdgeSet(np.zeros((0, 2)), np.zeros(0)))  # a frame with no edge points
+    edges.append(EdgeSet(np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([0.1, 0.2]),
+                         np.array([0, 1], np.int32)))  # with parts
+    back = P._unpack_edges(P._pack_edges(edges), len(edges))
+    for e, b in zip(edges, back, strict=True):
+        np.testing.assert_array_equal(e.points, b.points)
+        np.testing.assert_array_equal(e.angles, b.angles)
+        assert (e.part is None) == (b.part is None)
+        if e.part is not None:
+            np.testing.assert_array_equal(e.part, b.part)
+            assert e.part.dtype == b.part.dtype
+        # what the histograms' key reads of them is the same
+        assert C.digest(e.points, e.angles) == C.digest(b.points, b.angles)
+    packed = P._pack_edges(edges)
+    assert P._unpack_edges(packed, len(edges) - 1) is None  # another chunk
+    assert P._unpack_edges({k: v for k, v in packed.items() if k != "edges_angles"},
+                           len(edges)) is None
+    assert P._unpack_edges({**packed, "edges_points": packed["edges_points"][:-1]},
+                           len(edges)) is None
 
 
 def test_the_store_keeps_one_video_under_its_share_of_the_cap(tmp_path):

@@ -57,6 +57,7 @@ BODY_CORNERS = ("r_shoulder", "l_shoulder", "l_hip", "r_hip")  # bodytrack.quadr
 # sample), so the threshold sits in a wide gap, not on a tuned edge.
 MIN_BODY_ASPECT = 0.25
 HISTOGRAM_FORMAT = "type-histogram-1"  # how kept frame histograms are packed (first in their key)
+EDGES_FORMAT = "frame-edges-1"  # how kept frame edges are packed, likewise (``_chunk_edges``)
 
 
 def score_table(results, score: str, weight: float = COMBINED_WEIGHT) -> np.ndarray:
@@ -317,10 +318,73 @@ def _keep_histograms(store, prep: PreparedLibrary, edges: list[dict[str, EdgeSet
         store.save(_histogram_signature(prep, edges, half), arrays)
 
 
+def _edges_signature(frames, boxes, half: str, step: int) -> list:
+    """What one half's edges of a chunk of frames depend on besides the video (the store is
+    the video's): the frames, their regions and the half's sampling step."""
+    return [EDGES_FORMAT, half, int(step), np.asarray(frames, np.int64),
+            np.asarray(boxes, np.float64)]
+
+
+def _pack_edges(edges: list[EdgeSet]) -> dict[str, np.ndarray]:
+    """A chunk's edge sets of one half as flat arrays (``_unpack_edges`` gives them back)."""
+    part_type = next((e.part.dtype for e in edges if e.part is not None), np.int64)
+    return {"edges_counts": np.array([len(e) for e in edges], np.int64),
+            "edges_points": np.concatenate([e.points for e in edges]).reshape(-1, 2),
+            "edges_angles": np.concatenate([e.angles for e in edges]),
+            "edges_has_part": np.array([e.part is not None for e in edges], bool),
+            "edges_part": np.concatenate([e.part if e.part is not None
+                                          else np.zeros(len(e), part_type) for e in edges]
+                                         ).astype(part_type)}
+
+
+def _unpack_edges(arrays, n: int) -> list[EdgeSet] | None:
+    """``_pack_edges``'s arrays as ``n`` edge sets; None where absent or not of that shape."""
+    try:
+        counts, points = arrays["edges_counts"], arrays["edges_points"]
+        angles, has_part, part = (arrays["edges_angles"], arrays["edges_has_part"],
+                                  arrays["edges_part"])
+    except (KeyError, TypeError):
+        return None
+    total = int(counts.sum()) if len(counts) else 0
+    if len(counts) != n or len(has_part) != n or (counts < 0).any() \
+            or points.shape != (total, 2) or angles.shape != (total,) or part.shape != (total,):
+        return None
+    ends = np.cumsum(counts)
+    return [EdgeSet(points[a:b], angles[a:b], part[a:b] if has else None)
+            for a, b, has in zip(ends - counts, ends, has_part, strict=True)]
+
+
+def _chunk_edges(video, prep: PreparedLibrary, frames, boxes, store) -> list[dict[str, EdgeSet]]:
+    """``prep_edges`` of each frame of a chunk, each half's taken from ``store`` where it
+    kept them: a key frame added later then reads no frame of the video (the edges are what
+    the frames give exactly; about 10 KB a frame and half against 0.75 MB of histograms)."""
+    out: list[dict[str, EdgeSet]] = [{} for _ in frames]
+    missing = []
+    for half in prep.groups:
+        sig = _edges_signature(frames, boxes, half, prep.steps[half])
+        hit = store.load(sig)
+        kept = None if hit is None else _unpack_edges(hit, len(frames))
+        if kept is None:
+            missing.append(half)
+        else:
+            for by_half, e in zip(out, kept, strict=True):
+                by_half[half] = e
+    if missing:
+        for by_half, f, b in zip(out, frames, boxes, strict=True):
+            image = video[int(f)]
+            for half in missing:
+                by_half[half] = frame_edges(image, b, half, prep.steps[half])
+        for half in missing:
+            store.save(_edges_signature(frames, boxes, half, prep.steps[half]),
+                       _pack_edges([by_half[half] for by_half in out]))
+    return out
+
+
 def _match_chunk_kept(video, prep: PreparedLibrary, frames, boxes, quads, store) -> list:
-    """``process_frame`` for a chunk of frames with their histograms kept in ``store``
-    (per half: a key frame added later matches its half's without building any)."""
-    edges = [prep_edges(video[int(f)], b, prep) for f, b in zip(frames, boxes, strict=True)]
+    """``process_frame`` for a chunk of frames with their edges and histograms kept in
+    ``store`` (per half: a key frame added later matches its half's without reading a frame
+    or building a histogram)."""
+    edges = _chunk_edges(video, prep, frames, boxes, store)
     kept = {half: _kept_histograms(store, prep, edges, half) for half in prep.groups}
     had = {half: sum(map(len, h)) for half, h in kept.items()}
     out = [match_edges(e, b, prep, q, {half: kept[half][j] for half in kept})
