@@ -140,7 +140,7 @@ def test_matching_with_kept_histograms_is_matching_with_built_ones(sample, monke
 
 
 def test_kept_edges_are_the_edges_found_and_a_damaged_entry_is_not_used(sample):
-    library, frames, boxes = sample
+    _, frames, boxes = sample
     from kfstudio.model import EdgeSet
 
     edges = [P.frame_edges(f, b, "upper", 3) for f, b in zip(frames, boxes, strict=True)]

@@ -381,10 +381,10 @@ class HistogramStore:
     building it, compressing it is not), and the frames' edges they were built from (under
     the same name, about 10 KB a frame and half). What ``track.pipeline.match_frames`` takes
     as ``histograms``: with them a key frame added or re-traced later is matched without
-    reading a frame or building any frame's histogram again. About 0.75 MB a frame, so only the studio keeps
-    them (where key frames are added one at a time), and one video's never take more than
-    ``HISTOGRAM_SHARE`` of the cap: a long video keeps those of its first frames only,
-    rather than writing and evicting its own over and over."""
+    reading a frame or building any frame's histogram again. About 0.75 MB a frame, so only
+    the studio keeps them (where key frames are added one at a time), and one video's never
+    take more than ``HISTOGRAM_SHARE`` of the cap: a long video keeps those of its first
+    frames only, rather than writing and evicting its own over and over."""
 
     def __init__(self, cache: ResultCache):
         self.cache = cache
