@@ -57,7 +57,10 @@ BODY_CORNERS = ("r_shoulder", "l_shoulder", "l_hip", "r_hip")  # bodytrack.quadr
 # sample), so the threshold sits in a wide gap, not on a tuned edge.
 MIN_BODY_ASPECT = 0.25
 HISTOGRAM_FORMAT = "type-histogram-1"  # how kept frame histograms are packed (first in their key)
-EDGES_FORMAT = "frame-edges-1"  # how kept frame edges are packed, likewise (``_chunk_edges``)
+# how kept frame edges are packed and found, likewise (``_chunk_edges``): they are looked up
+# by frame and region, not by what they are, so a change to the edge finder
+# (``shape.edges``) must change this too, or a kept entry would stand for the new edges
+EDGES_FORMAT = "frame-edges-1"
 
 
 def score_table(results, score: str, weight: float = COMBINED_WEIGHT) -> np.ndarray:
