@@ -163,6 +163,9 @@ def test_kept_edges_are_the_edges_found_and_a_damaged_entry_is_not_used(sample):
                            len(edges)) is None
     assert P._unpack_edges({**packed, "edges_points": packed["edges_points"][:-1]},
                            len(edges)) is None
+    assert P._unpack_edges({**packed, "edges_counts": np.array(["x"] * len(edges))},
+                           len(edges)) is None
+    assert P._chunk_edges(None, None, [], [], None) == []  # an empty chunk reads nothing
 
 
 def test_the_store_keeps_one_video_under_its_share_of_the_cap(tmp_path):

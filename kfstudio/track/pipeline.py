@@ -343,24 +343,27 @@ def _pack_edges(edges: list[EdgeSet]) -> dict[str, np.ndarray]:
 def _unpack_edges(arrays, n: int) -> list[EdgeSet] | None:
     """``_pack_edges``'s arrays as ``n`` edge sets; None where absent or not of that shape."""
     try:
-        counts, points = arrays["edges_counts"], arrays["edges_points"]
-        angles, has_part, part = (arrays["edges_angles"], arrays["edges_has_part"],
-                                  arrays["edges_part"])
-    except (KeyError, TypeError):
+        counts = np.asarray(arrays["edges_counts"], np.int64)
+        points, angles = arrays["edges_points"], arrays["edges_angles"]
+        has_part, part = np.asarray(arrays["edges_has_part"], bool), arrays["edges_part"]
+        total = int(counts.sum()) if len(counts) else 0
+        if len(counts) != n or len(has_part) != n or (counts < 0).any() \
+                or points.shape != (total, 2) or angles.shape != (total,) \
+                or part.shape != (total,):
+            return None
+        ends = np.cumsum(counts)
+        return [EdgeSet(points[a:b], angles[a:b], part[a:b] if has else None)
+                for a, b, has in zip(ends - counts, ends, has_part, strict=True)]
+    except (KeyError, TypeError, ValueError, IndexError):  # a damaged or foreign entry
         return None
-    total = int(counts.sum()) if len(counts) else 0
-    if len(counts) != n or len(has_part) != n or (counts < 0).any() \
-            or points.shape != (total, 2) or angles.shape != (total,) or part.shape != (total,):
-        return None
-    ends = np.cumsum(counts)
-    return [EdgeSet(points[a:b], angles[a:b], part[a:b] if has else None)
-            for a, b, has in zip(ends - counts, ends, has_part, strict=True)]
 
 
 def _chunk_edges(video, prep: PreparedLibrary, frames, boxes, store) -> list[dict[str, EdgeSet]]:
     """``prep_edges`` of each frame of a chunk, each half's taken from ``store`` where it
     kept them: a key frame added later then reads no frame of the video (the edges are what
     the frames give exactly; about 10 KB a frame and half against 0.75 MB of histograms)."""
+    if not len(frames):
+        return []
     out: list[dict[str, EdgeSet]] = [{} for _ in frames]
     missing = []
     for half in prep.groups:
@@ -380,7 +383,7 @@ def _chunk_edges(video, prep: PreparedLibrary, frames, boxes, store) -> list[dic
         for half in missing:
             store.save(_edges_signature(frames, boxes, half, prep.steps[half]),
                        _pack_edges([by_half[half] for by_half in out]))
-    return out
+    return [{half: by_half[half] for half in prep.groups} for by_half in out]  # its order
 
 
 def _match_chunk_kept(video, prep: PreparedLibrary, frames, boxes, quads, store) -> list:
