@@ -204,7 +204,7 @@ def _shows_crop(image: np.ndarray, k: Keyframe) -> bool:
 
 
 CHAIN_VERSIONS = 4  # chain-pass results kept per frame in the cache (undo finds them)
-MOTION_VERSIONS = 4  # the fusion's first motions kept per frame, likewise
+MOTION_VERSIONS = 8  # the fusion's motions kept per frame, likewise (two measurements a run)
 MOTION_FORMAT = "lk-ring-1"  # how those motions are measured (track.flow); part of their key
 # how the fusion combines its inputs (track.temporal), part of its result's key: a cached
 # fusion of an earlier release is not taken for this one's

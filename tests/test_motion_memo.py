@@ -1,6 +1,7 @@
-"""The fusion's first motions kept between runs (``track.temporal.MotionMemo``, in the cache
+"""The fusion's motions kept between runs (``track.temporal.MotionMemo``, in the cache
 ``analysis._MotionMemo``): a run that takes them fuses exactly what a fresh one does, and
-measures only the steps whose joints moved."""
+measures only the steps whose joints moved (the first measurement's at the joints given,
+the later ones' at the smoothed joints on a grid, which an edit moves near itself only)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 from kfstudio.analysis import _MotionMemo
 from kfstudio.io.cache import ResultCache
 from kfstudio.model import PROVENANCE
-from kfstudio.track.temporal import FusionConfig, fuse_joints
+from kfstudio.track.temporal import FusionConfig, fuse_joints, joint_motions
 from tests.test_fusion_spread import _ranged
 
 N = 90
@@ -19,7 +20,7 @@ CONFIG = FusionConfig(track_frames=15)
 
 class _Memo:
     def __init__(self):
-        self.steps, self.puts = {}, 0
+        self.steps, self.puts, self.measured = {}, 0, []
 
     def get(self, t, points, height):
         return self.steps.get((t, points.tobytes(), height))
@@ -27,6 +28,7 @@ class _Memo:
     def put(self, t, points, height, u, q):
         self.steps[(t, points.tobytes(), height)] = (u.copy(), q.copy())
         self.puts += 1
+        self.measured.append(t)
 
 
 def _inputs():
@@ -56,14 +58,22 @@ def test_kept_motions_fuse_exactly_as_measured_ones():
     memo = _Memo()
     fresh = _fuse(frames, joints, prov, boxes)
     first = _fuse(frames, joints, prov, boxes, memo)
-    assert memo.puts == N - 1
+    # both measurements of every step (where the smoothed joints are the given ones on the
+    # grid, as at the anchored first frame, the step is found again)
+    assert N - 1 < memo.puts <= 2 * (N - 1)
     for a, b in zip(fresh, first, strict=True):
+        np.testing.assert_array_equal(a, b)
+    again = _fuse(frames, joints, prov, boxes, memo)
+    for a, b in zip(fresh, again, strict=True):
         np.testing.assert_array_equal(a, b)
     edited = joints.copy()
     edited[40:46, 0, :2] += 6.0  # the matcher elsewhere on six frames
-    memo.puts = 0
+    memo.puts, memo.measured = 0, []
     again = _fuse(frames, edited, prov, boxes, memo)
-    assert memo.puts == 6  # the steps from those frames, nothing else
+    # the first measurement of those six steps, and the later ones near them only (the old
+    # rule measured every later step again: 6 + 89)
+    assert 6 < memo.puts < 6 + (N - 1) - 20
+    assert min(memo.measured) > 5 and max(memo.measured) < N - 6
     for a, b in zip(_fuse(frames, edited, prov, boxes), again, strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -79,9 +89,9 @@ def test_the_cache_keeps_the_motions_of_several_runs(tmp_path):
     edited = joints.copy()
     edited[10:12] += 3.0
     memo = _MotionMemo(cache, CONFIG, N)
-    assert len(memo.steps) == N - 1
+    assert N - 1 < len(memo.steps) <= 2 * (N - 1)
     _fuse(frames, edited, prov, boxes, memo)
-    assert memo.added == 2
+    assert 2 < memo.added < 2 + (N - 1) - 20  # those two steps, and later ones near them
     memo.save()
     # back to the first joints (an undo): every step is in the cache, nothing is measured
     memo = _MotionMemo(cache, CONFIG, N)
@@ -90,3 +100,17 @@ def test_the_cache_keeps_the_motions_of_several_runs(tmp_path):
     np.testing.assert_array_equal(back[0], first[0])
     # other parameters: other motions, none taken
     assert _MotionMemo(cache, FusionConfig(ring=0.02), N).steps == {}
+
+
+def test_motions_read_only_the_frames_of_the_steps_they_measure():
+    frames, joints, _, boxes = _inputs()
+    points, heights = joints[:, :, :2], boxes[:, 3] - boxes[:, 1]
+    memo = _Memo()
+    u, q = joint_motions(iter(frames), points, heights, CONFIG, memo)
+    for t in (20, 21, 60):  # three steps no longer kept
+        del memo.steps[(t, points[t].tobytes(), heights[t])]
+    log = []
+    u2, q2 = joint_motions(iter([]), points, heights, CONFIG, memo, _ranged(frames, log))
+    assert log == [(20, 23), (60, 62)]  # frames 20-22 and 60-61, nothing else
+    np.testing.assert_array_equal(u, u2)
+    np.testing.assert_array_equal(q, q2)

@@ -50,6 +50,8 @@ class FusionConfig:
         fb_max: forward-backward error (px) beyond which a point is dropped.
         ring: radius of the four points around the joint.
         iterations: motion measured at the estimate, smoothed, measured again ...
+        motion_grid: ... the later measurements at the smoothed joints rounded to this
+            (px; 0: not rounded).
         confident_sd: the smoothed sd at which confidence is 1/e.
     """
 
@@ -64,6 +66,10 @@ class FusionConfig:
     fb_max: float = 2.0
     ring: float = 0.015
     iterations: int = 2
+    # at most 1/16 px off in x and y (LK's window is 21 px), so that a later measurement is
+    # found again (``MotionMemo``) after an edit elsewhere in the video, which moves the
+    # smoothed joints far from it by a small fraction of a pixel
+    motion_grid: float = 0.125
     confident_sd: float = 0.03
     # the anchored motion tracks observed beside the matched joints (track.anchored), their
     # spread fitted by benchmarks/fusion_fit.py on the tuning clips (the sample, golf swing
@@ -93,7 +99,8 @@ class MotionMemo(Protocol):
 
 
 def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.ndarray,
-                  config: FusionConfig, memo: MotionMemo | None = None
+                  config: FusionConfig, memo: MotionMemo | None = None,
+                  frame_range: Callable[[int, int], Iterable[np.ndarray]] | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Measured motion (N-1, J, 2) of ``points`` (N, J, 2) from each frame to the next and
     its variance (N-1, J) (px^2), from forward-backward LK of each point and its ring.
@@ -101,9 +108,10 @@ def joint_motions(frames: Iterable[np.ndarray], points: np.ndarray, heights: np.
     One pass over ``frames``, all joints of a step at once (``joint_motions_reference`` does
     it joint by joint). Splitting the pass into runs of frames in threads was measured
     no faster on 2 cores: OpenCV's LK and the decoder already use both
-    [benchmarks/default_speed.py]. ``memo``: steps measured before are taken from it (their
-    frames are read but not tracked), the others are measured and put in it."""
-    return _motions(frames, points, heights, config, _step, memo)
+    [benchmarks/default_speed.py]. ``memo``: steps measured before are taken from it, the
+    others are measured and put in it; with ``frame_range`` (frame_range(start, stop)
+    iterates those frames) only the frames of the steps measured are read."""
+    return _motions(frames, points, heights, config, _step, memo, frame_range)
 
 
 def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
@@ -113,10 +121,11 @@ def joint_motions_reference(frames: Iterable[np.ndarray], points: np.ndarray,
     return _motions(frames, points, heights, config, _step_reference)
 
 
-def _motions(frames, points, heights, config, step, memo=None
+def _motions(frames, points, heights, config, step, memo=None, frame_range=None
              ) -> tuple[np.ndarray, np.ndarray]:
     """One pass over the frames (downscaled to WORK_SIDE), ``step`` on each pair of
-    neighbours that ``memo`` does not hold."""
+    neighbours that ``memo`` does not hold (with ``frame_range``: over the runs of frames
+    those steps need)."""
     n, n_j = points.shape[:2]
     u = np.zeros((n - 1, n_j, 2))
     q = np.zeros((n - 1, n_j))
@@ -130,9 +139,15 @@ def _motions(frames, points, heights, config, step, memo=None
     wanted = np.zeros(n, bool)
     wanted[:-1] |= ~held
     wanted[1:] |= ~held
-    prev, scale = None, 1.0
-    for t, image in enumerate(frames):
-        if t == 0:
+    if frame_range is not None:  # a run's first step is held: no frame before it is needed
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], wanted.astype(np.int8), [0]])))
+        frames = ((t, image) for a, b in zip(edges[::2], edges[1::2], strict=True)
+                  for t, image in zip(range(a, b), frame_range(int(a), int(b)), strict=False))
+    else:
+        frames = enumerate(frames)
+    prev, scale = None, None
+    for t, image in frames:
+        if scale is None:  # every frame has the first one's size
             scale = min(1.0, WORK_SIDE / max(image.shape[:2]))
         grey = scaled_grey(image, scale) if wanted[t] else None
         if t > 0 and not held[t - 1]:
@@ -207,10 +222,11 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     ``config.interp_coefficients`` by the line between its two nearest anchors, each
     reweighted on its own: where the matcher and the others disagree, the one the
     neighbouring frames do not support loses.
-    motions: steps of the first measurement (at the joints as given) measured before, and
-    kept for the next call (``MotionMemo``; the cache's, so that an edit that changed a few
-    frames' joints tracks only those again). The later measurements, at the smoothed
-    joints, move wherever anything moved and are not kept.
+    motions: steps measured before, and kept for the next call (``MotionMemo``; the
+    cache's, so that an edit that changed a few frames' joints tracks only those again):
+    the first measurement's, at the joints as given, and the later ones', at the smoothed
+    joints on a grid of ``config.motion_grid`` px (an edit moves them far from itself by
+    much less).
     """
     config = config or FusionConfig()
     joints = np.asarray(joints, np.float64)
@@ -253,7 +269,11 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     fixed = [np.repeat(fixed_at, 2, axis=1)] + [None] * (len(ys) - 1)
     estimate = _filled(joints[:, :, :2], np.isfinite(r))
     for it in range(max(config.iterations, 1)):
-        u, q = joint_motions(frames(), estimate, heights, config, motions if it == 0 else None)
+        # the later measurements at the smoothed joints on a grid (``motion_grid``): an edit
+        # moves the smoothed joints far from it by a small fraction of a pixel, which then
+        # measures nothing again (a step is the same only where its points are)
+        at = estimate if it == 0 else on_grid(estimate, fixed_at, config.motion_grid)
+        u, q = joint_motions(frames(), at, heights, config, motions, frame_range)
         mean, var, _ = robust_smooth_many(ys, rs, u.reshape(n - 1, 2 * n_j),
                                           np.repeat(q, 2, axis=1), fixed=fixed, groups=2)
         estimate = mean.reshape(n, n_j, 2)
@@ -271,6 +291,16 @@ def fuse_joints(frames: Callable[[], Iterable[np.ndarray]], joints: np.ndarray,
     never = ~np.isfinite(r).any(axis=0)
     out[:, never] = joints[:, never]
     return out, np.where(free, sd_out, 0.0)
+
+
+def on_grid(points: np.ndarray, fixed: np.ndarray, grid: float) -> np.ndarray:
+    """Points (N, J, 2) rounded to ``grid`` px (0: as they are), except the ``fixed``
+    (N, J) ones (the anchors, measured where they are: see ``fuse_joints``)."""
+    if grid <= 0:
+        return points
+    out = np.round(points / grid) * grid
+    out[fixed] = points[fixed]
+    return out
 
 
 def _filled(points: np.ndarray, seen: np.ndarray) -> np.ndarray:
