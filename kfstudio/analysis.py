@@ -672,10 +672,11 @@ def _chain_pass(analysis: Analysis, t: Track, library: Library, config: Localise
 
 
 class _MotionMemo:
-    """The fusion's first motions (``track.temporal.MotionMemo``) in the cache: each step
-    under the digest of what it was measured at (frame, joints, region height), several
-    versions per step, so that an edit re-tracks only the frames whose joints it moved and
-    undoing it re-tracks nothing. A step taken from it is exactly the one measured."""
+    """The fusion's motions (``track.temporal.MotionMemo``, both measurements) in the cache:
+    each step under the digest of what it was measured at (frame, joints, region height),
+    several versions per step, so that an edit re-tracks only the frames near the joints it
+    moved and undoing it re-tracks nothing. A step taken from it is exactly the one
+    measured."""
 
     def __init__(self, cache: ResultCache, config, n: int):
         self.cache, self.n = cache, n
