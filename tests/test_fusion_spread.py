@@ -359,3 +359,12 @@ def test_tracks_within_reach_read_only_the_frames_near_anchors_and_match_the_ful
         assert (near.gap[inside] <= 5).all()
         np.testing.assert_array_equal(inside, whole.gap <= 5)
         np.testing.assert_allclose(near.points[inside], whole.points[inside])
+
+
+def test_true_runs_are_the_runs_of_true():
+    from kfstudio.track.anchored import true_runs
+
+    assert true_runs([]) == []
+    assert true_runs([False, False]) == []
+    assert true_runs([True, True, False, True, False, False, True]) == [(0, 2), (3, 4), (6, 7)]
+    assert true_runs(np.array([0, 1, 1, 1])) == [(1, 4)]

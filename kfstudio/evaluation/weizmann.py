@@ -30,6 +30,7 @@ from ..io.shared import read_weizmann_masks, shared_data_dir, weizmann_frames_di
 from ..model import EdgeSet
 from ..shape import ChamferMatcher, OrderStructureMatcher, ShapeContextMatcher
 from ..shape.edges import edges_from_image, edges_from_mask
+from ..track.anchored import true_runs
 from ..track.recognise import detect_strokes
 from .recognition import scored
 
@@ -71,8 +72,7 @@ def cycle_starts(masks: np.ndarray, action: str) -> np.ndarray:
     if action == "jack":
         closed = spread <= lo + 0.3 * (hi - lo)
         starts = []
-        edges = np.flatnonzero(np.diff(np.r_[0, closed.astype(int), 0]))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
+        for a, b in true_runs(closed):
             starts.append(a + int(np.nanargmin(width[a:b])))
     elif action == "walk":
         # padded with the smallest spread: a step at the clip's first or last frames is a

@@ -83,6 +83,12 @@ def anchored_tracks(frames: Callable[[int, int], Iterable[np.ndarray]], anchors:
     return out[0], out[1]
 
 
+def true_runs(mask) -> list[tuple[int, int]]:
+    """(start, stop) of each run of True in the 1-D ``mask``."""
+    edges = np.flatnonzero(np.diff(np.r_[False, np.asarray(mask, bool), False].astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
 def _windows(anchored: np.ndarray, n: int, reach: int | None, forward: bool):
     """(start, stop) runs of the frames that a track from the ``anchored`` frames reaches."""
     if reach is None:
@@ -93,8 +99,7 @@ def _windows(anchored: np.ndarray, n: int, reach: int | None, forward: bool):
             need[a: min(a + reach + 1, n)] = True
         else:
             need[max(a - reach, 0): a + 1] = True
-    edges = np.flatnonzero(np.diff(np.r_[False, need[:n], False].astype(np.int8)))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+    return true_runs(need[:n])
 
 
 def _backward(frames, start: int, stop: int) -> Iterator[np.ndarray]:

@@ -27,7 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from ..model import PROVENANCE
-from .anchored import anchored_tracks, interpolated, interpolation_spread, track_spread
+from .anchored import anchored_tracks, interpolated, interpolation_spread, track_spread, true_runs
 from .flow import WORK_SIDE, held_median, round_trip, scaled_grey
 from .fusion import robust_smooth_many
 
@@ -140,9 +140,8 @@ def _motions(frames, points, heights, config, step, memo=None, frame_range=None
     wanted[:-1] |= ~held
     wanted[1:] |= ~held
     if frame_range is not None:  # a run's first step is held: no frame before it is needed
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], wanted.astype(np.int8), [0]])))
-        frames = ((t, image) for a, b in zip(edges[::2], edges[1::2], strict=True)
-                  for t, image in zip(range(a, b), frame_range(int(a), int(b)), strict=False))
+        frames = ((t, image) for a, b in true_runs(wanted)
+                  for t, image in zip(range(a, b), frame_range(a, b), strict=False))
     else:
         frames = enumerate(frames)
     prev, scale = None, None
