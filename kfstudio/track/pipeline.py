@@ -365,13 +365,13 @@ def _chunk_edges(video, prep: PreparedLibrary, frames, boxes, store) -> list[dic
     if not len(frames):
         return []
     out: list[dict[str, EdgeSet]] = [{} for _ in frames]
-    missing = []
+    missing = {}  # half -> its entry's signature
     for half in prep.groups:
         sig = _edges_signature(frames, boxes, half, prep.steps[half])
         hit = store.load(sig)
         kept = None if hit is None else _unpack_edges(hit, len(frames))
         if kept is None:
-            missing.append(half)
+            missing[half] = sig
         else:
             for by_half, e in zip(out, kept, strict=True):
                 by_half[half] = e
@@ -380,9 +380,8 @@ def _chunk_edges(video, prep: PreparedLibrary, frames, boxes, store) -> list[dic
             image = video[int(f)]
             for half in missing:
                 by_half[half] = frame_edges(image, b, half, prep.steps[half])
-        for half in missing:
-            store.save(_edges_signature(frames, boxes, half, prep.steps[half]),
-                       _pack_edges([by_half[half] for by_half in out]))
+        for half, sig in missing.items():
+            store.save(sig, _pack_edges([by_half[half] for by_half in out]))
     return [{half: by_half[half] for half in prep.groups} for by_half in out]  # its order
 
 
