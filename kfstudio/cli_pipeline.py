@@ -318,6 +318,9 @@ def _cmd_detect(args) -> int:
                                             ("--speeds", args.speeds),
                                             ("--prominence", args.prominence is not None),
                                             ("--score", args.score != "own")) if given]
+    if args.anyway and args.by != "motion":
+        raise CliError("--anyway reports --by motion's movements where the library does "
+                       "not fit; give --by motion with it")
     if args.by == "motion" and curves_only:
         raise CliError(f"{', '.join(curves_only)} set the distance curves' rule, which "
                        "--by motion does not read")
@@ -370,16 +373,21 @@ def _detect_by_motion(args, analysis, library) -> dict:
     finally:
         close()
     try:
-        out = detect_by_motion(analysis, library, result, args.keyframe, at=args.at)
+        out = detect_by_motion(analysis, library, result, args.keyframe, at=args.at,
+                               anyway=args.anyway)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     print(f"{len(out['detections'])} detections of {out['keyframe']} by the motion towards "
           f"{out['next']} (at its {out['at']}): "
           + ", ".join(f"{d['frame']} (progress {d['progress']:.2f})"
                       for d in out["detections"]))
-    if out["rejected"]:
-        print(f"  {len(out['rejected'])} smaller movements left out (frames "
-              + _frames(out["rejected"]) + ")")
+    unfit = [d for d in out["rejected"] if d.get("reason")]
+    if unfit:
+        print(f"  {len(unfit)} movements not reported: {unfit[0]['reason']} (frames "
+              + _frames(unfit) + "; --anyway reports them)")
+    smaller = [d for d in out["rejected"] if not d.get("reason")]
+    if smaller:
+        print(f"  {len(smaller)} smaller movements left out (frames " + _frames(smaller) + ")")
     if result.meta["fit"]["verdict"] != "fits":
         print("warning: " + result.meta["fit"]["message"])
     return out
@@ -674,6 +682,9 @@ def add_pipeline_commands(sub) -> None:
                           "starts from rest, e.g. the top of a golf backswing; default), "
                           "at its fastest frame (a tennis contact) or at its end, where the "
                           "pose reaches the next key frame's (a golf impact)")
+    det.add_argument("--anyway", action="store_true",
+                     help="with --by motion: report the movements even where the library "
+                          "does not fit the video (its skeleton there is a guess)")
     det.add_argument("--out", required=True, type=output_file)
     _add_run_options(det)
     det.set_defaults(func=_cmd_detect)

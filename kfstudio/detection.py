@@ -177,8 +177,12 @@ def _curves(table: np.ndarray, names: list[str]) -> dict[str, list]:
             for i, n in enumerate(names)}
 
 
+UNFIT = "the library does not fit this video: its skeleton is a guess"
+
+
 def detect_by_motion(analysis: Analysis, library: Library, track: Track,
-                     keyframe: str | None = None, *, at: str = "onset") -> dict:
+                     keyframe: str | None = None, *, at: str = "onset",
+                     anyway: bool = False) -> dict:
     """Detections of the stroke that ``keyframe`` (default: the first) begins, read off the
     tracked joints (``track.kinematics``): each movement of the skeleton from that key
     frame's pose towards the stroke's next key frame's, reported at its onset (``at``
@@ -187,7 +191,13 @@ def detect_by_motion(analysis: Analysis, library: Library, track: Track,
     the next key frame's, such as a golf impact). For a library made on another person,
     whose key frames' edge points do not recur in this video (``detect`` then keeps
     nothing); the result has ``detect``'s shape (``curves``: the key frames' own-cost
-    curves, as ``detect`` gives them), with ``progress`` the curve it read."""
+    curves, as ``detect`` gives them), with ``progress`` the curve it read.
+
+    Where the track says the library does not fit the video (``track.fit``'s verdict in
+    ``track.meta``), the movements of its skeleton, a guess, are no detections: all are
+    listed under ``rejected`` with the reason ``UNFIT``, unless ``anyway`` (the tennis
+    sample tracked with a golfer's library gave five "tops" otherwise, its swings with the
+    tennis library one or two "forehands" each; docs/cross-person.md)."""
     names = library.names()
     name = keyframe or next((k.name for k in library.keyframes if not k.mirrored), names[0])
     first = library.get(name)
@@ -212,7 +222,12 @@ def detect_by_motion(analysis: Analysis, library: Library, track: Track,
     found, left = motion_events(s, at)
     for d in found + left:
         d["keyframe"] = name
-    return {"keyframe": name, "next": second.name, "by": "motion", "at": at,
+    fits = track.meta.get("fit", {}).get("verdict") != "does not fit"
+    if not fits and not anyway:
+        for d in found:
+            d["reason"] = UNFIT
+        found, left = [], sorted(found + left, key=lambda d: d["frame"])
+    return {"keyframe": name, "next": second.name, "by": "motion", "at": at, "fits": fits,
             "mirrored": bool(first.mirrored), "span": int(offsets[1]), "detections": found,
             "rejected": left, "progress": [round(float(v), 4) for v in s],
             "curves": _curves(score_table(analysis.results, "own"), names)}

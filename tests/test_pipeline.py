@@ -532,6 +532,34 @@ def test_detect_by_motion_finds_the_forehands_in_the_tracked_joints(clip, analys
     assert main(["detect", str(clip / "video.mp4"), *args, "--by", "motion", "--single",
                  "--out", str(det)]) == 2
     assert "--single set the distance curves' rule" in capsys.readouterr().err
+    assert main(["detect", str(clip / "video.mp4"), *args, "--anyway",
+                 "--out", str(det)]) == 2
+    assert "give --by motion with it" in capsys.readouterr().err
+
+
+def test_detect_by_motion_reports_nothing_where_the_library_does_not_fit(analysed):
+    """Where the track says the library does not fit the video, its skeleton is a guess:
+    every movement is left out with the reason, and ``anyway`` reports them as a fitting
+    track would."""
+    from dataclasses import replace
+
+    from kfstudio.detection import UNFIT, detect_by_motion
+
+    library, result = analysed
+    t = track(result, library)
+    assert t.meta["fit"]["verdict"] == "fits"
+    fitting = detect_by_motion(result, library, t, "forehand_start")
+    assert fitting["fits"] and fitting["detections"]
+    meta = {**t.meta, "fit": {**t.meta["fit"], "verdict": "does not fit"}}
+    unfit = replace(t, meta=meta)
+    out = detect_by_motion(result, library, unfit, "forehand_start")
+    assert not out["fits"] and out["detections"] == []
+    assert [d["frame"] for d in out["rejected"] if d.get("reason") == UNFIT] == [
+        d["frame"] for d in fitting["detections"]]
+    assert len(out["rejected"]) == len(fitting["detections"]) + len(fitting["rejected"])
+    forced = detect_by_motion(result, library, unfit, "forehand_start", anyway=True)
+    assert forced["detections"] == fitting["detections"]
+    assert forced["rejected"] == fitting["rejected"]
 
 
 def test_the_person_finders_share_is_kept_with_the_cached_regions(clip, analysed, tmp_path):

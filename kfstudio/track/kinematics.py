@@ -40,7 +40,10 @@ AT = ("onset", "peak", "end")
 # tracks): the onset lands within 4 frames of the labelled top of the backswing on all nine
 # library/golfer pairs at 0.05 and at 0.1 (docs/cross-person.md)
 ONSET_SHARE = 0.1
-MIN_PROGRESS = 0.1  # of the way from key frame A's pose to B's
+# of the way from key frame A's pose to B's: 0.1 left out the true top of golfer 1 tracked
+# with golfers 2 and 3's merged library (0.077; the blended exemplars move less towards one
+# of them), and 0.05 changes nothing else measured (docs/cross-person.md)
+MIN_PROGRESS = 0.05
 RELATIVE = 0.5  # x the video's largest movement
 
 
