@@ -331,7 +331,9 @@ def main() -> None:
                       f"{row['pck20_upper']:.3f}  fit {row['fit']:.2f} ({row['verdict']}; person "
                       f"found on {row['found']})  "
                       f"top {row['top']} found {row['top_found']} F1 {row['top_f1']:.2f}, "
-                      f"by motion {row['top_motion_found']} F1 {row['top_motion_f1']:.2f}  "
+                      f"by motion {row['top_motion_found']} F1 {row['top_motion_f1']:.2f}; "
+                      f"follow-through {row['follow']} by motion's end "
+                      f"{row['follow_motion_found']} F1 {row['follow_motion_f1']:.2f}  "
                       f"({row['seconds']} s)", flush=True)
         for lib_no in args.libraries:
             lib = golf_library(lib_no, work)
