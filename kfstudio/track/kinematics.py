@@ -38,9 +38,10 @@ from ..model import Keyframe
 AT = ("onset", "peak", "end")
 # Set on the three labelled golf swings' reference joints (the pose estimator's, not the
 # tracks): the onset lands within 4 frames of the labelled top of the backswing on all nine
-# library/golfer pairs at 0.05 and at 0.1. Between the two the tracks chose (the fifteen
-# tracked golf pairs, so not held out): 0.05 finds 4 of the 6 foreign pairs' tops against 3,
-# and leaves out golfer 2's own false top at 135 (docs/cross-person.md)
+# library/golfer pairs at 0.05 and at 0.1. Between the two the tracks chose (the twelve
+# labelled golf pairs, nine single and three merged, so not held out): 0.05 finds 4 of the 6
+# foreign pairs' tops against 3 and leaves out golfer 2's own false top at 135
+# (docs/cross-person.md)
 ONSET_SHARE = 0.05
 # of the way from key frame A's pose to B's: 0.1 left out the true top of golfer 1 tracked
 # with golfers 2 and 3's merged library (0.077; the blended exemplars move less towards one
