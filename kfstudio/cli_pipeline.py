@@ -105,8 +105,10 @@ def _region(args):
 
 
 def _stages(name: str):
-    """A progress bar per stage of ``analyse`` (region, body, match), each opened when its
-    stage reports first."""
+    """A progress bar per stage of ``analyse`` and ``track`` (region, body, match, chain,
+    fuse), each opened when its stage reports first. The stages run one after another, so
+    a new stage's bar closes the others: one bar is drawn at a time, and a log that is not
+    a terminal gets no cursor movements between bars."""
     from tqdm import tqdm
 
     bars: dict = {}
@@ -114,6 +116,9 @@ def _stages(name: str):
     def update(stage: str, done: int, total: int) -> None:
         bar = bars.get(stage)
         if bar is None:
+            for other in bars.values():
+                other.close()
+            bars.clear()
             bar = bars[stage] = tqdm(total=total or None, desc=f"{stage} {name}", unit="frame")
         bar.update(done - bar.n)
 
