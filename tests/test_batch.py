@@ -49,3 +49,20 @@ def test_batch_on_a_local_dask_cluster(folder):
                          PipelineOptions(), scheduler=cluster.scheduler_address)
     assert len(done) == 2
     assert read_track(folder / "dask_out" / "clip1.kft").n_frames == 75
+
+
+def test_stage_bars_follow_one_another_without_cursor_movements(capsys):
+    """The CLI's progress (``cli_pipeline._stages``): stages run one after another, so a new
+    stage's bar closes the earlier one, each ends complete, and a log that is not a terminal
+    gets no cursor movements (tqdm moves up a line to redraw a bar below another)."""
+    from kfstudio.cli_pipeline import _stages
+
+    update, close = _stages("clip.mp4")
+    for stage in ("region", "match", "chain"):
+        for done in range(1, 6):
+            update(stage, done, 5)
+    close()
+    err = capsys.readouterr().err
+    assert "\x1b[A" not in err
+    for stage in ("region", "match", "chain"):
+        assert f"{stage} clip.mp4: 100%" in err
