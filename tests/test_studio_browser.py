@@ -374,6 +374,31 @@ def test_timeline_click_jumps_and_shortcuts_survive_widget_clicks(browser, studi
 
 
 
+def test_s_swaps_left_and_right_at_the_frame(browser, studio):
+    """The S key, in the browser: the key frame at the current frame gets its left and right
+    joints swapped, and ctrl+Z takes it back."""
+    server, st = studio
+    page = connect(browser, server.get_port(), server, st)
+    spec = st.session.keyframe_specs()[0]
+    st.go(spec["frame"])
+    before = [list(v) for v in st.session.spec(spec["name"])["joints"]]
+    mirror = list(st.session.skeleton.mirror)
+    swapped = [before[m] for m in mirror]
+    assert swapped != before
+
+    def now():
+        return [list(v) for v in st.session.spec(spec["name"])["joints"]]
+
+    # a key event can be lost in a loaded headless browser; pressed again only where the
+    # first reached nothing (a second swap would take the first back)
+    for key, want in (("s", swapped), ("Control+z", before)):
+        seq = st.session.seq
+        page.keyboard.press(key)
+        if not wait_until(lambda s=seq: st.session.seq != s, 10):
+            page.keyboard.press(key)
+        assert wait_until(lambda w=want: now() == w), (key, now())
+
+
 def test_a_key_frame_made_from_a_tracked_frame_shows_rings_until_confirmed(browser, studio):
     """In the browser: "Make key frame from this frame" on a tracked frame copies the track's
     joints as unconfirmed (the readout says so, the markers are rings), "Confirm joints"

@@ -304,6 +304,66 @@ def _short_clip(tmp_path, n: int):
     return short
 
 
+def test_left_and_right_swapped_at_a_frame_in_one_step(tmp_path):
+    """S (``Studio.swap_sides``): on a tracked frame every joint that has another side takes
+    that side's place as a correction (the central joints and a side whose other side has no
+    estimate stay); on a key frame its joints and its unconfirmed marks swap; each is one
+    undo step, and twice is no change."""
+    pytest.importorskip("viser")
+    from kfstudio.io.track import write_track
+    from kfstudio.model import PROVENANCE, Skeleton, Track
+    from kfstudio.studio.edits import EditRefused
+    from kfstudio.studio.serve import start
+
+    sk = Skeleton.person()
+    short = _short_clip(tmp_path, 12)
+    joints = np.zeros((12, 14, 4), np.float32)
+    joints[:, :, 0], joints[:, :, 1] = np.arange(14) * 10 + 30, 60
+    joints[:, :, 2:] = 1
+    prov = np.full((12, 14), PROVENANCE.index("matched"), np.uint8)
+    prov[:, sk.index("l_ankle")] = PROVENANCE.index("none")  # no estimate: r_ankle stays
+    t = Track(sk, 25.0, str(short), (), (), np.zeros((12, 0), np.int32),
+              np.zeros((12, 0), np.float32), joints, prov)
+    write_track(tmp_path / "t.kft", t)
+    server, st = start([str(short)], project=tmp_path / "p", port=0,
+                       track=str(tmp_path / "t.kft"))
+    try:
+        st.go(5)
+        before, _ = st.frame_joints(5)
+        st.swap_sides()
+        after, shown = st.frame_joints(5)
+        mirror = list(sk.mirror)
+        for j in range(14):
+            if j in (sk.index("r_ankle"), sk.index("l_ankle")) or mirror[j] == j:
+                np.testing.assert_array_equal(after[j], before[j])
+                assert shown[j] != "user"
+            else:
+                np.testing.assert_array_equal(after[j], before[mirror[j]])
+                assert shown[j] == "user"
+        assert st.session.undo() == "swap sides at frame 5"
+        np.testing.assert_array_equal(st.frame_joints(5)[0], before)
+        st.make_keyframe("", "upper")
+        spec = st.session.spec("upper_5")
+        kept = [list(v) for v in spec["joints"]]
+        st.session.edit("set_joint", name="upper_5", joint=sk.index("r_wrist"), x=1.0, y=2.0)
+        marks = st.session.spec("upper_5")["unconfirmed"]
+        st.swap_sides()
+        spec = st.session.spec("upper_5")
+        assert spec["joints"][sk.index("l_wrist")] == [1.0, 2.0, 1.0]
+        assert spec["unconfirmed"] == sorted(mirror[j] for j in marks)
+        st.swap_sides()
+        assert st.session.spec("upper_5")["unconfirmed"] == marks
+        st.session.undo(), st.session.undo(), st.session.undo()
+        assert [list(v) for v in st.session.spec("upper_5")["joints"]] == kept
+        with pytest.raises(EditRefused, match="give the joints it shows"):
+            st.session.edit("swap_sides", frame=8)
+        with pytest.raises(EditRefused, match=r"\(14, 3\)"):
+            st.session.edit("swap_sides", frame=8, shown=[[0, 0, 1]], seen=[True])
+    finally:
+        st.close()
+        server.stop()
+
+
 def test_a_new_key_frames_copied_joints_stay_unconfirmed_until_placed_or_confirmed(tmp_path):
     """Joints a new key frame copies from the track show as unconfirmed (rings) until the
     user places, drags, hides or confirms them; what the user corrected is confirmed."""

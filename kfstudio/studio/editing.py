@@ -182,6 +182,14 @@ class Editing:
                              "changed")
         return "set_joint", {"name": name, "joint": j, "x": x, "y": y}
 
+    def swap_sides(self) -> None:
+        """Left and right swapped at the current frame (``edits.op_swap_sides``): a key
+        frame's joints, or the tracked frame's as corrections; the frames around a
+        correction follow it, as after a drag."""
+        joints, prov = self.frame_joints(self.frame)
+        self.session.edit("swap_sides", frame=self.frame, shown=joints.tolist(),
+                          seen=[p != "none" for p in prov])
+
     def make_keyframe(self, name: str, half: str) -> None:
         joints, prov = self.frame_joints(self.frame)
         # a neutral name unless a new one is typed: the field shows the key frame last

@@ -341,6 +341,47 @@ def op_correct_joint(s: Session, st: dict, frame: int, joint: int, x: float, y: 
         float(x), float(y), float(visible)]
 
 
+def op_swap_sides(s: Session, st: dict, frame: int, shown=None, seen=None) -> None:
+    """Left and right swapped at a frame, one undo step: on a key frame its joints (with
+    which are unconfirmed); elsewhere ``shown`` (J, 3), the frame's joints as the studio
+    shows them, become corrections with every joint that has another side (the skeleton's
+    mirror) at that side's place, where both sides are ``seen`` (J,: estimated at all).
+    For another person's video, whose exemplar was filmed from the other side (a front
+    view's left arm lies where a back view's right arm does): one key instead of a drag
+    per joint."""
+    frame = safe.integer(frame, ValueError, "edit", "frame", 0, safe.FRAMES_MAX)
+    sk = s.skeleton_in(st)
+    mirror = np.asarray(sk.mirror, np.int64)
+    sided = np.flatnonzero(mirror != np.arange(len(mirror)))
+    if not len(sided):
+        raise EditRefused("the skeleton has no left and right joints to swap")
+    here = Path(s.video).name
+    own = [k for k in st["keyframes"] if k.get("frame") == frame
+           and (not k.get("imported") or k.get("source") == here)]
+    for k in own:  # an upper and a lower key frame may share the frame
+        joints = [list(map(float, v)) for v in k["joints"]]
+        k["joints"] = [joints[int(mirror[j])] for j in range(len(joints))]
+        if k.get("unconfirmed"):
+            k["unconfirmed"] = sorted(int(mirror[j]) for j in k["unconfirmed"])
+    if own:
+        return
+    if shown is None:
+        raise EditRefused(f"frame {frame} is no key frame: give the joints it shows")
+    shown = np.asarray(shown, np.float64)
+    seen = np.ones(len(shown), bool) if seen is None else np.asarray(seen, bool)
+    if shown.shape != (len(mirror), 3) or seen.shape != (len(mirror),):
+        raise EditRefused(f"the frame's joints must be ({len(mirror)}, 3) with one seen flag "
+                          f"each, got {shown.shape} and {seen.shape}")
+    if not np.isfinite(shown).all():
+        raise EditRefused("the frame's joints must be finite")
+    pairs = [j for j in sided if seen[j] and seen[mirror[j]]]
+    if not pairs:
+        raise EditRefused(f"frame {frame} has no left and right joint both estimated")
+    fixed = st["corrections"].setdefault(str(frame), {})
+    for j in pairs:
+        fixed[str(int(j))] = [float(v) for v in shown[mirror[j]]]
+
+
 def op_clear_correction(s: Session, st: dict, frame: int) -> None:
     st["corrections"].pop(str(int(frame)), None)
 

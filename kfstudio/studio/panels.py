@@ -34,7 +34,8 @@ whole video; a zoomed timeline follows the current frame.
 **Keys** — J / L: previous / next frame; page up / page down: 10 frames; K: play / pause;
 B / N: previous / next key frame; F / G: previous / next detection; V: worst frame by
 distance; C: worst frame by confidence; X: the next frame to check (where a correction is
-expected to help most: uncertain, jumpy, far from what you fixed); arrow up / down: zoom
+expected to help most: uncertain, jumpy, far from what you fixed); S: swap left and right
+at this frame (a skeleton from a person filmed from the other side); arrow up / down: zoom
 the timeline in / out, 0: the whole video; ctrl+Z / ctrl+shift+Z: undo / redo.
 
 Joint colours: green key frame (a green ring: copied from the track, not confirmed yet),
@@ -248,6 +249,7 @@ def _hotkeys(studio, gui, g) -> None:
             ("Worst frame by distance", "V", None, lambda: studio.jump("worst-distance")),
             ("Worst frame by confidence", "C", None, lambda: studio.jump("worst-confidence")),
             ("Next frame to check", "X", None, lambda: studio.jump("suggest")),
+            ("Swap left and right here", "S", None, studio.swap_sides),
             ("Zoom the timeline in", "arrowup", None, lambda: studio.zoom_timeline(0.5)),
             ("Zoom the timeline out", "arrowdown", None, lambda: studio.zoom_timeline(2.0)),
             ("The whole video in the timeline", "0", None, lambda: studio.zoom_timeline(None)),
