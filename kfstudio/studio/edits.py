@@ -347,8 +347,8 @@ def op_swap_sides(s: Session, st: dict, frame: int, shown=None, seen=None) -> No
     shows them, become corrections with every joint that has another side (the skeleton's
     mirror) at that side's place, where both sides are ``seen`` (J,: estimated at all).
     For another person's video, whose exemplar was filmed from the other side (a front
-    view's left arm lies where a back view's right arm does): one key instead of a drag
-    per joint."""
+    view's left arm lies where a back view's right arm does): the sides in one key; the
+    precision still takes a drag where a joint is off (docs/studio.md counts it)."""
     frame = safe.integer(frame, ValueError, "edit", "frame", 0, safe.FRAMES_MAX)
     sk = s.skeleton_in(st)
     mirror = np.asarray(sk.mirror, np.int64)
