@@ -341,6 +341,14 @@ def op_correct_joint(s: Session, st: dict, frame: int, joint: int, x: float, y: 
         float(x), float(y), float(visible)]
 
 
+def keyframes_at(st: dict, video, frame: int) -> list[dict]:
+    """The key frames of state ``st`` made from ``frame`` of ``video`` (an imported one only
+    where it came from this video)."""
+    here = Path(video).name
+    return [k for k in st["keyframes"] if k["frame"] == frame
+            and (not k.get("imported") or k.get("source") == here)]
+
+
 def op_swap_sides(s: Session, st: dict, frame: int, shown=None, seen=None) -> None:
     """Left and right swapped at a frame, one undo step: on a key frame its joints (with
     which are unconfirmed); elsewhere ``shown`` (J, 3), the frame's joints as the studio
@@ -355,9 +363,7 @@ def op_swap_sides(s: Session, st: dict, frame: int, shown=None, seen=None) -> No
     sided = np.flatnonzero(mirror != np.arange(len(mirror)))
     if not len(sided):
         raise EditRefused("the skeleton has no left and right joints to swap")
-    here = Path(s.video).name
-    own = [k for k in st["keyframes"] if k.get("frame") == frame
-           and (not k.get("imported") or k.get("source") == here)]
+    own = keyframes_at(st, s.video, frame)
     for k in own:  # an upper and a lower key frame may share the frame
         joints = [list(map(float, v)) for v in k["joints"]]
         k["joints"] = [joints[int(mirror[j])] for j in range(len(joints))]

@@ -38,7 +38,7 @@ from ..io.header import check_header
 from ..io.library import read_library
 from ..io.skeleton import skeleton_from_spec, skeleton_to_spec
 from ..model import Library, Skeleton
-from .edits import OPS, EditRefused, check_state
+from .edits import OPS, EditRefused, check_state, keyframes_at
 from .keyframes import build_keyframe, imported_path
 
 FORMAT, VERSION = "kfstudio-project", 1
@@ -417,9 +417,7 @@ class Session:
         return next((k for k in found if k["name"] == name), found[0] if found else None)
 
     def keyframes_at(self, frame: int) -> list[dict]:
-        here = Path(self.video).name
-        return [k for k in self.live_state()["keyframes"] if k["frame"] == frame
-                and (not k.get("imported") or k.get("source") == here)]
+        return keyframes_at(self.live_state(), self.video, frame)
 
     def foreign_keyframes(self) -> set[str]:
         """Names of the key frames imported from a library made on another video."""
